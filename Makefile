@@ -1,0 +1,36 @@
+# bikvil: make setup | run | test | bench | schemas | wheelhouse | images
+PY ?= python3
+VENV ?= .venv
+HANDPOSE_VENV ?= .venv-handpose
+PIP = $(VENV)/bin/pip
+PACKAGES = -e proto -e shared -e services/router -e services/recorder -e services/ingest -e services/tracking \
+           -e services/learner -e services/controller -e services/synth -e services/cli
+
+.PHONY: setup run test bench schemas wheelhouse images clean
+
+$(VENV)/.done: proto/pyproject.toml shared/pyproject.toml $(wildcard services/*/pyproject.toml) requirements-dev.txt
+	$(PY) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q torch==2.13.0
+	$(PIP) install -q $(PACKAGES) -r requirements-dev.txt
+	touch $@
+
+$(HANDPOSE_VENV)/.done: services/handpose/pyproject.toml proto/pyproject.toml shared/pyproject.toml
+	$(PY) -m venv $(HANDPOSE_VENV)
+	$(HANDPOSE_VENV)/bin/pip install -q --upgrade pip
+	$(HANDPOSE_VENV)/bin/pip install -q "numpy<2" mediapipe==0.10.21 -e proto -e shared -e services/handpose pytest
+	touch $@
+
+setup: $(VENV)/.done $(HANDPOSE_VENV)/.done
+
+run: setup
+	$(VENV)/bin/bikvil main-job
+
+test: setup
+	$(VENV)/bin/python -m pytest tests -q -x --timeout=900
+
+bench: setup
+	$(VENV)/bin/python bench/run.py
+
+schemas: $(VENV)/.done
+	$(VENV)/bin/python -m bikvil_proto.schemas

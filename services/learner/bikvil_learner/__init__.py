@@ -1,0 +1,1 @@
+"""bikvil learner."""

@@ -1,0 +1,1 @@
+"""bikvil common library: bus, configuration, logging, geometry helpers and data formats."""

@@ -1,0 +1,243 @@
+"""The bikvil bus: a Zenoh session from configuration, typed publish/subscribe/query, liveliness.
+
+Every payload is a msgpack-encoded message of ``bikvil_proto``. A subscriber or queryable never
+crashes on a bad payload: the payload is rejected, logged with the field that is wrong, and
+counted in :attr:`Bus.rejected`.
+
+    bus = Bus("learner")                       # joins with BusConfig.from_env()
+    bus.subscribe("bikvil/demo/*/*/trajectory", on_traj, DemoTrajectory)
+    pub = bus.publisher("bikvil/task/pour/model", block=True)
+    pub.put(update)
+    bus.close()
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+from collections import Counter
+from typing import Any, Callable
+
+import zenoh
+
+from bikvil_proto import Ack, ErrorReply, decode, encode
+from bikvil_proto.codec import DecodeError
+
+from . import topics
+from .config import MAX_MESSAGE_SIZE, BusConfig
+
+log = logging.getLogger("bikvil.bus")
+
+
+def zenoh_config(cfg: BusConfig) -> zenoh.Config:
+    """A Zenoh config: mode, endpoints, scouting, large-message limits, timestamps."""
+    if cfg.config_file:
+        c = zenoh.Config.from_file(cfg.config_file)
+    else:
+        c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(cfg.mode))
+    c.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast))
+    if cfg.mode == "router":
+        c.insert_json5("listen/endpoints", json.dumps(cfg.listen or ["tcp/0.0.0.0:7447"]))
+        if cfg.connect:  # other routers to mesh with
+            c.insert_json5("connect/endpoints", json.dumps(cfg.connect))
+    else:
+        c.insert_json5("connect/endpoints", json.dumps(cfg.connect))
+        if cfg.listen:
+            c.insert_json5("listen/endpoints", json.dumps(cfg.listen))
+    c.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_SIZE))
+    c.insert_json5("timestamping/enabled", json.dumps({"router": True, "peer": True, "client": True}))
+    return c
+
+
+class Publisher:
+    """A typed publisher; ``block=True`` means congestion control BLOCK (never drops)."""
+
+    def __init__(self, session: zenoh.Session, key: str, block: bool):
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self.key = key
+        self._pub = session.declare_publisher(key, congestion_control=cc)
+
+    def put(self, msg: Any) -> None:
+        self._pub.put(msg if isinstance(msg, (bytes, bytearray)) else encode(msg))
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class Bus:
+    """One service instance on the bus, announced by a liveliness token ``bikvil/alive/<service>/<instance>``."""
+
+    def __init__(self, service: str, config: BusConfig | None = None, instance: str | None = None,
+                 announce: bool = True):
+        self.service = service
+        self.config = config or BusConfig.from_env()
+        self.instance = instance or os.environ.get("BIKVIL_INSTANCE") or f"{service}-{os.getpid()}"
+        topics.check_name("instance", self.instance)
+        self.session = zenoh.open(zenoh_config(self.config))
+        self.rejected: Counter[str] = Counter()
+        self._entities: list[Any] = []
+        self._lock = threading.Lock()
+        self._closed = False
+        self.token = self.session.liveliness().declare_token(topics.alive(service, self.instance)) if announce else None
+
+    # -- publishing -------------------------------------------------------------------------------
+    def publisher(self, key: str, block: bool = True) -> Publisher:
+        p = Publisher(self.session, key, block)
+        self._entities.append(p)
+        return p
+
+    def put(self, key: str, msg: Any, block: bool = True) -> None:
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self.session.put(key, msg if isinstance(msg, (bytes, bytearray)) else encode(msg), congestion_control=cc)
+
+    # -- receiving --------------------------------------------------------------------------------
+    def _reject(self, key: str, err: Exception) -> None:
+        with self._lock:
+            self.rejected[key] += 1
+        log.warning("rejected message on %s: %s", key, err)
+
+    def subscribe(self, key: str, callback: Callable[[str, Any], None], type: Any = None):
+        """Call ``callback(key, message)`` for each valid message; bad payloads are rejected and counted."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            k = str(sample.key_expr)
+            try:
+                msg = decode(sample.payload.to_bytes(), type)
+            except DecodeError as e:
+                self._reject(k, e)
+                return
+            try:
+                callback(k, msg)
+            except Exception:  # a handler bug must not kill the session's thread
+                log.exception("handler for %s failed", k)
+
+        s = self.session.declare_subscriber(key, on_sample)
+        self._entities.append(s)
+        return s
+
+    def subscribe_raw(self, key: str, callback: Callable[[zenoh.Sample], None]):
+        """Call ``callback(sample)`` with the raw Zenoh sample (recorder)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(sample)
+            except Exception:
+                log.exception("raw handler for %s failed", sample.key_expr)
+
+        s = self.session.declare_subscriber(key, on_sample)
+        self._entities.append(s)
+        return s
+
+    def queryable(self, key: str, handler: Callable[[str, Any], Any], type: Any = None, complete: bool = True):
+        """Answer queries on ``key``: ``handler(key, request)`` returns the reply message.
+
+        A query without payload passes ``request=None``. A bad payload or a handler exception is
+        answered with an :class:`ErrorReply` that says what is wrong.
+        """
+
+        def on_query(query: zenoh.Query) -> None:
+            k = str(query.key_expr)
+            try:
+                req = None
+                if query.payload is not None and len(query.payload.to_bytes()):
+                    req = decode(query.payload.to_bytes(), type)
+                reply = handler(k, req)
+            except DecodeError as e:
+                self._reject(k, e)
+                reply = ErrorReply(code="bad_request", message=str(e))
+            except ValueError as e:
+                reply = ErrorReply(code="refused", message=str(e))
+            except Exception as e:
+                log.exception("query handler for %s failed", k)
+                reply = ErrorReply(code="internal", message=f"{type_name(e)}: {e}")
+            if reply is None:
+                return
+            try:
+                query.reply(query.key_expr, reply if isinstance(reply, (bytes, bytearray)) else encode(reply))
+            except Exception:
+                log.exception("could not reply on %s", k)
+
+        q = self.session.declare_queryable(key, on_query, complete=complete)
+        self._entities.append(q)
+        return q
+
+    def request(self, key: str, msg: Any = None, type: Any = None, timeout: float = 10.0) -> Any:
+        """Send a query and return the first decoded reply; TimeoutError if nobody answers."""
+        payload = None if msg is None else (msg if isinstance(msg, (bytes, bytearray)) else encode(msg))
+        for rep in self.session.get(key, payload=payload, timeout=timeout,
+                                    congestion_control=zenoh.CongestionControl.BLOCK):
+            if rep.ok is not None:
+                return decode(rep.ok.payload.to_bytes(), type)
+            raise RuntimeError(f"query {key} failed: {rep.err.payload.to_bytes()!r}")
+        raise TimeoutError(f"no reply on {key} within {timeout} s (is the service running?)")
+
+    def request_all(self, key: str, msg: Any = None, timeout: float = 5.0) -> list[Any]:
+        payload = None if msg is None else encode(msg)
+        out = []
+        for rep in self.session.get(key, payload=payload, timeout=timeout):
+            if rep.ok is not None:
+                try:
+                    out.append(decode(rep.ok.payload.to_bytes()))
+                except DecodeError as e:
+                    self._reject(key, e)
+        return out
+
+    # -- health -----------------------------------------------------------------------------------
+    def alive(self, service: str = "*", timeout: float = 2.0) -> list[tuple[str, str]]:
+        """(service, instance) of every live token under ``bikvil/alive/<service>/*``."""
+        out = []
+        for rep in self.session.liveliness().get(f"{topics.ROOT}/alive/{service}/*", timeout=timeout):
+            if rep.ok is not None:
+                parts = str(rep.ok.key_expr).split("/")
+                out.append((parts[2], parts[3]))
+        return sorted(set(out))
+
+    def watch_alive(self, callback: Callable[[str, str, bool], None], history: bool = True):
+        """``callback(service, instance, alive)`` whenever a token appears (True) or vanishes (False)."""
+
+        def on_sample(s: zenoh.Sample) -> None:
+            parts = str(s.key_expr).split("/")
+            try:
+                callback(parts[2], parts[3], s.kind == zenoh.SampleKind.PUT)
+            except Exception:
+                log.exception("liveliness handler failed")
+
+        sub = self.session.liveliness().declare_subscriber(topics.ALIVE_ALL, on_sample, history=history)
+        self._entities.append(sub)
+        return sub
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for e in reversed(self._entities):
+            try:
+                e.undeclare()
+            except Exception:
+                pass
+        if self.token is not None:
+            try:
+                self.token.undeclare()
+            except Exception:
+                pass
+        self.session.close()
+
+    def __enter__(self) -> "Bus":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def type_name(e: BaseException) -> str:
+    return type(e).__name__
+
+
+def ok(message: str = "", **detail: Any) -> Ack:
+    return Ack(ok=True, message=message, detail=detail)
+
+
+def refuse(code: str, message: str) -> ErrorReply:
+    return ErrorReply(code=code, message=message)

@@ -1,0 +1,48 @@
+"""Small geometry helpers shared by the learner, the controller and the synthetic world."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid transform (R, t) minimising Σ w_i ‖R src_i + t − dst_i‖² (closed form by SVD).
+
+    ``src``, ``dst``: (N, 3); also works batched as (..., N, 3), returning (..., 3, 3) and (..., 3).
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if weights is None:
+        w = np.full(src.shape[:-1], 1.0 / src.shape[-2])
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+        w = w / w.sum(axis=-1, keepdims=True)
+    cs = np.einsum("...n,...nd->...d", w, src)
+    cd = np.einsum("...n,...nd->...d", w, dst)
+    H = np.einsum("...n,...ni,...nj->...ij", w, src - cs[..., None, :], dst - cd[..., None, :])
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(np.swapaxes(Vt, -1, -2) @ np.swapaxes(U, -1, -2)))
+    D = np.zeros(H.shape)
+    D[..., 0, 0] = 1.0
+    D[..., 1, 1] = 1.0
+    D[..., 2, 2] = d
+    R = np.swapaxes(Vt, -1, -2) @ D @ np.swapaxes(U, -1, -2)
+    t = cd - np.einsum("...ij,...j->...i", R, cs)
+    return R, t
+
+
+def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix about a unit ``axis`` by ``angle`` radians (Rodrigues)."""
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def transform(R: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Apply x ↦ R x + t to points (..., 3)."""
+    return np.asarray(x) @ np.asarray(R).T + np.asarray(t)
+
+
+def to_local(R: np.ndarray, o: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Express world points in a frame (R, o): x_local = Rᵀ (x − o)."""
+    return (np.asarray(x) - np.asarray(o)) @ np.asarray(R)
