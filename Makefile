@@ -34,3 +34,20 @@ bench: setup
 
 schemas: $(VENV)/.done
 	$(VENV)/bin/python -m bikvil_proto.schemas
+
+# --- deploy (H8) ---
+# make wheelhouse  → ./wheelhouse (pip download/wheel of every image's dependencies + the bikvil wheels)
+# make base-image  → bikvil/base:bookworm (debootstrap + docker import; no registry needed)
+# make images      → bikvil/<service>:0.1.0 from the wheelhouse (BASE_IMAGE=python:3.11-slim where a registry is)
+BASE_IMAGE ?= bikvil/base:bookworm
+IMAGE_TAG ?= 0.1.0
+.PHONY: base-image
+
+wheelhouse: setup
+	deploy/wheelhouse.sh
+
+base-image:
+	deploy/base/make-base-image.sh bikvil/base:bookworm
+
+images: wheelhouse
+	BASE_IMAGE=$(BASE_IMAGE) IMAGE_TAG=$(IMAGE_TAG) deploy/build-images.sh

@@ -5,15 +5,9 @@ import msgspec
 import numpy as np
 
 from bikvil_proto import Ack, ErrorReply, NDArray, Progress, encode
+from helpers import wait_for
 
 
-def wait_for(cond, timeout=5.0):
-    end = time.time() + timeout
-    while time.time() < end:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def test_pubsub_and_rejection(make_bus):

@@ -44,6 +44,8 @@ class FrameBatch(Message, tag="perception.frames.v1"):
     masks: list[bytes] = []
     categories: dict[str, str] = {}
     hands: list[str] = []  # hands expected in the demo
+    #: True when ingest already has the demo's hand keypoints (from the bundle): handpose skips the demo
+    hands_given: bool = False
     header: Header = msgspec.field(default_factory=Header)
 
 

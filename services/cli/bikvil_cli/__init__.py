@@ -1,1 +1,1 @@
-"""bikvil cli."""
+"""bikvil CLI: embedded stack (up/status), plugins from the installed packages."""

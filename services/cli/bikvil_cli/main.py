@@ -26,7 +26,11 @@ def _register() -> None:
         except ModuleNotFoundError as e:
             if e.name and (name.startswith(e.name) or e.name == name):
                 continue  # that package is not installed here
-            raise
+            print(f"bikvil: commands of {name} unavailable: {e}", file=sys.stderr)
+            continue
+        except Exception as e:  # a broken plugin must not take the other commands down
+            print(f"bikvil: commands of {name} unavailable: {type(e).__name__}: {e}", file=sys.stderr)
+            continue
         mod.register(app)
 
 

@@ -1,0 +1,127 @@
+# bikvil service images, one target per service, built air-gapped from ./wheelhouse (make wheelhouse).
+#
+#   docker build -f deploy/Dockerfile --target tracking -t bikvil/tracking:0.1.0 \
+#       --build-arg BASE_IMAGE=bikvil/base:bookworm .
+#
+# BASE_IMAGE: any Debian-based image with Python 3.11 (the wheelhouse's Python): python:3.11-slim (default,
+# from a registry) or bikvil/base:bookworm (deploy/base/make-base-image.sh, no registry). The bikvil base
+# already has the shared libraries; on another base they are installed with apt (the only network use).
+# Layers, from the most to the least stable: base + venv, third-party wheels, each service's pinned
+# dependencies, then the bikvil code (so a code change rebuilds only the last, small layers).
+ARG BASE_IMAGE=python:3.11-slim
+
+# ---- runtime: base + libraries + an empty venv + entrypoint/healthcheck --------------------------------------
+FROM ${BASE_IMAGE} AS runtime
+ENV LANG=C.UTF-8 PYTHONUNBUFFERED=1 VIRTUAL_ENV=/opt/venv \
+    PATH=/opt/venv/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
+    MUJOCO_GL=egl PYOPENGL_PLATFORM=egl \
+    BIKVIL_DATA_DIR=/data BIKVIL_ZENOH_MODE=client BIKVIL_ZENOH_CONNECT=tcp/router:7447
+RUN set -e; libs="libusb-1.0-0 libgl1 libegl1 libglib2.0-0 libgomp1"; \
+    if ! dpkg -s $libs >/dev/null 2>&1; then \
+        apt-get update && apt-get install -y --no-install-recommends $libs && rm -rf /var/lib/apt/lists/*; \
+    fi; \
+    python3 -m venv /opt/venv; mkdir -p /data
+COPY deploy/entrypoint.sh deploy/healthcheck.py /opt/bikvil/
+WORKDIR /data
+ENTRYPOINT ["/opt/bikvil/entrypoint.sh"]
+
+# ---- wheels: the third-party wheelhouse (one cached layer shared by every build stage) ---------------------
+FROM runtime AS wheels
+ENV PIP_NO_INDEX=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
+COPY wheelhouse/deps/ /wheels/deps/
+
+# ---- one build stage per service: pinned deps first, then the bikvil wheels -----------------------------------
+FROM wheels AS build-router
+COPY wheelhouse/req/router.txt /wheels/req.txt
+RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+COPY wheelhouse/bikvil/ /wheels/bikvil/
+RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_router-*.whl \
+    && pip check
+
+FROM wheels AS build-ingest
+COPY wheelhouse/req/ingest.txt /wheels/req.txt
+RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+COPY wheelhouse/bikvil/ /wheels/bikvil/
+RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_ingest-*.whl \
+    && pip check
+
+FROM wheels AS build-tracking
+COPY wheelhouse/req/tracking.txt /wheels/req.txt
+RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+COPY wheelhouse/bikvil/ /wheels/bikvil/
+RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_tracking-*.whl \
+    && pip check
+
+FROM wheels AS build-handpose
+COPY wheelhouse/req/handpose.txt /wheels/req.txt
+RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+COPY wheelhouse/bikvil/ /wheels/bikvil/
+RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_handpose-*.whl \
+    && pip check && ! pip show -q opencv-python-headless 2>/dev/null
+
+FROM wheels AS build-learner
+COPY wheelhouse/req/learner.txt /wheels/req.txt
+RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+COPY wheelhouse/bikvil/ /wheels/bikvil/
+RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_learner-*.whl \
+    && pip check
+
+FROM wheels AS build-controller
+COPY wheelhouse/req/controller.txt /wheels/req.txt
+RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+COPY wheelhouse/bikvil/ /wheels/bikvil/
+RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_controller-*.whl \
+    && pip check
+
+FROM wheels AS build-recorder
+COPY wheelhouse/req/recorder.txt /wheels/req.txt
+RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+COPY wheelhouse/bikvil/ /wheels/bikvil/
+RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_recorder-*.whl \
+    && pip check
+
+# ---- final images: runtime + that service's venv only -------------------------------------------------------
+FROM runtime AS router
+COPY --from=build-router /opt/venv /opt/venv
+ENV BIKVIL_SERVICE=router BIKVIL_ZENOH_CONNECT=
+EXPOSE 7447
+HEALTHCHECK --interval=10s --timeout=8s --start-period=20s --retries=3 \
+    CMD ["python", "-m", "bikvil_router.health", "tcp/127.0.0.1:7447"]
+CMD ["python", "-m", "bikvil_router", "--listen", "tcp/0.0.0.0:7447"]
+
+FROM runtime AS ingest
+COPY --from=build-ingest /opt/venv /opt/venv
+ENV BIKVIL_SERVICE=ingest
+EXPOSE 8080
+HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
+CMD ["python", "-m", "bikvil_ingest"]
+
+FROM runtime AS tracking
+COPY --from=build-tracking /opt/venv /opt/venv
+ENV BIKVIL_SERVICE=tracking
+HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
+CMD ["python", "-m", "bikvil_tracking"]
+
+FROM runtime AS handpose
+COPY --from=build-handpose /opt/venv /opt/venv
+ENV BIKVIL_SERVICE=handpose
+HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
+CMD ["python", "-m", "bikvil_handpose"]
+
+FROM runtime AS learner
+COPY --from=build-learner /opt/venv /opt/venv
+ENV BIKVIL_SERVICE=learner
+HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
+CMD ["python", "-m", "bikvil_learner"]
+
+FROM runtime AS controller
+COPY --from=build-controller /opt/venv /opt/venv
+ENV BIKVIL_SERVICE=controller
+HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
+CMD ["python", "-m", "bikvil_controller", "--robot", "armar6"]
+
+FROM runtime AS recorder
+COPY --from=build-recorder /opt/venv /opt/venv
+ENV BIKVIL_SERVICE=recorder
+HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
+CMD ["python", "-m", "bikvil_recorder"]

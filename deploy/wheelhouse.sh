@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Fill ./wheelhouse for the air-gapped image builds (make wheelhouse).
+#
+#   wheelhouse/bikvil/      the bikvil packages built as wheels (the "code" layer of the images)
+#   wheelhouse/deps/        every third-party wheel the images need (the "dependency" layer)
+#   wheelhouse/req/<s>.txt  the pinned third-party closure of image <s> (installed before the code)
+#   wheelhouse/constraints-{main,handpose}.txt  the pins used (the host's tested .venv / .venv-handpose)
+#
+# The wheels are resolved by the host's Python, which must be the image's Python (3.11 on bookworm,
+# glibc 2.36): check below. Environment: PY (default .venv/bin/python), HANDPOSE_PY (.venv-handpose/bin/python),
+# WHEELHOUSE (./wheelhouse).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY="${PY:-.venv/bin/python}"
+HANDPOSE_PY="${HANDPOSE_PY:-.venv-handpose/bin/python}"
+WH="${WHEELHOUSE:-wheelhouse}"
+MAIN_SERVICES="router ingest tracking learner controller recorder"
+WANT_PY="3.11"
+
+have=$("$PY" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+[ "$have" = "$WANT_PY" ] || { echo "wheelhouse: $PY is Python $have, the images run $WANT_PY" >&2; exit 2; }
+start=$(date +%s)
+mkdir -p "$WH/bikvil" "$WH/deps" "$WH/req"
+rm -f "$WH"/bikvil/*.whl
+
+# 1. our packages as wheels (no deps: they come from the index below)
+dirs="./proto ./shared ./services/handpose"
+for s in $MAIN_SERVICES; do dirs="$dirs ./services/$s"; done
+"$PY" -m pip wheel -q --no-deps -w "$WH/bikvil" $dirs
+
+# 2. pins: what the host environments run and the tests pass with (editable bikvil lines dropped)
+pins() { "$1" -m pip freeze --exclude-editable | grep -vE '^(#|-e |bikvil)' | grep -v ' @ ' || true; }
+pins "$PY" > "$WH/constraints-main.txt"
+if [ -x "$HANDPOSE_PY" ]; then pins "$HANDPOSE_PY" > "$WH/constraints-handpose.txt"
+else printf 'numpy<2\nmediapipe==0.10.21\n' > "$WH/constraints-handpose.txt"; fi
+# torch: the local CPU build only (an unpinned torch pulls the CUDA one)
+grep -q '^torch==' "$WH/constraints-main.txt" || echo 'torch==2.13.0' >> "$WH/constraints-main.txt"
+
+# 3. third-party wheels (pip wheel = pip download, plus building any sdist-only package into a wheel)
+fetch() {  # constraints, packages...
+    local c="$1"; shift
+    "$PY" -m pip wheel -q -w "$WH/deps" -f "$WH/bikvil" -c "$c" "$@"
+}
+fetch "$WH/constraints-main.txt" $(for s in $MAIN_SERVICES; do echo "bikvil-$s"; done)
+fetch "$WH/constraints-handpose.txt" bikvil-handpose
+rm -f "$WH"/deps/bikvil_*.whl
+
+# 4. the pinned closure of each image, resolved offline from the wheelhouse alone
+closure() {  # service constraints
+    "$PY" -m pip install -q --dry-run --ignore-installed --no-index -f "$WH/deps" -f "$WH/bikvil" -c "$2" \
+        --report "$WH/req/$1.json" "bikvil-$1"
+    "$PY" - "$WH/req/$1.json" > "$WH/req/$1.txt" <<'PYEOF'
+import json, sys
+for item in json.load(open(sys.argv[1]))["install"]:
+    m = item["metadata"]
+    if not m["name"].lower().startswith("bikvil"):
+        print(f'{m["name"]}=={m["version"]}')
+PYEOF
+    rm -f "$WH/req/$1.json"
+}
+for s in $MAIN_SERVICES; do closure "$s" "$WH/constraints-main.txt"; done
+closure handpose "$WH/constraints-handpose.txt"
+if grep -qi '^opencv-python-headless' "$WH/req/handpose.txt"; then
+    echo "wheelhouse: handpose must not get opencv-python-headless beside mediapipe" >&2; exit 3
+fi
+echo "wheelhouse: $(ls "$WH"/deps | wc -l) dependency wheels, $(ls "$WH"/bikvil | wc -l) bikvil wheels," \
+     "$(du -sh "$WH" | cut -f1), $(( $(date +%s) - start )) s"

@@ -1,0 +1,144 @@
+"""``bikvil up`` (the embedded default: router + every installed service as local processes) and ``bikvil status``."""
+from __future__ import annotations
+
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import typer
+
+from bikvil_shared.config import data_dir
+
+#: service → module run with ``python -m``; handpose runs in its own environment
+SERVICES = ["recorder", "ingest", "tracking", "handpose", "learner", "controller"]
+
+
+def handpose_python() -> str | None:
+    """The interpreter of the handpose environment (BIKVIL_HANDPOSE_PYTHON or .venv-handpose next to the repo)."""
+    env = os.environ.get("BIKVIL_HANDPOSE_PYTHON")
+    if env:
+        return env
+    for base in (Path.cwd(), Path(__file__).resolve().parents[3]):
+        p = base / ".venv-handpose" / "bin" / "python"
+        if p.exists():
+            return str(p)
+    return None
+
+
+def service_command(name: str) -> list[str] | None:
+    """The command that runs service ``name`` here, or None when it is not installed."""
+    if name == "handpose":
+        py = handpose_python()
+        return [py, "-m", "bikvil_handpose"] if py else None
+    if importlib.util.find_spec(f"bikvil_{name}") is None or \
+            importlib.util.find_spec(f"bikvil_{name}.__main__") is None:
+        return None
+    return [sys.executable, "-m", f"bikvil_{name}"]
+
+
+class LocalStack:
+    """Router and services as child processes; ``stop()`` ends them all (SIGTERM, then SIGKILL)."""
+
+    def __init__(self, port: int = 7447, services: list[str] | None = None, router: bool = True,
+                 log_dir: Path | None = None, env: dict[str, str] | None = None):
+        self.port = port
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+        self.names = services if services is not None else SERVICES
+        self.router = router
+        self.log_dir = log_dir or data_dir() / "logs"
+        self.env = dict(env or os.environ, BIKVIL_ZENOH_CONNECT=self.endpoint, BIKVIL_ZENOH_MODE="peer")
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.skipped: list[str] = []
+
+    def _spawn(self, name: str, cmd: list[str]) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log = open(self.log_dir / f"{name}.log", "ab")
+        self.procs[name] = subprocess.Popen(cmd, env=dict(self.env, BIKVIL_INSTANCE=f"{name}-local"),
+                                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+    def start(self) -> "LocalStack":
+        if self.router:
+            self._spawn("router", [sys.executable, "-m", "bikvil_router", "--listen", f"tcp/127.0.0.1:{self.port}"])
+            time.sleep(0.5)
+        for n in self.names:
+            cmd = service_command(n)
+            if cmd is None:
+                self.skipped.append(n)
+                continue
+            self._spawn(n, cmd)
+        return self
+
+    def exited(self) -> dict[str, int]:
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def stop(self, timeout: float = 10.0) -> None:
+        for n, p in reversed(list(self.procs.items())):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        end = time.time() + timeout
+        for p in self.procs.values():
+            try:
+                p.wait(max(0.1, end - time.time()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def up(port: int = typer.Option(7447, help="router port on loopback"),
+           only: str = typer.Option("", help="comma-separated services to start (default: all installed)"),
+           no_router: bool = typer.Option(False, help="join an existing router instead of starting one")):
+        """Start the router and every installed service as local processes (Ctrl-C stops them all)."""
+        names = [s for s in only.split(",") if s] or None
+        unknown = [s for s in names or [] if s not in SERVICES]
+        if unknown:
+            typer.echo(f"error: unknown service(s) {', '.join(unknown)}; choose from {', '.join(SERVICES)}", err=True)
+            raise typer.Exit(2)
+        stack = LocalStack(port, names, router=not no_router).start()
+        typer.echo(f"bikvil up: router {stack.endpoint}; started {', '.join(stack.procs)}; logs in {stack.log_dir}")
+        if stack.skipped:
+            typer.echo(f"not installed here: {', '.join(stack.skipped)}")
+        stopping = {"flag": False}
+
+        def on_term(signum, frame):
+            stopping["flag"] = True
+
+        signal.signal(signal.SIGTERM, on_term)
+        try:
+            while not stopping["flag"]:
+                time.sleep(0.5)
+                for n, rc in stack.exited().items():
+                    typer.echo(f"{n} exited with code {rc} (see {stack.log_dir / (n + '.log')})", err=True)
+                    stack.procs.pop(n)
+        except KeyboardInterrupt:
+            pass
+        typer.echo("stopping ...")
+        stack.stop()
+        typer.echo("all stopped")
+
+    @app.command()
+    def status(connect: str = typer.Option("tcp/127.0.0.1:7447", help="router endpoint"),
+               timeout: float = typer.Option(2.0, help="seconds to wait for liveliness replies")):
+        """List the live services (from their liveliness tokens)."""
+        from bikvil_shared.bus import Bus
+        from bikvil_shared.config import BusConfig
+
+        try:
+            bus = Bus("cli", BusConfig(mode="client", connect=[connect]), announce=False)
+        except Exception as e:
+            typer.echo(f"error: cannot reach a router at {connect}: {e}", err=True)
+            raise typer.Exit(1)
+        try:
+            live = bus.alive(timeout=timeout)
+        finally:
+            bus.close()
+        if not live:
+            typer.echo("no live services")
+            raise typer.Exit(1)
+        for svc, inst in live:
+            typer.echo(f"{svc:12s} {inst}")

@@ -1,0 +1,304 @@
+"""The ingest service: accepts uploads, stores them, feeds perception and assembles trajectories.
+
+It binds the pure parts (validate, store, frames, pipeline) to the bus. One worker thread does the slow work
+(publishing frames, assembling) in order, so uploads are answered at once. Bus callbacks only record results
+and queue work.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+
+import msgspec
+
+from bikvil_proto import Progress, decode, encode
+from bikvil_proto.codec import DecodeError
+from bikvil_proto.demo import DemoStatus
+from bikvil_proto.model import TaskModelUpdate
+from bikvil_proto.perception import HandTracks, ObjectTracks
+from bikvil_shared import topics, trajectory
+from bikvil_shared.bus import Bus
+
+from . import bundles, frames, pipeline
+from .errors import IngestError, bad
+from .settings import IngestSettings
+from .store import DemoRecord, DemoStore
+from .validate import check_token, check_upload
+
+log = logging.getLogger("bikvil.ingest")
+
+_DEMO_KEY = ("demo", "task", "demo_id", "kind")
+
+
+class IngestService:
+    """Ingest bound to a bus (``bus=None`` runs without publishing, e.g. to inspect a data dir)."""
+
+    def __init__(self, settings: IngestSettings, bus: Bus | None):
+        self.settings = settings
+        self.bus = bus
+        self.store = DemoStore(settings.store_dir)
+        for p in self.store.load_problems:
+            log.warning("store: %s", p)
+        self.models: dict[str, TaskModelUpdate] = {}
+        for task, data in self.store.models().items():
+            try:
+                self.models[task] = decode(data, TaskModelUpdate)
+            except DecodeError as e:
+                log.warning("stored model of %s unreadable: %s", task, e)
+        self._jobs: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._work, name="ingest-worker", daemon=True)
+        self.started = time.time()
+
+    # -- lifecycle --------------------------------------------------------------------------------
+    def start(self) -> None:
+        if self.bus is not None:
+            self.bus.subscribe("bikvil/demo/*/*/objects", self._on_objects, ObjectTracks)
+            self.bus.subscribe("bikvil/demo/*/*/hands", self._on_hands, HandTracks)
+            self.bus.subscribe(topics.TASK_MODEL_ALL, self._on_model, TaskModelUpdate)
+            self.bus.queryable(topics.INGEST_UPLOAD, self._on_upload_query)
+        self._worker.start()
+        if self.settings.republish_on_start:
+            for rec in list(self.store.demos.values()):
+                if rec.stage not in ("learned", "failed"):
+                    self._jobs.put(("resume", rec.id))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._jobs.put(None)
+        if self._worker.is_alive():
+            self._worker.join(timeout=10)
+
+    def idle(self) -> bool:
+        return self._jobs.unfinished_tasks == 0
+
+    # -- uploads ----------------------------------------------------------------------------------
+    def upload(self, task: str | None, filename: str, data: bytes, token: str | None) -> tuple[DemoRecord, bool]:
+        """Validate and store an upload; (record, duplicate). Raises IngestError (4xx) naming the problem."""
+        check_token(self.settings, token)
+        c = check_upload(task, filename, data, self.settings)
+        with self.store.lock:
+            old = self.store.find_by_sha(c.sha256)
+            if old is not None:
+                if old.task != c.task:
+                    raise bad("duplicate_other_task", f"{c.filename}: this file is already stored as demo {old.id} "
+                              f"of task {old.task!r}", "file", status=409)
+                return old, True
+            rec = DemoRecord(id=c.sha256[:12], task=c.task, sha256=c.sha256, kind=c.kind, filename=c.filename,
+                             size=c.size, name=c.name, n_frames=c.n_frames, objects=c.objects, hands=c.hands,
+                             has_hand_keypoints=c.has_hand_keypoints)
+            rec.messages.append(f"accepted {c.kind} {c.filename} ({c.size} bytes, {c.n_frames} frames)")
+            self.store.add(rec, data)
+        log.info("accepted %s %s of task %s as %s", c.kind, c.filename, c.task, rec.id)
+        self._status(rec)
+        self._jobs.put(("resume", rec.id))
+        return rec, False
+
+    def _on_upload_query(self, key: str, req):
+        from bikvil_proto import Ack, ErrorReply
+        from bikvil_proto.demo import DemoUpload
+        if not isinstance(req, DemoUpload):
+            return ErrorReply(code="bad_request", message=f"{key}: expected a DemoUpload payload "
+                              f"(demo.upload.v1), got {type(req).__name__ if req is not None else 'nothing'}")
+        try:
+            rec, dup = self.upload(req.task, req.filename, req.data, req.token or None)
+        except IngestError as e:
+            return ErrorReply(code=e.code, message=e.message)
+        return Ack(message="duplicate: already stored" if dup else "accepted",
+                   detail={"demo": rec.id, "sha256": rec.sha256, "task": rec.task, "kind": rec.kind,
+                           "duplicate": dup, "stage": rec.stage})
+
+    def republish(self, demo_id: str) -> DemoRecord:
+        rec = self.store.get(demo_id)
+        if rec is None:
+            raise IngestError(404, "not_found", f"no demo {demo_id!r}", "id")
+        self._jobs.put(("resume", rec.id))
+        return rec
+
+    # -- queries ----------------------------------------------------------------------------------
+    def demo_json(self, demo_id: str) -> dict:
+        rec = self.store.get(demo_id)
+        if rec is None:
+            raise IngestError(404, "not_found", f"no demo {demo_id!r} (GET /v1/tasks lists the demos)", "id")
+        return rec.to_json()
+
+    def tasks_json(self) -> list[dict]:
+        out = []
+        tasks = self.store.tasks()
+        for task in sorted(set(tasks) | set(self.models)):
+            m = self.models.get(task)
+            out.append({"task": task, "model_revision": m.revision if m else None,
+                        "demos": [{"id": r.id, "stage": r.stage, "kind": r.kind, "filename": r.filename}
+                                  for r in tasks.get(task, [])]})
+        return out
+
+    def model(self, task: str) -> TaskModelUpdate | None:
+        topics.check_name("task", task)
+        m = self.models.get(task)
+        if m is None and self.bus is not None:
+            try:
+                m = self.bus.request(topics.task_model(task), None, TaskModelUpdate,
+                                     timeout=self.settings.model_query_timeout_s)
+                self._on_model(topics.task_model(task), m)
+            except (TimeoutError, RuntimeError, DecodeError) as e:
+                log.info("no model for %s: %s", task, e)
+                return None
+        return m
+
+    # -- bus callbacks ----------------------------------------------------------------------------
+    def _demo_of(self, msg, what: str) -> DemoRecord | None:
+        rec = self.store.get(msg.demo)
+        if rec is None or rec.task != msg.task:
+            log.warning("%s for unknown demo %s/%s ignored", what, msg.task, msg.demo)
+            return None
+        return rec
+
+    def _on_objects(self, key: str, msg: ObjectTracks) -> None:
+        rec = self._demo_of(msg, "ObjectTracks")
+        if rec is None or rec.kind != "bundle":
+            return
+        self.store.put_result(rec.id, "objects.msgpack", encode(msg))
+        self.store.update(rec.id, done="tracking", message="tracking result in")
+        self._jobs.put(("assemble", rec.id))
+
+    def _on_hands(self, key: str, msg: HandTracks) -> None:
+        rec = self._demo_of(msg, "HandTracks")
+        if rec is None or rec.kind != "bundle":
+            return
+        if "handpose" in rec.stages_done and rec.has_hand_keypoints:
+            return  # our own pass-through coming back
+        self.store.put_result(rec.id, "hands.msgpack", encode(msg))
+        self.store.update(rec.id, done="handpose", message="hand result in")
+        self._jobs.put(("assemble", rec.id))
+
+    def _on_model(self, key: str, msg: TaskModelUpdate) -> None:
+        task = msg.model.task
+        old = self.models.get(task)
+        if old is not None and old.revision > msg.revision:
+            return
+        self.models[task] = msg
+        self.store.put_model(task, encode(msg))
+        ours = {r.id for r in self.store.tasks().get(task, [])}
+        for did in pipeline.learned_demos(msg.model.demos, ours):
+            rec = self.store.get(did)
+            if rec and rec.stage != "learned":
+                self._status(self.store.update(did, stage="learned", done="trajectory",
+                                               message=f"in task model revision {msg.revision}"))
+
+    # -- work -------------------------------------------------------------------------------------
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            job = self._jobs.get()
+            try:
+                if job is None:
+                    return
+                kind, did = job
+                rec = self.store.get(did)
+                if rec is None:
+                    continue
+                if kind == "resume":
+                    self._resume(rec)
+                elif kind == "assemble":
+                    self._assemble(rec)
+            except Exception as e:  # a bad demo must not stop the worker
+                log.exception("job %s failed", job)
+                if job is not None and self.store.get(job[1]):
+                    self._fail(job[1], f"{type(e).__name__}: {e}")
+            finally:
+                self._jobs.task_done()
+
+    def _fail(self, did: str, message: str) -> None:
+        self._status(self.store.update(did, stage="failed", message=message))
+
+    def _resume(self, rec: DemoRecord) -> None:
+        if rec.kind == "trajectory":
+            d = trajectory.load(self.store.blob(rec), where=rec.filename)
+            d.demo = rec.id
+            self._publish_trajectory(rec, d)
+            return
+        if pipeline.waiting_stage(rec.stages_done) is None:
+            self._assemble(rec)
+            return
+        self._publish_frames(rec)
+
+    def _publish_frames(self, rec: DemoRecord) -> None:
+        b = bundles.open_checked(self.store.blob_path(rec), rec.filename)
+        try:
+            self._send_bundle(rec, b)
+        finally:
+            b.close()
+
+    def _send_bundle(self, rec: DemoRecord, b) -> None:
+        s = self.settings
+        n = bundles.frame_count(b)
+        p = frames.plan(n, bundles.fps(b), bundles.camera(b), s.frame_step, s.max_frames, s.max_width)
+        kp = bundles.hand_keypoints(b, rec.filename)
+        if kp and "handpose" not in rec.stages_done:
+            ht = pipeline.hand_tracks_from_keypoints(rec.task, rec.id, kp, p.indices, bundles.fps(b))
+            self.store.put_result(rec.id, "hands.msgpack", encode(ht))
+            rec = self.store.update(rec.id, done="handpose", message="hand keypoints from the bundle")
+            if self.bus is not None:
+                self.bus.put(topics.demo_hands(rec.task, rec.id), ht)
+        stage = pipeline.waiting_stage(rec.stages_done) or "trajectory"
+        rec = self.store.update(rec.id, stage=stage, message=f"sending {len(p.indices)} frames "
+                                f"(step {p.step}, {p.camera.width}x{p.camera.height})")
+        self._status(rec)
+        if self.bus is None:
+            return
+        key, prog_key = topics.demo_frames(rec.task, rec.id), topics.progress("ingest", rec.id)
+        sent = 0
+        for fb in frames.batches(rec.task, rec.id, p, bundles.iter_frames(b, n, p.step, rec.filename),
+                                 bundles.object_names(b), bundles.categories(b), rec.hands, s.batch_frames,
+                                 hands_given="handpose" in rec.stages_done):
+            self.bus.put(key, fb, block=True)
+            sent += len(fb.rgb)
+            self.bus.put(prog_key, Progress(job=rec.id, stage="frames", done=sent, total=len(p.indices),
+                                            message=f"{rec.task}/{rec.id}"), block=False)
+
+    def _assemble(self, rec: DemoRecord) -> None:
+        if pipeline.waiting_stage(rec.stages_done) is not None:
+            self._status(self.store.update(rec.id, stage=pipeline.waiting_stage(rec.stages_done)))
+            return
+        try:
+            objs = decode(self.store.get_result(rec.id, "objects.msgpack") or b"", ObjectTracks)
+            hands = decode(self.store.get_result(rec.id, "hands.msgpack") or b"", HandTracks)
+        except DecodeError as e:
+            self._fail(rec.id, f"stored perception result unreadable: {e}")
+            return
+        try:
+            with bundles.open_checked(self.store.blob_path(rec), rec.filename) as b:
+                cats = bundles.categories(b)
+        except IngestError:
+            cats = {}
+        try:
+            d = pipeline.assemble(rec.task, rec.id, objs, hands, cats)
+        except trajectory.TrajectoryError as e:
+            self._fail(rec.id, f"perception results do not form a valid trajectory: {e}")
+            return
+        self.store.put_result(rec.id, "trajectory.npz", trajectory.to_bytes(d))
+        self._publish_trajectory(rec, d)
+
+    def _publish_trajectory(self, rec: DemoRecord, d: trajectory.Demo) -> None:
+        rec = self.store.update(rec.id, stage="trajectory", done="trajectory" if rec.kind == "trajectory" else None,
+                                message=f"trajectory published ({d.T} steps, objects {sorted(d.points)}, "
+                                        f"hands {sorted(d.hands)})")
+        if self.bus is not None:
+            self.bus.put(topics.demo_trajectory(rec.task, rec.id), d.to_message())
+        self._status(rec)
+
+    def _status(self, rec: DemoRecord) -> None:
+        if self.bus is None:
+            return
+        msg = DemoStatus(task=rec.task, demo=rec.id, sha256=rec.sha256, stage=rec.stage, kind=rec.kind,
+                         message=rec.messages[-1] if rec.messages else "", stages_done=list(rec.stages_done))
+        try:
+            self.bus.put(topics.demo_status(rec.task, rec.id), msg)
+        except Exception:
+            log.exception("status of %s not published", rec.id)
+
+
+def to_json(msg) -> dict:
+    """A message as JSON-ready builtins (bytes as base64)."""
+    return msgspec.to_builtins(msg)

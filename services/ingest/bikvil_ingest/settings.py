@@ -1,0 +1,96 @@
+"""Ingest settings: every limit and knob, with its default and environment variable.
+
+| variable | setting |
+|---|---|
+| BIKVIL_INGEST_HOST / BIKVIL_INGEST_PORT | where the HTTP server listens (0.0.0.0:8080) |
+| BIKVIL_INGEST_TOKEN | when set, uploads need ``Authorization: Bearer <token>`` (or DemoUpload.token) |
+| BIKVIL_INGEST_MAX_UPLOAD_MB | largest accepted upload |
+| BIKVIL_INGEST_FRAME_STEP / _MAX_FRAMES / _MAX_WIDTH | downsampling of the frames sent to perception |
+| BIKVIL_DATA_DIR | storage root; ingest keeps its files under ``<data>/ingest/`` |
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from bikvil_shared.config import data_dir
+
+MB = 1 << 20
+
+
+@dataclass
+class IngestSettings:
+    """Limits and downsampling of the ingest service (defaults suit 640×480 RGB-D demos of ≤ a minute)."""
+
+    host: str = "0.0.0.0"
+    """HTTP listen address."""
+    port: int = 8080
+    """HTTP listen port."""
+    token: str = ""
+    """Upload token; empty = no authentication."""
+    max_upload_bytes: int = 512 * MB
+    """Largest upload (zip or npz) accepted, in bytes."""
+    max_unpacked_bytes: int = 4096 * MB
+    """Largest total uncompressed size of an archive's members (decompression-bomb defence)."""
+    max_member_ratio: float = 200.0
+    """Largest compression ratio of one archive member larger than ``ratio_floor_bytes`` (bomb defence)."""
+    ratio_floor_bytes: int = 1 * MB
+    """Members smaller than this are not ratio-checked (tiny JSON files compress a lot, harmlessly)."""
+    max_members: int = 20000
+    """Most members an archive may hold."""
+    frame_step: int = 1
+    """Send every n-th frame to perception."""
+    max_frames: int = 300
+    """Most frames sent per demo; the step grows when a demo has more."""
+    max_width: int = 640
+    """Frames wider than this are scaled down (intrinsics scaled alike)."""
+    batch_frames: int = 8
+    """Frames per FrameBatch message."""
+    republish_on_start: bool = True
+    """On start, re-publish demos still waiting for perception or the learner."""
+    model_query_timeout_s: float = 1.0
+    """How long GET /v1/tasks/{task}/model waits for the learner's answer when no model was seen yet."""
+    data_root: Path = Path("data")
+    """Storage root (``BIKVIL_DATA_DIR``); ingest writes under ``<data_root>/ingest``."""
+
+    @property
+    def store_dir(self) -> Path:
+        return Path(self.data_root) / "ingest"
+
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None, **override) -> "IngestSettings":
+        """Settings from ``BIKVIL_INGEST_*`` variables; ``override`` wins. ValueError names a bad variable."""
+        e = os.environ if env is None else env
+        s = cls(data_root=data_dir(e))
+        names = {f.name: f for f in fields(cls)}
+        plain = {"HOST": "host", "PORT": "port", "TOKEN": "token", "FRAME_STEP": "frame_step",
+                 "MAX_FRAMES": "max_frames", "MAX_WIDTH": "max_width", "BATCH_FRAMES": "batch_frames"}
+        for var, attr in plain.items():
+            v = e.get(f"BIKVIL_INGEST_{var}")
+            if v is not None and v != "":
+                setattr(s, attr, _parse(f"BIKVIL_INGEST_{var}", v, type(getattr(s, attr))))
+        v = e.get("BIKVIL_INGEST_MAX_UPLOAD_MB")
+        if v:
+            s.max_upload_bytes = int(_parse("BIKVIL_INGEST_MAX_UPLOAD_MB", v, float) * MB)
+        v = e.get("BIKVIL_INGEST_REPUBLISH_ON_START")
+        if v:
+            s.republish_on_start = v.lower() in ("1", "true", "yes", "on")
+        for k, val in override.items():
+            if k not in names:
+                raise ValueError(f"unknown ingest setting {k!r}")
+            setattr(s, k, val)
+        s.check()
+        return s
+
+    def check(self) -> None:
+        for attr in ("port", "frame_step", "max_frames", "max_width", "batch_frames", "max_upload_bytes"):
+            if getattr(self, attr) < (0 if attr == "port" else 1):
+                raise ValueError(f"ingest setting {attr} must be positive, got {getattr(self, attr)}")
+
+
+def _parse(var: str, value: str, typ: type):
+    try:
+        return typ(value)
+    except ValueError:
+        raise ValueError(f"{var}={value!r} is not a valid {typ.__name__}") from None

@@ -1,0 +1,183 @@
+"""Durable, content-addressed storage of accepted demos and their pipeline results.
+
+Layout under ``<data>/ingest/``::
+
+    index.json                   every demo record (rewritten atomically on each change)
+    blobs/<sha256>.zip|.npz      the uploaded file, stored once per content
+    results/<demo>/objects.msgpack, hands.msgpack   perception results (ObjectTracks, HandTracks)
+    results/<demo>/trajectory.npz                   the assembled trajectory
+    models/<task>.msgpack        the latest TaskModelUpdate seen from the learner
+
+Every write goes to a temporary file in the same folder, is fsynced and renamed over the target, so a crash
+leaves either the old or the new file, never half of one. On start the index is reloaded.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+STAGES = ("accepted", "tracking", "handpose", "trajectory", "learned", "failed")
+
+
+@dataclass
+class DemoRecord:
+    """One accepted demo. ``id`` is the first 12 hex digits of the file's SHA-256."""
+
+    id: str
+    task: str
+    sha256: str
+    kind: str                     # bundle | trajectory
+    filename: str
+    size: int
+    stage: str = "accepted"
+    stages_done: list[str] = field(default_factory=list)
+    messages: list[str] = field(default_factory=list)
+    name: str = ""
+    n_frames: int = 0
+    objects: list[str] = field(default_factory=list)
+    hands: list[str] = field(default_factory=list)
+    has_hand_keypoints: bool = False
+    created: float = field(default_factory=time.time)
+    updated: float = field(default_factory=time.time)
+
+    @property
+    def blob_name(self) -> str:
+        return f"{self.sha256}.{'npz' if self.kind == 'trajectory' else 'zip'}"
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that readers see the old or the new content, never a mix."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+class DemoStore:
+    """The index of demos plus blobs and results on disk; thread-safe."""
+
+    def __init__(self, root: Path):
+        self.root = Path(root)
+        self.lock = threading.RLock()
+        for sub in ("blobs", "results", "models"):
+            (self.root / sub).mkdir(parents=True, exist_ok=True)
+        self.demos: dict[str, DemoRecord] = {}
+        self.load_problems: list[str] = []
+        self._load()
+
+    # -- index ------------------------------------------------------------------------------------
+    @property
+    def index_path(self) -> Path:
+        return self.root / "index.json"
+
+    def _load(self) -> None:
+        if not self.index_path.exists():
+            return
+        try:
+            raw = json.loads(self.index_path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            # keep the broken index aside, never overwrite it silently
+            aside = self.index_path.with_suffix(f".broken-{int(time.time())}.json")
+            os.replace(self.index_path, aside)
+            self.load_problems.append(f"{self.index_path}: unreadable ({e}); moved to {aside.name}")
+            return
+        for did, rec in raw.get("demos", {}).items():
+            try:
+                r = DemoRecord(**rec)
+            except TypeError as e:
+                self.load_problems.append(f"index.json: demo {did}: {e}")
+                continue
+            if not (self.root / "blobs" / r.blob_name).exists():
+                self.load_problems.append(f"index.json: demo {did}: blob {r.blob_name} is missing")
+                continue
+            self.demos[did] = r
+
+    def _save(self) -> None:
+        body = {"version": 1, "demos": {k: v.to_json() for k, v in sorted(self.demos.items())}}
+        atomic_write(self.index_path, json.dumps(body, indent=1).encode())
+
+    # -- demos ------------------------------------------------------------------------------------
+    def find_by_sha(self, sha256: str) -> DemoRecord | None:
+        with self.lock:
+            return self.demos.get(sha256[:12])
+
+    def add(self, rec: DemoRecord, data: bytes) -> DemoRecord:
+        """Store the blob (once per content) and the record; returns the stored record."""
+        with self.lock:
+            blob = self.root / "blobs" / rec.blob_name
+            if not blob.exists():
+                atomic_write(blob, data)
+            self.demos[rec.id] = rec
+            self._save()
+            return rec
+
+    def get(self, demo_id: str) -> DemoRecord | None:
+        with self.lock:
+            return self.demos.get(demo_id)
+
+    def update(self, demo_id: str, stage: str | None = None, done: str | None = None,
+               message: str | None = None) -> DemoRecord:
+        """Change a demo's stage, add a done stage and/or a message, and persist."""
+        with self.lock:
+            r = self.demos[demo_id]
+            if stage is not None:
+                if stage not in STAGES:
+                    raise ValueError(f"unknown stage {stage!r}")
+                r.stage = stage
+            if done and done not in r.stages_done:
+                r.stages_done.append(done)
+            if message:
+                r.messages.append(message)
+                del r.messages[:-50]
+            r.updated = time.time()
+            self._save()
+            return r
+
+    def blob(self, rec: DemoRecord) -> bytes:
+        return (self.root / "blobs" / rec.blob_name).read_bytes()
+
+    def blob_path(self, rec: DemoRecord) -> Path:
+        return self.root / "blobs" / rec.blob_name
+
+    def tasks(self) -> dict[str, list[DemoRecord]]:
+        with self.lock:
+            out: dict[str, list[DemoRecord]] = {}
+            for r in sorted(self.demos.values(), key=lambda r: r.created):
+                out.setdefault(r.task, []).append(r)
+            return out
+
+    # -- results ----------------------------------------------------------------------------------
+    def result_path(self, demo_id: str, name: str) -> Path:
+        return self.root / "results" / demo_id / name
+
+    def put_result(self, demo_id: str, name: str, data: bytes) -> None:
+        atomic_write(self.result_path(demo_id, name), data)
+
+    def get_result(self, demo_id: str, name: str) -> bytes | None:
+        p = self.result_path(demo_id, name)
+        return p.read_bytes() if p.exists() else None
+
+    # -- models -----------------------------------------------------------------------------------
+    def put_model(self, task: str, data: bytes) -> None:
+        atomic_write(self.root / "models" / f"{task}.msgpack", data)
+
+    def models(self) -> dict[str, bytes]:
+        return {p.stem: p.read_bytes() for p in sorted((self.root / "models").glob("*.msgpack"))}

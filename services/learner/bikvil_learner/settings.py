@@ -1,0 +1,106 @@
+"""Every threshold of the learner, one documented dataclass per step (defaults: the paper / DESIGN.md §3).
+
+Units: metres, resampled steps (``Preprocess.steps`` per demo), radians. ``Settings()`` holds them all;
+``Settings.flat()`` turns them into ``{"grasp.contact_distance": 0.1, ...}`` for the task model.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, is_dataclass
+
+
+class LearnerError(ValueError):
+    """Input the learner cannot use; the message names the demo and the key (e.g. ``points/cup``)."""
+
+
+@dataclass
+class PreprocessSettings:
+    steps: int = 30                   #: every demo's task segment is resampled to this many time steps
+    min_demos: int = 1                #: fewer demos than this is an error
+    hand_scale_factor: float = 3.0    #: a hand's spatial scale s = this × its diameter (reference: 3)
+    max_hand_missing: float = 0.5     #: a hand missing (NaN) in more than this fraction of steps is an error
+
+
+@dataclass
+class SaliencySettings:
+    sg_window: int = 15               #: Savitzky–Golay window (steps), clamped to the trajectory length
+    sg_order: int = 2                 #: Savitzky–Golay polynomial order
+    velocity: float = 0.005           #: a step moves when the mean point speed exceeds this (m per step)
+    displacement: float = 0.10        #: ... or the mean offset to the final position exceeds this × extent on an axis
+    min_extent: float = 0.05          #: per-axis extent floor (m), so thin objects are not "moving" by noise
+    fixed_fraction: float = 0.10      #: a demo is fixed for an object when fewer than this fraction of steps move
+    static_fraction: float = 0.80     #: an object is static when at least this fraction of demos are fixed
+
+
+@dataclass
+class GraspSettings:
+    contact_distance: float = 0.10    #: contact: min distance hand joints × object points below this (m)
+    neighbours: int = 50              #: Q object points nearest to the hand reference point (paper 50, reference 30)
+    reference_joint: int = 9          #: the hand's reference point (middle-finger MCP)
+    change_rate: float = 0.005        #: firm grasp: weighted mean distance change below this (m per step)
+    fraction: float = 0.70            #: grasp when the median over demos of the grasp-step fraction exceeds this
+
+
+@dataclass
+class InvarianceSettings:
+    orientation_weight: float = 1.0   #: weight of r^o (end-orientation spread / π) in the master score
+    position_weight: float = 1.0      #: weight of r^p (end-position spread / object diameter)
+
+
+@dataclass
+class FrameSettings:
+    candidates: int = 48              #: candidate frame centres per master (farthest-point sampled)
+    neighbours: int = 80              #: canonical neighbours aligned by Kabsch per frame
+    origin_neighbours: int = 25       #: the frame origin is the median of this many nearest canonical points
+
+
+@dataclass
+class PCESettings:
+    p2p_spread: float = 0.10          #: p2p when ‖σ‖ < this (σ_i = √λ_i / s_slave)
+    line_major: float = 0.20          #: p2l when σ1 > this ...
+    line_minor: float = 0.02          #: ... and σ2 < this
+    plane_major: float = 0.20         #: p2P when σ1, σ2 > this ...
+    plane_minor: float = 0.02         #: ... and σ3 < this ...
+    plane_ratio: float = 0.30         #: ... and σ2/σ1 > this
+    curvature_min: float = 0.3        #: p2c/p2S accepted when the PME curvature score lies in [min, max]
+    curvature_max: float = 2.0
+    manifold_residual: float = 0.02   #: p2c/p2S: RMS distance of the demos to the manifold / s_slave below this
+    manifold_candidates: int = 2      #: PME fits tried per slave-point cluster (the flattest candidates)
+    min_demos_p2p: int = 3            #: fewest demos to accept each constraint type (reference values; p2S ours)
+    min_demos_p2l: int = 4
+    min_demos_p2P: int = 5
+    min_demos_p2c: int = 8
+    min_demos_p2S: int = 10
+    cluster_distance: float = 0.4     #: slave points are clustered (average linkage) at this × s_slave
+    origin_weight: float = 0.5        #: selection score = spread / threshold + this × ‖keypoint − origin‖ / s_master
+
+
+@dataclass
+class CoordinationSettings:
+    symmetric_change_rate: float = 0.005  #: symmetric: hand distance changes below this (m per step) ...
+    symmetric_window: float = 0.5     #: ... during at least this fraction of the moving steps (median over demos)
+
+
+@dataclass
+class Settings:
+    """All learner settings; pass ``vmp`` through to the movement-primitive fitter (None = its defaults)."""
+
+    preprocess: PreprocessSettings = field(default_factory=PreprocessSettings)
+    saliency: SaliencySettings = field(default_factory=SaliencySettings)
+    grasp: GraspSettings = field(default_factory=GraspSettings)
+    invariance: InvarianceSettings = field(default_factory=InvarianceSettings)
+    frames: FrameSettings = field(default_factory=FrameSettings)
+    pce: PCESettings = field(default_factory=PCESettings)
+    coordination: CoordinationSettings = field(default_factory=CoordinationSettings)
+    vmp: object | None = None
+
+    def flat(self) -> dict[str, float]:
+        """``{"step.name": value}`` of every numeric setting (what the task model records)."""
+        out: dict[str, float] = {}
+        for f in fields(self):
+            sub = getattr(self, f.name)
+            if is_dataclass(sub):
+                for g in fields(sub):
+                    v = getattr(sub, g.name)
+                    if isinstance(v, (int, float)) and not isinstance(v, bool):
+                        out[f"{f.name}.{g.name}"] = float(v)
+        return out

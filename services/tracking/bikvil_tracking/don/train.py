@@ -1,0 +1,187 @@
+"""Self-supervised descriptor training per category (pixelwise contrastive loss, Florence et al. 2018).
+
+For a pair of views (a, b) of the category — the same instance or two instances — matches (p_a, p_b) come from
+the canonical maps; non-matches are object pixels of b far from p_a's canonical point, or background. Loss:
+
+    L = mean ‖d_a(p_a) − d_b(p_b)‖²  +  Σ max(0, M − ‖d_a(p_a) − d_b(n)‖)² / (#non-matches with non-zero hinge)
+
+After training, each canonical candidate point gets the mean descriptor of its pixels over the training views.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from .model import DonModel
+from .net import DescriptorNet, to_input
+from .views import View, sample_matches, sample_non_matches, split_views
+
+
+@dataclass
+class TrainSettings:
+    dim: int = 8                     #: descriptor dimension (3–16)
+    width: int = 16                  #: channels of the first network stage
+    epochs: int = 30                 #: passes over the training views
+    pairs_per_step: int = 4          #: view pairs per optimiser step
+    matches_per_pair: int = 200      #: match samples per pair
+    non_matches_per_match: int = 4   #: non-match samples per match
+    margin: float = 0.5              #: non-match hinge margin M (descriptor units)
+    match_radius_m: float = 0.004    #: canonical points closer than this are a match (m)
+    non_match_radius_m: float = 0.02 #: canonical points farther than this are a non-match (m)
+    cross_instance: float = 0.5      #: fraction of pairs taken from two different instances
+    lr: float = 2e-3                 #: Adam learning rate
+    held_out: float = 0.2            #: fraction of views per instance held out for evaluation
+    accuracy_radius_m: float = 0.01  #: a match is correct when its canonical point is within this (m)
+    seed: int = 0                    #: seed of the split, the pair sampling and the initial weights
+
+
+def _pairs(views: list[View], n: int, cross: float, rng: np.random.Generator) -> list[tuple[View, View]]:
+    by_inst: dict[str, list[View]] = {}
+    for v in views:
+        by_inst.setdefault(v.instance, []).append(v)
+    insts = sorted(by_inst)
+    out = []
+    for _ in range(n):
+        a = views[rng.integers(len(views))]
+        if len(insts) > 1 and rng.random() < cross:
+            other = [i for i in insts if i != a.instance]
+            pool = by_inst[other[rng.integers(len(other))]]
+        else:
+            pool = by_inst[a.instance]
+        out.append((a, pool[rng.integers(len(pool))]))
+    return out
+
+
+def _gather(desc: torch.Tensor, pix: np.ndarray) -> torch.Tensor:
+    """desc (D, H, W), pix (..., 2) (v, u) → (..., D)."""
+    v = torch.from_numpy(pix[..., 0].reshape(-1))
+    u = torch.from_numpy(pix[..., 1].reshape(-1))
+    return desc[:, v, u].T.reshape(*pix.shape[:-1], desc.shape[0])
+
+
+def pair_loss(da: torch.Tensor, db: torch.Tensor, a: View, b: View, s: TrainSettings,
+              rng: np.random.Generator) -> torch.Tensor | None:
+    pa, pb = sample_matches(a, b, s.matches_per_pair, s.match_radius_m, rng)
+    if len(pa) == 0:
+        return None
+    fa, fb = _gather(da, pa), _gather(db, pb)
+    match = ((fa - fb) ** 2).sum(-1).mean()
+    neg, far = sample_non_matches(a.xyz[pa[:, 0], pa[:, 1]], b, s.non_matches_per_match, s.non_match_radius_m, rng)
+    fn = _gather(db, neg)
+    dist = torch.sqrt(((fa[:, None, :] - fn) ** 2).sum(-1) + 1e-12)
+    hinge = F.relu(s.margin - dist) ** 2 * torch.from_numpy(far.astype(np.float32))
+    hard = int((hinge > 0).sum())
+    return match + hinge.sum() / max(hard, 1)
+
+
+def point_descriptors(model: DonModel, views: list[View]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Mean descriptor (P, D) and mean canonical position (P, 3) of each candidate point over ``views``."""
+    with_pts = [v for v in views if v.points_px is not None]
+    if not with_pts:
+        return None, None
+    P = len(with_pts[0].points_px)
+    sd, sx, n = np.zeros((P, model.dim)), np.zeros((P, 3)), np.zeros(P)
+    for v in with_pts:
+        if len(v.points_px) != P:
+            continue
+        d = model.descriptors(v.rgb)
+        ok = np.isfinite(v.points_px).all(axis=1)
+        uv = np.round(v.points_px[ok]).astype(int)
+        H, W = v.mask.shape
+        inb = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+        idx = np.flatnonzero(ok)[inb]
+        uv = uv[inb]
+        on = v.mask[uv[:, 1], uv[:, 0]]
+        idx, uv = idx[on], uv[on]
+        sd[idx] += d[uv[:, 1], uv[:, 0]]
+        sx[idx] += v.xyz[uv[:, 1], uv[:, 0]]
+        n[idx] += 1
+    if not (n > 0).any():
+        return None, None
+    pd = np.where(n[:, None] > 0, sd / np.maximum(n, 1)[:, None], np.nan).astype(np.float32)
+    can = np.where(n[:, None] > 0, sx / np.maximum(n, 1)[:, None], np.nan).astype(np.float32)
+    return pd, can
+
+
+def evaluate(model: DonModel, views: list[View], s: TrainSettings, seed: int = 1) -> dict:
+    """Match accuracy on ``views``: each visible candidate point's descriptor (or, without candidate points, the
+    descriptor of a random object pixel of another view) is matched to the nearest descriptor inside the mask; correct
+    when the matched pixel's canonical point is within ``accuracy_radius_m`` of the true one."""
+    rng = np.random.default_rng(seed)
+    errs: list[float] = []
+    for v in views:
+        d = model.descriptors(v.rgb)
+        pix = v.pixels
+        if len(pix) == 0:
+            continue
+        cand = d[pix[:, 0], pix[:, 1]]
+        if model.point_descriptors is not None and v.points_px is not None:
+            ok = np.isfinite(v.points_px).all(axis=1) & np.isfinite(model.point_descriptors).all(axis=1)
+            q, truth = model.point_descriptors[ok], model.canonical[ok]
+        else:
+            a = views[rng.integers(len(views))]
+            pick = a.pixels[rng.integers(0, len(a.pixels), 100)]
+            da = model.descriptors(a.rgb)
+            q, truth = da[pick[:, 0], pick[:, 1]], a.xyz[pick[:, 0], pick[:, 1]]
+        if len(q) == 0:
+            continue
+        best = np.argmin(((q[:, None, :] - cand[None, :, :]) ** 2).sum(-1), axis=1)
+        got = v.xyz[pix[best, 0], pix[best, 1]]
+        errs += list(np.linalg.norm(got - truth, axis=1))
+    if not errs:
+        return {"match_accuracy": float("nan"), "median_error_m": float("nan"), "n": 0}
+    e = np.asarray(errs)
+    return {"match_accuracy": float((e < s.accuracy_radius_m).mean()), "median_error_m": float(np.median(e)),
+            "n": int(len(e))}
+
+
+def train(views: list[View], category: str, s: TrainSettings | None = None,
+          progress: Callable[[int, int, float], None] | None = None) -> DonModel:
+    """Train a descriptor model on the views of one category; ``progress(epoch, epochs, loss)`` after each epoch.
+    The model's ``metrics`` hold the held-out match accuracy and the training time."""
+    s = s or TrainSettings()
+    if not 3 <= s.dim <= 16:
+        raise ValueError(f"descriptor dim must be 3..16, not {s.dim}")
+    if len(views) < 2:
+        raise ValueError(f"need at least 2 views of {category} to train, found {len(views)}")
+    rng = np.random.default_rng(s.seed)
+    torch.manual_seed(s.seed)
+    train_v, test_v = split_views(views, s.held_out, s.seed)
+    net = DescriptorNet(dim=s.dim, width=s.width)
+    opt = torch.optim.Adam(net.parameters(), lr=s.lr)
+    steps = max(1, math.ceil(len(train_v) / s.pairs_per_step))
+    t0 = time.time()
+    loss_v = float("nan")
+    for ep in range(s.epochs):
+        net.train()
+        tot, cnt = 0.0, 0
+        for _ in range(steps):
+            pairs = _pairs(train_v, s.pairs_per_step, s.cross_instance, rng)
+            imgs = np.stack([x.rgb for p in pairs for x in p])
+            out = net(to_input(imgs))
+            losses = [pair_loss(out[2 * i], out[2 * i + 1], a, b, s, rng) for i, (a, b) in enumerate(pairs)]
+            losses = [x for x in losses if x is not None]
+            if not losses:
+                continue
+            loss = torch.stack(losses).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            tot, cnt = tot + float(loss), cnt + 1
+        loss_v = tot / max(cnt, 1)
+        if progress:
+            progress(ep + 1, s.epochs, loss_v)
+    model = DonModel(category=category, net=net.eval())
+    model.point_descriptors, model.canonical = point_descriptors(model, train_v)
+    metrics = {"train_seconds": time.time() - t0, "final_loss": loss_v, "train_views": len(train_v),
+               "test_views": len(test_v), "dim": s.dim}
+    if test_v:
+        metrics.update({f"test_{k}": v for k, v in evaluate(model, test_v, s).items()})
+    model.metrics = metrics
+    return model

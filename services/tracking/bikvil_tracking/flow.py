@@ -1,0 +1,117 @@
+"""Tracking pixels through a video with dense optical flow.
+
+Points are kept as FLOAT pixel coordinates (u, v) and the flow is sampled bilinearly at them:
+``p_t = p_{t-1} + F_{t-1→t}(p_{t-1})``. Truncating to integer pixels every frame accumulates up to half a pixel
+of error per frame (tens of pixels over a demo); keeping floats leaves only the flow's own error.
+
+A point is checked every frame (else it is frozen at its last position and flagged invalid for the rest of the
+demo — re-acquiring a point after occlusion would need a new descriptor match):
+- forward-backward: ``‖p_t + F_{t→t-1}(p_t) − p_{t-1}‖ ≤ fb_max_px``;
+- it stays inside the image and inside its object's mask (grown by ``mask_dilate_px``).
+"""
+from __future__ import annotations
+
+from typing import Callable, Protocol
+
+import cv2
+import numpy as np
+
+from .settings import FlowSettings
+
+
+class FlowBackend(Protocol):
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Flow (H, W, 2) float32 from RGB image ``a`` to ``b``: pixel (u, v) of a moves to (u, v) + flow."""
+
+
+class DISFlow:
+    """OpenCV DIS optical flow, medium preset, on grey images."""
+
+    def __init__(self):
+        self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        ga = cv2.cvtColor(a, cv2.COLOR_RGB2GRAY) if a.ndim == 3 else a
+        gb = cv2.cvtColor(b, cv2.COLOR_RGB2GRAY) if b.ndim == 3 else b
+        return self._dis.calc(ga, gb, None)
+
+
+def make_backend(s: FlowSettings) -> FlowBackend:
+    """The configured flow backend (RAFT loads lazily and says clearly what is missing)."""
+    if s.backend == "dis":
+        return DISFlow()
+    if s.backend == "raft":
+        from .raft import RAFTFlow
+        return RAFTFlow(s.raft_weights, small=s.raft_small)
+    raise ValueError(f"unknown flow backend {s.backend!r} (use dis or raft)")
+
+
+def sample_bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Values of ``img`` (H, W, C) at float pixel positions ``pts`` (N, 2) = (u, v), bilinear, border replicated."""
+    if len(pts) == 0:
+        return np.zeros((0,) + img.shape[2:], dtype=np.float32)
+    mx = np.ascontiguousarray(pts[:, 0], dtype=np.float32).reshape(-1, 1)
+    my = np.ascontiguousarray(pts[:, 1], dtype=np.float32).reshape(-1, 1)
+    out = cv2.remap(np.ascontiguousarray(img, dtype=np.float32), mx, my, cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(len(pts), *img.shape[2:])
+
+
+def inside(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """(N,) bool: the pixel nearest to each point lies in the image and in ``mask`` (H, W) bool."""
+    H, W = mask.shape
+    u = np.round(pts[:, 0]).astype(np.int64)
+    v = np.round(pts[:, 1]).astype(np.int64)
+    ok = (u >= 0) & (u < W) & (v >= 0) & (v < H) & np.isfinite(pts).all(axis=1)
+    res = np.zeros(len(pts), dtype=bool)
+    res[ok] = mask[v[ok], u[ok]]
+    return res
+
+
+def track_points(rgb: np.ndarray, start: dict[str, np.ndarray], masks: dict[str, np.ndarray] | None,
+                 s: FlowSettings, backend: FlowBackend | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Track each object's points from frame 0 through ``rgb`` (T, H, W, 3).
+
+    ``start[obj]``: (P, 2) float pixel positions in frame 0 (NaN = not found); ``masks[obj]``: (T, H, W) bool or None
+    (no stay-in-mask check). Returns ``(uv, valid)``: per object (T, P, 2) float32 and (T, P) bool.
+    """
+    backend = backend or make_backend(s)
+    T = rgb.shape[0]
+    grow = None
+    if s.mask_dilate_px > 0:
+        grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * s.mask_dilate_px + 1,) * 2)
+
+    def region(obj: str, t: int) -> np.ndarray | None:
+        if masks is None or obj not in masks:
+            return None
+        m = masks[obj][t].astype(np.uint8)
+        return (cv2.dilate(m, grow) if grow is not None else m).astype(bool)
+
+    uv = {o: np.full((T,) + p.shape, np.nan, np.float32) for o, p in start.items()}
+    valid = {o: np.zeros((T, len(p)), bool) for o, p in start.items()}
+    for o, p in start.items():
+        uv[o][0] = p
+        ok = np.isfinite(p).all(axis=1)
+        m = region(o, 0)
+        valid[o][0] = ok & (inside(m, p) if m is not None else ok)
+    for t in range(1, T):
+        fwd = backend(rgb[t - 1], rgb[t])
+        bwd = backend(rgb[t], rgb[t - 1])
+        for o in start:
+            prev, live = uv[o][t - 1], valid[o][t - 1]
+            cur = prev.copy()
+            if live.any():
+                p = prev[live].astype(np.float64)
+                q = p + sample_bilinear(fwd, p)
+                back = q + sample_bilinear(bwd, q)
+                good = np.linalg.norm(back - p, axis=1) <= s.fb_max_px
+                m = region(o, t)
+                good &= inside(m, q) if m is not None else inside(np.ones(rgb.shape[1:3], bool), q)
+                idx = np.flatnonzero(live)
+                cur[idx[good]] = q[good]
+                valid[o][t, idx[good]] = True
+            uv[o][t] = cur  # frozen points keep their last position
+        if progress:
+            progress(t, T - 1)
+    return uv, valid

@@ -1,0 +1,148 @@
+"""Object masks without labels: the table plane from depth, 3-D clusters above it, identities over time.
+
+1. Table plane (RANSAC on frame 0): plane n·X + d = 0 through three random points; keep the plane with the
+   most points within ``plane_inlier_m``; refine by least squares (SVD) on its inliers; orient n towards the camera.
+2. Per frame, pixels whose 3-D point lies more than ``min_height_m`` above the plane are clustered in 3-D
+   (DBSCAN, radius ``cluster_eps_m``) on a strided grid; every above-plane pixel takes the label of its
+   nearest clustered grid point.
+3. Identity: in frame 0 the N largest clusters become the N objects of the bundle's list, ordered left to right
+   in the image (the bundle lists objects left to right); afterwards each object takes the cluster whose 3-D
+   centroid is nearest to its previous centroid (Hungarian assignment), so identities survive motion.
+
+A SAM checkpoint (``sam_checkpoint``) replaces step 2 by Segment Anything (package ``segment_anything``), prompted
+with the cluster centroids; it is loaded on first use and says clearly what is missing.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+from sklearn.cluster import DBSCAN
+
+from .settings import MaskSettings
+
+
+class MaskError(ValueError):
+    """Masks could not be made; the message says which demo and frame."""
+
+
+def depth_points(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(H, W, 3) camera-frame point of every pixel (z = 0 where depth is missing)."""
+    H, W = depth.shape
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    z = depth.astype(np.float64)
+    return np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=-1)
+
+
+def fit_plane(pts: np.ndarray, s: MaskSettings, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """RANSAC plane (n, d), n unit and pointing to the camera (n·(0,0,-1) > 0), on points (N, 3)."""
+    if len(pts) < 3:
+        raise MaskError("fewer than 3 depth points: cannot fit the table plane")
+    best, best_n = None, -1
+    for _ in range(s.plane_iterations):
+        a, b, c = pts[rng.choice(len(pts), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n)
+        if norm < 1e-9:
+            continue
+        n /= norm
+        cnt = int((np.abs(pts @ n - n @ a) < s.plane_inlier_m).sum())
+        if cnt > best_n:
+            best, best_n = (n, -n @ a), cnt
+    if best is None:
+        raise MaskError("depth points are degenerate (collinear): cannot fit the table plane")
+    n, d = best
+    inl = pts[np.abs(pts @ n + d) < s.plane_inlier_m]
+    cen = inl.mean(axis=0)
+    n = np.linalg.svd(inl - cen, full_matrices=False)[2][-1]
+    if n[2] > 0:
+        n = -n
+    return n, float(-n @ cen)
+
+
+class DepthSegmenter:
+    """Labels objects frame by frame (call :meth:`segment` in time order)."""
+
+    def __init__(self, K: np.ndarray, objects: list[str], s: MaskSettings, seed: int = 0):
+        self.K, self.objects, self.s = K, list(objects), s
+        self.rng = np.random.default_rng(seed)
+        self.plane: tuple[np.ndarray, float] | None = None
+        self.prev: np.ndarray | None = None  # (N, 3) centroids of the objects in the previous frame
+
+    def _clusters(self, depth: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        s = self.s
+        X = depth_points(depth, self.K)
+        valid = (depth > 0) & (depth < s.max_depth_m)
+        if self.plane is None:
+            sub = X[::4, ::4][valid[::4, ::4]]
+            self.plane = fit_plane(sub, s, self.rng)
+        n, d = self.plane
+        above = valid & ((X @ n + d) > s.min_height_m)
+        grid = np.zeros_like(above)
+        grid[::s.stride, ::s.stride] = True
+        gv, gu = np.nonzero(above & grid)
+        labels_img = np.zeros(depth.shape, np.int32)
+        if len(gv) < s.cluster_min_points:
+            return labels_img, []
+        g = X[gv, gu]
+        lab = DBSCAN(eps=s.cluster_eps_m, min_samples=s.cluster_min_points).fit_predict(g)
+        keep = lab >= 0
+        if not keep.any():
+            return labels_img, []
+        av, au = np.nonzero(above)
+        dist, nn = cKDTree(g[keep]).query(X[av, au], distance_upper_bound=2 * s.cluster_eps_m)
+        hit = np.isfinite(dist)
+        labels_img[av[hit], au[hit]] = lab[keep][nn[hit]] + 1
+        ids, counts = np.unique(labels_img[labels_img > 0], return_counts=True)
+        clusters = [labels_img == i for i, c in zip(ids, counts) if c >= s.min_cluster_pixels]
+        return labels_img, clusters
+
+    def segment(self, depth: np.ndarray) -> np.ndarray:
+        """(H, W) uint8 object ids for one frame (0 = background, i = objects[i-1])."""
+        _, clusters = self._clusters(depth)
+        out = np.zeros(depth.shape, np.uint8)
+        if not clusters:
+            return out
+        X = depth_points(depth, self.K)
+        cents = np.array([X[c].mean(axis=0) for c in clusters])
+        N = len(self.objects)
+        if self.prev is None:
+            if len(clusters) < N:
+                raise MaskError(f"frame 0: found {len(clusters)} objects above the table, the bundle lists {N}")
+            big = np.argsort([-c.sum() for c in clusters])[:N]
+            order = sorted(big, key=lambda i: np.nonzero(clusters[i])[1].mean())  # left to right
+            self.prev = cents[order]
+            for k, i in enumerate(order):
+                out[clusters[i]] = k + 1
+            return out
+        cost = np.linalg.norm(self.prev[:, None, :] - cents[None, :, :], axis=-1)
+        rows, cols = linear_sum_assignment(cost)
+        for r, c in zip(rows, cols):
+            out[clusters[c]] = r + 1
+            self.prev[r] = cents[c]
+        return out
+
+
+def segment_demo(depth: np.ndarray, K: np.ndarray, objects: list[str], s: MaskSettings,
+                 rgb: np.ndarray | None = None) -> np.ndarray:
+    """(T, H, W) uint8 object ids for a whole demo (SAM when configured, else depth clustering)."""
+    seg = DepthSegmenter(K, objects, s)
+    out = np.zeros(depth.shape, np.uint8)
+    sam = None
+    if s.sam_checkpoint:
+        from .sam import SamMasks
+        sam = SamMasks(s.sam_checkpoint, s.sam_model_type)
+    for t in range(depth.shape[0]):
+        try:
+            out[t] = seg.segment(depth[t])
+        except MaskError as e:
+            raise MaskError(f"{e} (frame {t})") from None
+        if sam is not None and rgb is not None:
+            out[t] = sam.refine(rgb[t], out[t])
+    return out
+
+
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two boolean masks (1.0 when both are empty)."""
+    u = np.logical_or(a, b).sum()
+    return 1.0 if u == 0 else float(np.logical_and(a, b).sum() / u)

@@ -1,0 +1,121 @@
+"""The tracking core: a demo's frames in, per-object 3-D candidate point trajectories out (no I/O).
+
+Per object:
+1. mask: the bundle's masks, or table plane + 3-D clusters (:mod:`.masks`);
+2. candidate points in frame 0 (:mod:`.don.points`):
+   a. the category's DON model knows the canonical point set (synthetic training) → each canonical point's
+      descriptor is matched inside the mask; canonical = the model's points;
+   b. an earlier demo of the task fixed the canonical points (``refs``) → its descriptors are matched;
+   c. otherwise (first demo): P points by farthest-point sampling inside the mask, lifted to 3-D = canonical;
+      their descriptors (when a model exists) become the reference for later demos;
+3. tracked through the video by optical flow (:mod:`.flow`), lifted to 3-D (:mod:`.lift`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from bikvil_proto.common import Header, NDArray
+from bikvil_proto.perception import ObjectTracks
+
+from .don.model import DonModel
+from .don.points import descriptors_at, match_in_mask, sample_candidates
+from .flow import FlowBackend, track_points
+from .frames import DemoFrames, check_frames
+from .lift import backproject, lift_tracks, window_depth
+from .masks import segment_demo
+from .settings import TrackingSettings
+
+Progress = Callable[[str, float, float], None]
+
+
+class TrackingError(ValueError):
+    """The demo cannot be tracked; the message names the demo and object."""
+
+
+@dataclass
+class CanonicalRef:
+    """What the first demo of a task fixed for one object: canonical points (P, 3) and their descriptors (P, D)."""
+
+    object: str
+    category: str
+    canonical: np.ndarray
+    descriptors: np.ndarray | None
+    source: str  # "<task>/<demo>" that fixed it
+
+
+@dataclass
+class DemoResult:
+    tracks: ObjectTracks
+    uv: dict[str, np.ndarray]        # (T, P, 2) tracked pixels
+    masks: np.ndarray                # (T, H, W) uint8 object ids used
+    new_refs: dict[str, CanonicalRef]
+
+
+def object_masks(f: DemoFrames, s: TrackingSettings) -> np.ndarray:
+    """(T, H, W) uint8 object ids: the bundle's, else made from depth."""
+    if f.masks is not None:
+        return f.masks
+    return segment_demo(f.depth, f.K, f.objects, s.masks, f.rgb)
+
+
+def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | None, ref: CanonicalRef | None,
+                 s: TrackingSettings) -> tuple[np.ndarray, np.ndarray, CanonicalRef | None]:
+    """(P, 2) pixels in frame 0, canonical (P, 3), and a new CanonicalRef when this demo defines it."""
+    where = f"demo {f.task}/{f.demo} object {obj}"
+    cat = f.categories.get(obj, obj)
+    if mask0.sum() < s.don.min_mask_pixels:
+        raise TrackingError(f"{where}: mask in frame 0 has {int(mask0.sum())} pixels (< {s.don.min_mask_pixels})")
+    if model is not None and model.point_descriptors is not None:
+        uv, _ = match_in_mask(model.descriptors(f.rgb[0]), mask0, model.point_descriptors, s.don.max_match_distance)
+        return uv, model.canonical.astype(np.float32), None
+    if ref is not None:
+        if ref.descriptors is None or model is None:
+            raise TrackingError(f"{where}: correspondences to the first demo {ref.source} need a DON model of "
+                                f"category {cat!r} (train one: bikvil don train {cat} --data DIR)")
+        if ref.descriptors.shape[1] != model.dim:
+            raise TrackingError(f"{where}: the first demo's descriptors have dim {ref.descriptors.shape[1]}, "
+                                f"the DON model of {cat!r} has dim {model.dim} (model changed since)")
+        uv, _ = match_in_mask(model.descriptors(f.rgb[0]), mask0, ref.descriptors, s.don.max_match_distance)
+        return uv, ref.canonical.astype(np.float32), None
+    uv = sample_candidates(mask0, f.depth[0], f.K, s.don.n_points, s.don.seed, s.lift.min_depth_m)
+    z = window_depth(f.depth[0], uv, s.lift.depth_window, s.lift.min_depth_m, mask0)
+    can = backproject(uv.astype(np.float64), z.astype(np.float64), f.K).astype(np.float32)
+    desc = descriptors_at(model.descriptors(f.rgb[0]), uv) if model is not None else None
+    return uv, can, CanonicalRef(obj, cat, can, desc, f"{f.task}/{f.demo}")
+
+
+def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] | None = None,
+               refs: dict[str, CanonicalRef] | None = None, progress: Progress | None = None,
+               backend: FlowBackend | None = None, source: str = "") -> DemoResult:
+    """Track every object of a demo. ``models``: category → DON model; ``refs``: object → canonical reference
+    from the task's first demo. Raises FrameError / MaskError / TrackingError with a clear message."""
+    check_frames(f)
+    models, refs = models or {}, refs or {}
+    prog = progress or (lambda stage, done, total: None)
+    prog("masks", 0, 1)
+    ids = object_masks(f, s)
+    masks = {o: ids == i + 1 for i, o in enumerate(f.objects)}
+    prog("masks", 1, 1)
+    start, canon, new_refs = {}, {}, {}
+    for o in f.objects:
+        cat = f.categories.get(o, o)
+        uv, can, ref = start_points(f, o, masks[o][0], models.get(cat), refs.get(o), s)
+        start[o], canon[o] = uv, can
+        if ref is not None:
+            new_refs[o] = ref
+    uv, valid = track_points(f.rgb, start, masks, s.flow, backend,
+                             progress=lambda t, n: prog("flow", t, n))
+    points, valid3 = {}, {}
+    for k, o in enumerate(f.objects):
+        points[o], valid3[o] = lift_tracks(uv[o], valid[o], f.depth, f.K, s.lift, masks[o])
+        prog("lift", k + 1, len(f.objects))
+    tracks = ObjectTracks(
+        task=f.task, demo=f.demo, time=NDArray.from_numpy(np.arange(f.T, dtype=np.float64) / max(f.fps, 1e-9)),
+        points={o: NDArray.from_numpy(points[o]) for o in f.objects},
+        valid={o: NDArray.from_numpy(valid3[o]) for o in f.objects},
+        canonical={o: NDArray.from_numpy(canon[o]) for o in f.objects},
+        categories={o: f.categories.get(o, o) for o in f.objects}, header=Header(source=source))
+    return DemoResult(tracks=tracks, uv=uv, masks=ids, new_refs=new_refs)

@@ -1,0 +1,99 @@
+"""Every threshold of the tracking service, with its default and a one-line meaning.
+
+Defaults follow the paper / DESIGN.md where they give a value; the rest are tuned on the synthetic renders.
+Override from the environment with ``BIKVIL_TRACKING_<FIELD>`` (e.g. ``BIKVIL_TRACKING_N_POINTS=200``).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, fields
+
+
+@dataclass
+class MaskSettings:
+    """Object masks from depth: table plane by RANSAC, 3-D clusters above it."""
+
+    plane_iterations: int = 200          #: RANSAC hypotheses for the table plane
+    plane_inlier_m: float = 0.006        #: a pixel is on the plane when closer than this (m)
+    min_height_m: float = 0.008          #: object pixels lie at least this far above the plane (m)
+    max_depth_m: float = 3.0             #: ignore depth beyond this (m)
+    stride: int = 3                      #: pixel stride for clustering (speed)
+    cluster_eps_m: float = 0.015         #: DBSCAN neighbourhood radius (m)
+    cluster_min_points: int = 12         #: DBSCAN core-point size (after striding)
+    min_cluster_pixels: int = 60         #: smaller clusters are noise (full-resolution pixels)
+    sam_checkpoint: str = ""             #: path of a Segment Anything checkpoint; empty = depth clustering
+    sam_model_type: str = "vit_b"        #: SAM backbone of that checkpoint (vit_b, vit_l, vit_h)
+
+
+@dataclass
+class FlowSettings:
+    """Dense optical flow tracking of candidate points in the image."""
+
+    backend: str = "dis"                 #: "dis" (OpenCV DIS, medium preset) or "raft" (needs raft_weights)
+    raft_weights: str = ""               #: path of torchvision RAFT weights (.pth); empty = RAFT unavailable
+    raft_small: bool = True              #: weights are for raft_small (else raft_large)
+    fb_max_px: float = 1.5               #: forward-backward consistency: max round-trip error (px)
+    mask_dilate_px: int = 2              #: a point stays valid while inside the object's mask grown by this (px)
+
+
+@dataclass
+class LiftSettings:
+    """Pixels to 3-D, outlier removal, smoothing."""
+
+    depth_window: int = 2                #: half-size of the depth window (median over (2k+1)² pixels)
+    min_depth_m: float = 0.05            #: depth below this is missing
+    lof_neighbors: int = 20              #: local outlier factor: neighbours
+    lof_threshold: float = 2.0           #: a point is an outlier when its LOF score exceeds this
+    savgol_window: int = 15              #: Savitzky–Golay window over time (frames, odd; paper: 15)
+    savgol_order: int = 2                #: Savitzky–Golay polynomial order (paper: 2)
+    min_valid_fraction: float = 0.2      #: need this fraction of valid points to estimate an object's rigid motion
+
+
+@dataclass
+class DonSettings:
+    """Dense Object Nets: descriptors and candidate points."""
+
+    n_points: int = 300                  #: candidate points per object (paper: P = 300)
+    seed: int = 0                        #: seed of candidate point sampling in the first demo
+    checkpoint_dir: str = ""             #: where <category>.pt live; empty = BIKVIL_DATA_DIR/don
+    min_mask_pixels: int = 30            #: an object mask smaller than this in frame 0 is an error
+    max_match_distance: float = 1.0      #: a descriptor match farther than this (descriptor units) is invalid
+
+
+@dataclass
+class TrackingSettings:
+    """All settings of the tracking service."""
+
+    masks: MaskSettings = field(default_factory=MaskSettings)
+    flow: FlowSettings = field(default_factory=FlowSettings)
+    lift: LiftSettings = field(default_factory=LiftSettings)
+    don: DonSettings = field(default_factory=DonSettings)
+    share_by: str = "demo"               #: work sharing key among replicas: "demo" or "task"
+    max_frames: int = 5000               #: refuse demos with more frames (memory)
+
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None) -> "TrackingSettings":
+        """Defaults overridden by ``BIKVIL_TRACKING_<FIELD>`` (field of any group, upper case)."""
+        e = os.environ if env is None else env
+        s = cls()
+        for group in (s, s.masks, s.flow, s.lift, s.don):
+            for f in fields(group):
+                if f.name in ("masks", "flow", "lift", "don"):
+                    continue
+                v = e.get(f"BIKVIL_TRACKING_{f.name.upper()}")
+                if v is None:
+                    continue
+                cur = getattr(group, f.name)
+                try:
+                    if isinstance(cur, bool):
+                        val = v.lower() in ("1", "true", "yes", "on")
+                    else:
+                        val = type(cur)(v)
+                except ValueError:
+                    raise ValueError(f"BIKVIL_TRACKING_{f.name.upper()}={v!r} is not a {type(cur).__name__}")
+                setattr(group, f.name, val)
+        if s.share_by not in ("demo", "task"):
+            raise ValueError(f"BIKVIL_TRACKING_SHARE_BY must be demo or task, not {s.share_by!r}")
+        if s.flow.backend not in ("dis", "raft"):
+            raise ValueError(f"BIKVIL_TRACKING_BACKEND must be dis or raft, not {s.flow.backend!r}")
+        return s

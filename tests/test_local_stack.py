@@ -1,0 +1,119 @@
+"""Processes on loopback: router mesh, cross-process exchange, liveliness on kill, `bikvil up` + `bikvil status`."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import free_port, start_router, wait_port
+
+from bikvil_proto import NDArray, Progress, decode
+from bikvil_shared.bus import Bus
+from bikvil_shared.config import BusConfig
+from helpers import wait_for
+
+PUBLISHER = r"""
+import sys, time, numpy as np
+from bikvil_proto import NDArray, Progress, decode
+from bikvil_shared.bus import Bus
+from bikvil_shared.config import BusConfig
+bus = Bus("pubproc", BusConfig(mode="peer", connect=[sys.argv[1]]))
+time.sleep(1.0)
+pub = bus.publisher("bikvil/test/xproc", block=True)
+for i in range(20):
+    pub.put(Progress(job="x", stage="s", done=i, total=20))
+pub.put(NDArray.from_numpy(np.random.default_rng(7).integers(0, 255, 20_000_000, dtype=np.uint8)))
+time.sleep(2.0)
+bus.close()
+"""
+
+
+def test_two_processes_through_router(router, make_bus):
+    got = []
+    make_bus("sink").subscribe_raw("bikvil/test/xproc", lambda smp: got.append(smp.payload.to_bytes()))
+    p = subprocess.Popen([sys.executable, "-c", PUBLISHER, router])
+    try:
+        assert wait_for(lambda: len(got) == 21, timeout=30)
+    finally:
+        p.wait(30)
+    assert [decode(m, Progress).done for m in got[:20]] == list(range(20))
+    expect = np.random.default_rng(7).integers(0, 255, 20_000_000, dtype=np.uint8)
+    assert decode(got[20], NDArray).data == expect.tobytes()
+
+
+def test_two_routers_mesh():
+    pa, pb = free_port(), free_port()
+    ra = start_router(pa)
+    rb = start_router(pb, peers=f"tcp/127.0.0.1:{pa}")
+    try:
+        a = Bus("a", BusConfig(mode="client", connect=[f"tcp/127.0.0.1:{pa}"]))
+        b = Bus("b", BusConfig(mode="client", connect=[f"tcp/127.0.0.1:{pb}"]))
+        got = []
+        b.subscribe("bikvil/test/mesh", lambda k, m: got.append(m), Progress)
+        time.sleep(1.0)
+        a.publisher("bikvil/test/mesh").put(Progress(job="m", stage="s", done=1, total=1))
+        assert wait_for(lambda: got, timeout=5)
+        assert wait_for(lambda: {"a", "b", "router"} <= {s for s, _ in a.alive()})
+        a.close()
+        b.close()
+    finally:
+        for r in (ra, rb):
+            r.terminate()
+            r.wait(10)
+
+
+def test_liveliness_gone_within_5s_after_kill9(bus_env, make_bus):
+    watcher = make_bus("watcher")
+    p = subprocess.Popen([sys.executable, "-m", "bikvil_recorder", "--out", bus_env["BIKVIL_DATA_DIR"]],
+                         env=dict(bus_env, BIKVIL_INSTANCE="rec-kill"))
+    assert wait_for(lambda: ("recorder", "rec-kill") in watcher.alive(), timeout=15)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    t0 = time.time()
+    assert wait_for(lambda: ("recorder", "rec-kill") not in watcher.alive(timeout=0.5), timeout=5)
+    assert time.time() - t0 < 5
+
+
+def bikvil(*args, env=None, timeout=60):
+    return subprocess.run([sys.executable, "-m", "bikvil_cli", *args], capture_output=True, text=True,
+                          env=env, timeout=timeout)
+
+
+def test_up_and_status(tmp_path):
+    from bikvil_cli.local import SERVICES, LocalStack, service_command
+
+    port = free_port()
+    env = dict(os.environ, BIKVIL_DATA_DIR=str(tmp_path), BIKVIL_INGEST_PORT=str(free_port()))
+    expected = {"router"} | {s for s in SERVICES if service_command(s)}
+    up = subprocess.Popen([sys.executable, "-m", "bikvil_cli", "up", "--port", str(port)], env=env,
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        wait_port(port, 20)
+        seen = set()
+
+        def all_up():
+            r = bikvil("status", "--connect", f"tcp/127.0.0.1:{port}", env=env)
+            seen.clear()
+            seen.update(line.split()[0] for line in r.stdout.splitlines() if line.strip())
+            return expected <= seen
+
+        assert wait_for(all_up, timeout=90, interval=1.0), f"expected {expected}, saw {seen}"
+    finally:
+        up.send_signal(signal.SIGINT)
+        out, _ = up.communicate(timeout=60)
+    assert "all stopped" in out
+    r = bikvil("status", "--connect", f"tcp/127.0.0.1:{port}", "--timeout", "1", env=env)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+
+    # stopping one service shows it gone
+    stack = LocalStack(port=free_port(), services=["recorder"], env=env).start()
+    try:
+        wait_port(stack.port, 20)
+        st = lambda: bikvil("status", "--connect", stack.endpoint, env=env).stdout
+        assert wait_for(lambda: "recorder" in st(), timeout=30, interval=0.5)
+        stack.procs["recorder"].kill()
+        assert wait_for(lambda: "recorder" not in st() and "router" in st(), timeout=10, interval=0.5)
+    finally:
+        stack.stop()
