@@ -21,7 +21,7 @@ RUN set -e; libs="libusb-1.0-0 libgl1 libegl1 libglib2.0-0 libgomp1"; \
         apt-get update && apt-get install -y --no-install-recommends $libs && rm -rf /var/lib/apt/lists/*; \
     fi; \
     python3 -m venv /opt/venv; mkdir -p /data
-COPY deploy/entrypoint.sh deploy/healthcheck.py /opt/bikvil/
+COPY deploy/entrypoint.sh deploy/healthcheck.py deploy/router_mesh.py /opt/bikvil/
 WORKDIR /data
 ENTRYPOINT ["/opt/bikvil/entrypoint.sh"]
 

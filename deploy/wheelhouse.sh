@@ -36,6 +36,13 @@ else printf 'numpy<2\nmediapipe==0.10.21\n' > "$WH/constraints-handpose.txt"; fi
 # torch: the local CPU build only (an unpinned torch pulls the CUDA one)
 grep -q '^torch==' "$WH/constraints-main.txt" || echo 'torch==2.13.0' >> "$WH/constraints-main.txt"
 
+# the dependency layer is redone only when the pins or a pyproject changed (the code wheels always are)
+stamp=$(cat "$WH"/constraints-*.txt proto/pyproject.toml shared/pyproject.toml services/*/pyproject.toml | sha256sum | cut -c1-16)
+if [ "${WHEELHOUSE_FORCE:-0}" != 1 ] && [ -f "$WH/req/.stamp" ] && [ "$(cat "$WH/req/.stamp")" = "$stamp" ]; then
+    echo "wheelhouse: dependencies unchanged (WHEELHOUSE_FORCE=1 refetches); bikvil wheels rebuilt in $(( $(date +%s) - start )) s"
+    exit 0
+fi
+
 # 3. third-party wheels (pip wheel = pip download, plus building any sdist-only package into a wheel)
 fetch() {  # constraints, packages...
     local c="$1"; shift
@@ -63,5 +70,6 @@ closure handpose "$WH/constraints-handpose.txt"
 if grep -qi '^opencv-python-headless' "$WH/req/handpose.txt"; then
     echo "wheelhouse: handpose must not get opencv-python-headless beside mediapipe" >&2; exit 3
 fi
+echo "$stamp" > "$WH/req/.stamp"
 echo "wheelhouse: $(ls "$WH"/deps | wc -l) dependency wheels, $(ls "$WH"/bikvil | wc -l) bikvil wheels," \
      "$(du -sh "$WH" | cut -f1), $(( $(date +%s) - start )) s"

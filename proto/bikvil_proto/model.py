@@ -24,6 +24,7 @@ class ObjectNode(msgspec.Struct, kw_only=True):
     category: str = ""
     static: bool = False
     level: int = 0
+    source: str = ""   # virtual nodes: the object whose t = 0 point cloud this is (same point indices)
 
 
 class LocalFrame(msgspec.Struct, kw_only=True):
@@ -62,7 +63,10 @@ class Constraint(msgspec.Struct, kw_only=True):
     ``geometry`` by type (all in the local frame):
     p2p {target: [3]}; p2l {point: [3], direction: [3]}; p2P {point: [3], normal: [3]};
     p2c {curve: [[3]...]} (polyline samples); p2S {surface: [[3]...], grid: [nu, nv]};
-    pose {position: [3], rotation: [9] row-major}.
+    pose {position: [3], rotation: [9] row-major}: the end pose of the slave's frame (same neighbours as
+    ``frame``, applied to the slave's points) in ``frame`` on the virtual master; its VMP is 6-D
+    [position, rotation vector of rotation⁻¹·R(t)].
+    ``vmp``: the keypoint's local position over time (3-D), fitted over the demos.
     ``spread``: normalised PCA spread σ; ``priority``: 0 highest.
     """
 
@@ -75,13 +79,28 @@ class Constraint(msgspec.Struct, kw_only=True):
     vmp: Optional[VMP] = None
 
 
+class GraspInfo(msgspec.Struct, kw_only=True):
+    """How a hand holds its object: ``hand_points`` (21, 3) the hand joints in local frame ``frame`` (index into
+    TaskModel.frames; median over demos at the middle of the grasp); ``fraction`` the median share of the
+    object's travel steps with a firm grasp; ``symmetric_with`` the other hand of a symmetric grasp."""
+
+    frame: int
+    hand_points: NDArray
+    fraction: float = 1.0
+    symmetric_with: Optional[str] = None
+
+
 class Edge(msgspec.Struct, kw_only=True):
-    """slave → master: the slave's motion is defined in a local frame on the master."""
+    """slave → master: the slave's motion is defined in a local frame on the master.
+
+    ``grasp`` (grasp edges only): the hand's grasp in a frame of the grasped object.
+    """
 
     master: str
     slave: str
     kind: EdgeKind
     constraints: list[Constraint] = []
+    grasp: Optional[GraspInfo] = None
 
 
 class Coordination(msgspec.Struct, kw_only=True):
@@ -103,6 +122,7 @@ class TaskModel(Message, tag="task.model.v1"):
     canonical: dict[str, NDArray] = {}
     demos: list[str] = []
     settings: dict[str, float] = {}
+    scales: dict[str, float] = {}   # spatial scale s per object and hand (m): diameter; hands 3 × diameter
     header: Header = msgspec.field(default_factory=Header)
 
 

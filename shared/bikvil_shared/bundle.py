@@ -15,12 +15,12 @@ import io
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterator
 
 import numpy as np
 
-from .bundle_frames import PngFrames, StereoDepth, StereoSettings, VideoFrames, frames_of
+from .bundle_frames import PngFrames, StereoDepth, StereoSettings, frames_of
 from .bundle_store import BundleError, BundleLimits, Store, open_store
 from .topics import check_name
 
@@ -102,7 +102,8 @@ class _Fields:
         else:
             ok = isinstance(v, kind)
         if not ok:
-            self.fail(key, f"must be {getattr(kind, '__name__', kind)}, got {type(v).__name__} {v!r:.60}")
+            what = {float: "a number", int: "an integer", str: "a string", list: "a list", dict: "an object"}
+            self.fail(key, f"must be {what.get(kind, kind)}, got {type(v).__name__} {v!r:.60}")
         return float(v) if kind is float else v
 
     def positive(self, key: str, kind=float, required: bool = True, default=None):

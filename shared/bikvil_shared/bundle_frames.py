@@ -5,7 +5,6 @@ OpenCV and PyAV are imported on first use so that ``bikvil_shared`` imports with
 """
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from typing import Iterator
 
@@ -59,9 +58,9 @@ class VideoFrames:
         import av
         self.av = av
         self.store, self.name, self.kind = store, name, kind
-        self._data = store.read(name)
+        self._open = store.media(name)
         try:
-            with av.open(io.BytesIO(self._data)) as c:
+            with av.open(self._open()) as c:
                 if not c.streams.video:
                     raise BundleError(f"{store.label}: {name}: holds no video stream")
                 s = c.streams.video[0]
@@ -89,7 +88,7 @@ class VideoFrames:
         last = max(wanted)
         label = f"{self.name}"
         try:
-            with self.av.open(io.BytesIO(self._data)) as c:
+            with self.av.open(self._open()) as c:
                 for i, frame in enumerate(c.decode(video=0)):
                     if i in wanted:
                         yield f"{label} frame {i}", self._to_array(frame)
@@ -149,7 +148,7 @@ class StereoDepth:
             self.K = np.asarray(K1, float)
             self.baseline = float(-T[0])
         else:
-            R1, R2, P1, P2, _Q, _r1, _r2 = cv2.stereoRectify(K1, d1, K2, d2, (w, h), R, T, alpha=0,
+            R1, R2, P1, P2, _Q, _r1, _r2 = cv2.stereoRectify(K1, d1, K2, d2, (w, h), R, np.reshape(T, (3, 1)), alpha=0,
                                                              flags=cv2.CALIB_ZERO_DISPARITY)
             self.maps = (cv2.initUndistortRectifyMap(K1, d1, R1, P1, (w, h), cv2.CV_32FC1),
                          cv2.initUndistortRectifyMap(K2, d2, R2, P2, (w, h), cv2.CV_32FC1))

@@ -65,6 +65,11 @@ class Store:
             self._names_cache = set(self.names())
         return self._names_cache
 
+    def media(self, name: str):
+        """Something PyAV can open repeatedly: a file path (directories) or a zero-argument factory of files."""
+        data = self.read(name)
+        return lambda: io.BytesIO(data)
+
     def listdir(self, folder: str) -> list[str]:
         """Names of the files directly inside ``folder`` (relative names, e.g. ``rgb/000000.png``), sorted."""
         prefix = folder.rstrip("/") + "/"
@@ -100,6 +105,12 @@ class DirStore(Store):
 
     def size(self, name: str) -> int:
         return self._path(name).stat().st_size
+
+    def media(self, name: str):
+        p = self._path(name)
+        if not p.is_file():
+            raise BundleError(f"{self.label}: {name}: missing")
+        return lambda: str(p)
 
     def read(self, name: str) -> bytes:
         p = self._path(name)

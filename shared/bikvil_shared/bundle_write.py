@@ -145,3 +145,39 @@ class BundleWriter:
             self.sink.write("hands.npz", buf.getvalue())
         self.sink.close()
         return self.sink.path
+
+
+class StereoBundleWriter:
+    """Streams left/right colour pairs into a stereo bundle (``stereo.json`` instead of camera.json and depth)."""
+
+    def __init__(self, path: str | Path, meta: dict, stereo: dict, fmt: str = "dir", video: bool = False,
+                 settings: VideoSettings = VideoSettings()):
+        self.sink = _Sink(Path(path), fmt)
+        self.meta, self.stereo = dict(meta), dict(stereo)
+        w, h = int(stereo["left"]["width"]), int(stereo["left"]["height"])
+        opts = {"crf": str(settings.crf), "preset": settings.preset}
+        self.vids = {side: _Video("mp4", "libx264", "yuv420p", w, h, float(meta["fps"]), opts)
+                     for side in ("left", "right")} if video else None
+        self.n = 0
+
+    def add(self, left: np.ndarray, right: np.ndarray, mask: np.ndarray | None = None) -> None:
+        name = f"{self.n:06d}.png"
+        for side, img in (("left", left), ("right", right)):
+            if self.vids:
+                self.vids[side].add(img, "rgb24")
+            else:
+                self.sink.write(f"{side}/{name}", png_bytes(img))
+        if mask is not None:
+            self.sink.write(f"masks/{name}", png_bytes(mask.astype(np.uint8)))
+        self.n += 1
+
+    def close(self) -> Path:
+        if self.vids:
+            for side, v in self.vids.items():
+                self.sink.write(f"{side}.mp4", v.close())
+        meta = dict(self.meta)
+        meta.setdefault("segment", [0, self.n])
+        self.sink.write("meta.json", json.dumps(meta, indent=1).encode())
+        self.sink.write("stereo.json", json.dumps(self.stereo, indent=1).encode())
+        self.sink.close()
+        return self.sink.path

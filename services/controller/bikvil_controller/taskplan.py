@@ -35,9 +35,12 @@ def hand_side(name: str) -> str | None:
     return None
 
 
-def virtual_target(name: str, objects: set[str], category_of: dict[str, str], category: str) -> str | None:
-    """The scene object a virtual node stands for: its name without a virtual affix, else the only object
-    of the same category."""
+def virtual_target(name: str, objects: set[str], category_of: dict[str, str], category: str,
+                   source: str = "") -> str | None:
+    """The scene object a virtual node stands for: its ``source``, else its name without a virtual affix,
+    else the only object of the same category."""
+    if source in objects:
+        return source
     if name in objects:
         return name
     stripped = _VIRTUAL_AFFIXES.sub("", name)
@@ -64,13 +67,23 @@ class KeypointTask:
 
 @dataclass
 class HandPlan:
+    """What one hand does: the object it grasps, where (a point in a local frame of that object, or None:
+    the scene's grasp point), and the keypoint tasks of that object."""
+
     side: str
     obj: str | None = None
     tasks: list[KeypointTask] = field(default_factory=list)
+    grasp_frame: LocalFrame | None = None
+    grasp_coords: np.ndarray | None = None
+    grasp_local: np.ndarray | None = None
 
 
-def compile_plan(model: TaskModel, objects: dict[str, int], categories: dict[str, str]) -> dict[str, HandPlan]:
-    """Hand plans for ``model`` in a scene with ``objects`` (name → number of points) and their categories."""
+def compile_plan(model: TaskModel, objects: dict[str, int], categories: dict[str, str],
+                 grasp_keypoints: tuple[int, ...] = (9,)) -> dict[str, HandPlan]:
+    """Hand plans for ``model`` in a scene with ``objects`` (name → number of points) and their categories.
+
+    ``grasp_keypoints``: hand joints (MANO order) whose mean, from a grasp edge's ``hand_points``, is where
+    the TCP takes the object."""
     nodes = {n.name: n for n in model.objects}
     names = set(objects)
     plans = {s: HandPlan(s) for s in ("left", "right")}
@@ -80,7 +93,8 @@ def compile_plan(model: TaskModel, objects: dict[str, int], categories: dict[str
         node = nodes.get(node_name)
         kind = node.kind if node else "object"
         if kind == "virtual":
-            real = virtual_target(node_name, names, categories, node.category if node else "")
+            real = virtual_target(node_name, names, categories, node.category if node else "",
+                                  node.source if node else "")
             if real is None:
                 raise PlanError(f"{where}: virtual object {node_name!r} matches no scene object "
                                 f"(scene has {sorted(names)})")
@@ -105,6 +119,20 @@ def compile_plan(model: TaskModel, objects: dict[str, int], categories: dict[str
             raise PlanError(f"edges[{i}]: {side} hand grasps both {plans[side].obj!r} and {obj!r}")
         plans[side].obj = obj
         held[obj] = side
+        if e.grasp is not None:
+            g = e.grasp
+            if not 0 <= g.frame < len(model.frames):
+                raise PlanError(f"edges[{i}].grasp: frame {g.frame} but the model has {len(model.frames)} frames")
+            try:
+                hp = g.hand_points.to_numpy().astype(float)
+                coords = model.frames[g.frame].local_coords.to_numpy().astype(float)
+            except ValueError as err:
+                raise PlanError(f"edges[{i}].grasp: {err}") from None
+            if hp.ndim != 2 or hp.shape[1] != 3 or max(grasp_keypoints) >= len(hp):
+                raise PlanError(f"edges[{i}].grasp.hand_points must be (21, 3), got {hp.shape}")
+            plans[side].grasp_frame = model.frames[g.frame]
+            plans[side].grasp_coords = coords
+            plans[side].grasp_local = hp[list(grasp_keypoints)].mean(axis=0)
     for i, e in enumerate(model.edges):
         if e.kind != "constraint":
             continue

@@ -6,7 +6,7 @@ own frame, in correspondence with the points the task model was learned from.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,6 +22,7 @@ class TrackedObject:
     grasp_point: np.ndarray              # (3,) where a hand takes the object, object frame
     held_by: str | None = None
     tcp_to_object: np.ndarray | None = None
+    anchors: dict = field(default_factory=dict)   # named object-frame points (synthetic instances)
 
     def world_points(self) -> np.ndarray:
         return self.points @ self.pose[:3, :3].T + self.pose[:3, 3]

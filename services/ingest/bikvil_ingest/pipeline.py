@@ -13,6 +13,8 @@ from bikvil_proto.perception import HandTracks, ObjectTracks
 from bikvil_shared import trajectory
 
 PERCEPTION = ("tracking", "handpose")
+#: services whose Progress(stage="failed") on ``bikvil/progress/<service>/<demo>`` fails a demo
+PERCEPTION_SERVICES = ("tracking", "handpose")
 
 
 def waiting_stage(stages_done: list[str]) -> str | None:

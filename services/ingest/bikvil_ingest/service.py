@@ -58,6 +58,8 @@ class IngestService:
             self.bus.subscribe("bikvil/demo/*/*/objects", self._on_objects, ObjectTracks)
             self.bus.subscribe("bikvil/demo/*/*/hands", self._on_hands, HandTracks)
             self.bus.subscribe(topics.TASK_MODEL_ALL, self._on_model, TaskModelUpdate)
+            for service in pipeline.PERCEPTION_SERVICES:
+                self.bus.subscribe(topics.progress(service, "*"), self._on_progress, Progress)
             self.bus.queryable(topics.INGEST_UPLOAD, self._on_upload_query)
         self._worker.start()
         if self.settings.republish_on_start:
@@ -172,6 +174,16 @@ class IngestService:
         self.store.put_result(rec.id, "hands.msgpack", encode(msg))
         self.store.update(rec.id, done="handpose", message="hand result in")
         self._jobs.put(("assemble", rec.id))
+
+    def _on_progress(self, key: str, msg: Progress) -> None:
+        """A perception service that gives up on a demo says so with Progress(stage="failed")."""
+        if msg.stage != "failed":
+            return
+        rec = self.store.get(msg.job)
+        if rec is None or rec.stage in ("learned", "failed"):
+            return
+        service = key.split("/")[2]
+        self._fail(rec.id, f"{service} failed: {msg.message}")
 
     def _on_model(self, key: str, msg: TaskModelUpdate) -> None:
         task = msg.model.task

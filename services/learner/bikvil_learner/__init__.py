@@ -1,1 +1,10 @@
-"""bikvil learner."""
+"""bikvil learner: Bi-KVIL task models (HMSR graph, constraints, coordination, VMPs) from demo trajectories.
+
+``learn(demos, settings=None, progress=None) -> TaskModel`` is the pure core; ``model_to_json`` /
+``model_from_json`` the JSON form of the model.
+"""
+from .learn import learn
+from .model import model_from_json, model_to_json
+from .settings import LearnerError, Settings
+
+__all__ = ["learn", "LearnerError", "Settings", "model_to_json", "model_from_json"]

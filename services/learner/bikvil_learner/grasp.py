@@ -46,6 +46,12 @@ def grasp_steps(hand: np.ndarray, obj: np.ndarray, st: GraspSettings) -> np.ndar
     return contact & firm
 
 
+def travel_steps(points: np.ndarray, velocity: float) -> np.ndarray:
+    """Steps (N, T) where the object's mean point speed (central differences, no wide smoothing window whose
+    edge fit would smear motion past its end) exceeds ``velocity`` m per step."""
+    return np.linalg.norm(np.gradient(points, axis=1), axis=-1).mean(axis=-1) > velocity
+
+
 def detect(hands: dict[str, np.ndarray], points: dict[str, np.ndarray], motion: dict[str, Motion],
            velocity: float, st: GraspSettings | None = None) -> list[Grasp]:
     """Grasps of each hand on moving objects; ``velocity`` = the saliency speed threshold (m per step)."""
@@ -57,7 +63,7 @@ def detect(hands: dict[str, np.ndarray], points: dict[str, np.ndarray], motion: 
             if motion[o].static:
                 continue
             steps = grasp_steps(harr, parr, st)
-            travel = motion[o].speed > velocity
+            travel = travel_steps(parr, velocity)
             fr = []
             for n in range(harr.shape[0]):
                 if travel[n].any():

@@ -7,13 +7,17 @@ demos gives the two normalised variabilities
     r^p_{s,l} = RMS distance of the end positions to their mean / diameter of l,
     r^o_{s,l} = RMS angle of the end rotations to their mean rotation / π.
 
-The reference takes the minimum over both ratios and all s together; on place-spoon style 2 that lets the
-spoon's position relative to its own initial state win and flips the master (DESIGN.md §3 pitfalls). Here
-an object's relation to s counts as invariant only when position *and* orientation are invariant:
+The paper's criterion (``combine="min"``, default) is l = argmin over {r^p_{s,l}, r^o_{s,l}} for all s:
 
-    score_l = min_s ( w_o · r^o_{s,l} + w_p · r^p_{s,l} ),
+    score_l = min_s min( w_p · r^p_{s,l}, w_o · r^o_{s,l} ).
 
-and moving objects are ordered by score (ties by name): each may be the master of every object after it.
+Both ratios are scale-free (diameter, π), so neither dominates by units: a plate sliding flat to the spoon
+keeps r^o ≈ 0 relative to its initial state, a spoon lifted and laid down turns, a kettle tilts while the
+cup stays upright. (The reference normalises differently and flipped the master in place-spoon style 2,
+DESIGN.md §3 pitfalls.) ``combine="sum"`` instead requires position *and* orientation to be invariant:
+score_l = min_s (w_p·r^p + w_o·r^o).
+
+Moving objects are ordered by score (ties by name): each may be the master of every object after it.
 A total order makes the graph acyclic. With one demo all spreads are 0 and the order is by name.
 """
 from __future__ import annotations
@@ -76,7 +80,8 @@ def rank(poses: dict[str, tuple[np.ndarray, np.ndarray]], moving: list[str], sta
             Rs, ps = poses[s]
             rp, ro = end_variability(Rl[:, -1], pl[:, -1], Rs[:, -1], ps[:, -1], diameters[m])
             ratios[(s, m)] = (rp, ro)
-            best = min(best, st.orientation_weight * ro + st.position_weight * rp)
+            wp, wo = st.position_weight * rp, st.orientation_weight * ro
+            best = min(best, wp + wo if st.combine == "sum" else min(wp, wo))
         score[m] = float(best) if np.isfinite(best) else 0.0
     order = sorted(moving, key=lambda m: (round(score[m], 9), m))
     return Invariance(order=order, score=score, ratios=ratios)

@@ -106,6 +106,10 @@ def prepare(demos: list[Demo], settings: PreprocessSettings | None = None) -> Pr
         names.append(d.demo)
     first = demos[0]
     objects = sorted(first.points)
+    for o in objects:
+        if o.startswith("virtual_"):
+            raise LearnerError(f"demo {first.demo!r}: points/{o}: object names starting with 'virtual_' are "
+                               "reserved for the learner's virtual objects")
     hands = sorted(first.hands)
     for d in demos[1:]:
         label = f"demo {d.demo!r}"

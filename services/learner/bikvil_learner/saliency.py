@@ -10,6 +10,7 @@ are fixed. Static objects are top-level masters; every moving object gets a stat
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.signal import savgol_filter
@@ -23,14 +24,24 @@ def virtual_name(obj: str) -> str:
     return VIRTUAL_PREFIX + obj
 
 
+@lru_cache(maxsize=32)
+def _sg_matrices(T: int, window: int, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """(T, T) linear operators of the Savitzky–Golay position and velocity filters (edges: polynomial fit)."""
+    eye = np.eye(T)
+    return (savgol_filter(eye, window, order, axis=0, mode="interp"),
+            savgol_filter(eye, window, order, deriv=1, axis=0, mode="interp"))
+
+
 def smooth(x: np.ndarray, st: SaliencySettings, axis: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Savitzky–Golay position and velocity (per step) along ``axis``; window clamped to the length."""
     T = x.shape[axis]
     w = min(st.sg_window, T if T % 2 else T - 1)
     if w <= st.sg_order:
         return x, np.gradient(x, axis=axis)
-    pos = savgol_filter(x, w, st.sg_order, axis=axis, mode="interp")
-    vel = savgol_filter(x, w, st.sg_order, deriv=1, axis=axis, mode="interp")
+    S, V = _sg_matrices(T, w, st.sg_order)
+    xt = np.moveaxis(x, axis, 0).reshape(T, -1)
+    pos = np.moveaxis((S @ xt).reshape(np.moveaxis(x, axis, 0).shape), 0, axis)
+    vel = np.moveaxis((V @ xt).reshape(np.moveaxis(x, axis, 0).shape), 0, axis)
     return pos, vel
 
 

@@ -18,6 +18,7 @@ class PreprocessSettings:
     min_demos: int = 1                #: fewer demos than this is an error
     hand_scale_factor: float = 3.0    #: a hand's spatial scale s = this × its diameter (reference: 3)
     max_hand_missing: float = 0.5     #: a hand missing (NaN) in more than this fraction of steps is an error
+    smooth_window: int = 5            #: Savitzky–Golay window (steps) smoothing every resampled trajectory; 0 = off
 
 
 @dataclass
@@ -44,6 +45,7 @@ class GraspSettings:
 class InvarianceSettings:
     orientation_weight: float = 1.0   #: weight of r^o (end-orientation spread / π) in the master score
     position_weight: float = 1.0      #: weight of r^p (end-position spread / object diameter)
+    combine: str = "min"              #: "min": paper's argmin over {r^p, r^o}; "sum": both must be invariant
 
 
 @dataclass

@@ -8,24 +8,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-@dataclass
-class ObjectInstance:
-    """One object instance: a triangle mesh and its candidate points, both in the object frame.
-
-    ``vertices`` (V, 3) m, ``faces`` (F, 3) int, ``colors`` (V, 3) float in [0, 1];
-    ``points`` (P, 3) candidate points on the surface; point i corresponds across instances of the category;
-    ``canonical`` (P, 3) the same points on the category's canonical instance.
-    """
-
-    name: str
-    category: str
-    vertices: np.ndarray
-    faces: np.ndarray
-    colors: np.ndarray
-    points: np.ndarray
-    canonical: np.ndarray
-    parts: dict[str, np.ndarray] = field(default_factory=dict)  # named keypoint index sets, e.g. "spout"
+# the object instance lives in bikvil_shared.objects (the controller builds scenes from it too);
+# re-exported here so the renderer and the task scripts read one interface
+from bikvil_shared.objects import ObjectInstance  # noqa: F401  (same fields as before, plus anchors/params)
 
 
 @dataclass

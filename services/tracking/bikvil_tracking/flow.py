@@ -25,21 +25,31 @@ class FlowBackend(Protocol):
 
 
 class DISFlow:
-    """OpenCV DIS optical flow, medium preset, on grey images."""
+    """OpenCV DIS optical flow, medium preset, on grey images.
 
-    def __init__(self):
+    The medium preset stops at half resolution (finest scale 1), which underestimates motion of small objects in
+    small images; ``finest_scale`` = -1 keeps the preset from 400 px width and uses full resolution below.
+    """
+
+    def __init__(self, finest_scale: int = -1):
         self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+        self._finest = finest_scale
+        self._width = 0
 
     def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         ga = cv2.cvtColor(a, cv2.COLOR_RGB2GRAY) if a.ndim == 3 else a
         gb = cv2.cvtColor(b, cv2.COLOR_RGB2GRAY) if b.ndim == 3 else b
+        if ga.shape[1] != self._width:
+            self._width = ga.shape[1]
+            scale = self._finest if self._finest >= 0 else (1 if self._width >= 400 else 0)
+            self._dis.setFinestScale(scale)
         return self._dis.calc(ga, gb, None)
 
 
 def make_backend(s: FlowSettings) -> FlowBackend:
     """The configured flow backend (RAFT loads lazily and says clearly what is missing)."""
     if s.backend == "dis":
-        return DISFlow()
+        return DISFlow(s.dis_finest_scale)
     if s.backend == "raft":
         from .raft import RAFTFlow
         return RAFTFlow(s.raft_weights, small=s.raft_small)
@@ -60,9 +70,11 @@ def sample_bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
 def inside(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """(N,) bool: the pixel nearest to each point lies in the image and in ``mask`` (H, W) bool."""
     H, W = mask.shape
-    u = np.round(pts[:, 0]).astype(np.int64)
-    v = np.round(pts[:, 1]).astype(np.int64)
-    ok = (u >= 0) & (u < W) & (v >= 0) & (v < H) & np.isfinite(pts).all(axis=1)
+    fin = np.isfinite(pts).all(axis=1)
+    p = np.where(fin[:, None], pts, -1.0)
+    u = np.round(p[:, 0]).astype(np.int64)
+    v = np.round(p[:, 1]).astype(np.int64)
+    ok = (u >= 0) & (u < W) & (v >= 0) & (v < H) & fin
     res = np.zeros(len(pts), dtype=bool)
     res[ok] = mask[v[ok], u[ok]]
     return res

@@ -3,7 +3,7 @@
 1. Table plane (RANSAC on frame 0): plane n·X + d = 0 through three random points; keep the plane with the
    most points within ``plane_inlier_m``; refine by least squares (SVD) on its inliers; orient n towards the camera.
 2. Per frame, pixels whose 3-D point lies more than ``min_height_m`` above the plane are clustered in 3-D
-   (DBSCAN, radius ``cluster_eps_m``) on a strided grid; every above-plane pixel takes the label of its
+   (DBSCAN, radius ``cluster_eps_m``, at least 1.6 grid spacings) on a strided grid; every above-plane pixel takes the label of its
    nearest clustered grid point.
 3. Identity: in frame 0 the N largest clusters become the N objects of the bundle's list, ordered left to right
    in the image (the bundle lists objects left to right); afterwards each object takes the cluster whose 3-D
@@ -85,12 +85,15 @@ class DepthSegmenter:
         if len(gv) < s.cluster_min_points:
             return labels_img, []
         g = X[gv, gu]
-        lab = DBSCAN(eps=s.cluster_eps_m, min_samples=s.cluster_min_points).fit_predict(g)
+        # the grid spacing in metres grows with depth and stride: keep a few grid neighbours inside eps
+        spacing = s.stride * float(np.median(g[:, 2])) / self.K[0, 0]
+        eps = max(s.cluster_eps_m, 1.6 * spacing)
+        lab = DBSCAN(eps=eps, min_samples=s.cluster_min_points).fit_predict(g)
         keep = lab >= 0
         if not keep.any():
             return labels_img, []
         av, au = np.nonzero(above)
-        dist, nn = cKDTree(g[keep]).query(X[av, au], distance_upper_bound=2 * s.cluster_eps_m)
+        dist, nn = cKDTree(g[keep]).query(X[av, au], distance_upper_bound=2 * eps)
         hit = np.isfinite(dist)
         labels_img[av[hit], au[hit]] = lab[keep][nn[hit]] + 1
         ids, counts = np.unique(labels_img[labels_img > 0], return_counts=True)

@@ -19,7 +19,7 @@ class MaskSettings:
     max_depth_m: float = 3.0             #: ignore depth beyond this (m)
     stride: int = 3                      #: pixel stride for clustering (speed)
     cluster_eps_m: float = 0.015         #: DBSCAN neighbourhood radius (m)
-    cluster_min_points: int = 12         #: DBSCAN core-point size (after striding)
+    cluster_min_points: int = 5          #: DBSCAN core-point size (after striding)
     min_cluster_pixels: int = 60         #: smaller clusters are noise (full-resolution pixels)
     sam_checkpoint: str = ""             #: path of a Segment Anything checkpoint; empty = depth clustering
     sam_model_type: str = "vit_b"        #: SAM backbone of that checkpoint (vit_b, vit_l, vit_h)
@@ -30,6 +30,7 @@ class FlowSettings:
     """Dense optical flow tracking of candidate points in the image."""
 
     backend: str = "dis"                 #: "dis" (OpenCV DIS, medium preset) or "raft" (needs raft_weights)
+    dis_finest_scale: int = -1           #: DIS finest pyramid level: -1 = auto (preset's 1 from 400 px width, else 0)
     raft_weights: str = ""               #: path of torchvision RAFT weights (.pth); empty = RAFT unavailable
     raft_small: bool = True              #: weights are for raft_small (else raft_large)
     fb_max_px: float = 1.5               #: forward-backward consistency: max round-trip error (px)
@@ -70,6 +71,8 @@ class TrackingSettings:
     don: DonSettings = field(default_factory=DonSettings)
     share_by: str = "demo"               #: work sharing key among replicas: "demo" or "task"
     max_frames: int = 5000               #: refuse demos with more frames (memory)
+    assembly_timeout_s: float = 900.0    #: drop a demo whose frames stop arriving for this long (s)
+    progress_every: int = 10             #: publish flow progress every this many frames
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> "TrackingSettings":

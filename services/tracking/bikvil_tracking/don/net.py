@@ -1,7 +1,7 @@
 """The descriptor network: image (3, H, W) → descriptor image (D, H, W), same resolution.
 
 A small U-Net: two stride-2 stages (¼ resolution, dilated convolution for context), bilinear upsampling with
-skip connections back to full resolution, a 1×1 head to D channels. ≈40 k parameters at width 16: it trains in
+skip connections back to full resolution, a 1×1 head to D channels. ≈25 k parameters at width 12: it trains in
 seconds to minutes on a CPU.
 """
 from __future__ import annotations
@@ -20,11 +20,11 @@ def _block(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequen
 
 
 class DescriptorNet(nn.Module):
-    def __init__(self, dim: int = 8, width: int = 16):
+    def __init__(self, dim: int = 8, width: int = 12):
         super().__init__()
         w = width
         self.dim, self.width = dim, width
-        self.enc1 = nn.Sequential(_block(3, w), _block(w, w))
+        self.enc1 = _block(3, w)
         self.enc2 = nn.Sequential(_block(w, 2 * w, stride=2), _block(2 * w, 2 * w))
         self.enc3 = nn.Sequential(_block(2 * w, 2 * w, stride=2), _block(2 * w, 2 * w, dilation=2),
                                   _block(2 * w, 2 * w, dilation=4))

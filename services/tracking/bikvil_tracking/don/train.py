@@ -26,7 +26,7 @@ from .views import View, sample_matches, sample_non_matches, split_views
 @dataclass
 class TrainSettings:
     dim: int = 8                     #: descriptor dimension (3–16)
-    width: int = 16                  #: channels of the first network stage
+    width: int = 12                  #: channels of the first network stage
     epochs: int = 30                 #: passes over the training views
     pairs_per_step: int = 4          #: view pairs per optimiser step
     matches_per_pair: int = 200      #: match samples per pair
@@ -173,7 +173,7 @@ def train(views: list[View], category: str, s: TrainSettings | None = None,
             opt.zero_grad()
             loss.backward()
             opt.step()
-            tot, cnt = tot + float(loss), cnt + 1
+            tot, cnt = tot + loss.item(), cnt + 1
         loss_v = tot / max(cnt, 1)
         if progress:
             progress(ep + 1, s.epochs, loss_v)

@@ -1,0 +1,43 @@
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: learner
+  namespace: bikvil
+  labels: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: learner}
+spec:
+  replicas: 1
+  strategy: {type: Recreate}
+  selector:
+    matchLabels: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: learner}
+  template:
+    metadata:
+      labels: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: learner}
+    spec:
+      containers:
+        - name: learner
+          image: bikvil/learner:0.1.0
+          imagePullPolicy: IfNotPresent
+          args: ["python", "-m", "bikvil_learner"]
+          env:
+            - {name: BIKVIL_SERVICE, value: learner}
+            - {name: BIKVIL_ZENOH_MODE, value: client}
+            # the router of this node (Service with internalTrafficPolicy Local, see router.yaml)
+            - {name: BIKVIL_ZENOH_CONNECT, value: "tcp/bikvil-router.bikvil.svc.cluster.local:7447"}
+            - {name: BIKVIL_DATA_DIR, value: /data}
+            - {name: BIKVIL_LOG_LEVEL, value: INFO}
+          readinessProbe:
+            exec: {command: ["python", "/opt/bikvil/healthcheck.py"]}
+            initialDelaySeconds: 10
+            periodSeconds: 10
+            timeoutSeconds: 8
+          livenessProbe:
+            exec: {command: ["python", "/opt/bikvil/healthcheck.py"]}
+            initialDelaySeconds: 60
+            periodSeconds: 30
+            timeoutSeconds: 8
+            failureThreshold: 4
+          volumeMounts:
+            - {name: data, mountPath: /data}
+      volumes:
+        - name: data
+          persistentVolumeClaim: {claimName: models}

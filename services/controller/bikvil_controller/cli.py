@@ -1,0 +1,196 @@
+"""``bikvil control load|scene|start|pause|resume|stop|estop|status`` — remote operation of the controller.
+
+``start`` and ``resume`` keep a heartbeat going while they watch the state stream (the controller halts
+the arms when it stops); Ctrl-C pauses the controller.
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+import msgspec
+import numpy as np
+import typer
+
+from bikvil_proto import Ack, ErrorReply, NDArray
+from bikvil_proto.controller import Command, ControllerState, Heartbeat, Scene, SceneObject
+from bikvil_proto.model import TaskModel
+
+#: JSON fields of a task model holding arrays (nested lists in the learner's JSON form)
+_ARRAYS = ("local_coords", "weights", "hand_points")
+
+
+def _arrays(x: Any, key: str = "") -> Any:
+    if isinstance(x, dict):
+        if x.get("type") == "ndarray.v1":
+            return x
+        if key == "canonical":
+            return {k: _arrays(v, "local_coords") for k, v in x.items()}
+        return {k: _arrays(v, k) for k, v in x.items()}
+    if key in _ARRAYS and isinstance(x, list):
+        a = np.asarray(x, dtype=np.float64)
+        return msgspec.to_builtins(NDArray.from_numpy(a))
+    if isinstance(x, list):
+        return [_arrays(v) for v in x]
+    return x
+
+
+def read_model(path: Path) -> TaskModel:
+    """A TaskModel from a JSON file (msgspec JSON or the learner's JSON with nested-list arrays)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise typer.BadParameter(f"{path}: {e}") from None
+    if isinstance(data, dict) and "model" in data and "revision" in data:
+        data = data["model"]
+    if isinstance(data, dict):
+        data.setdefault("type", "task.model.v1")
+    try:
+        return msgspec.convert(_arrays(data), TaskModel, dec_hook=None, builtin_types=(bytes,))
+    except (msgspec.ValidationError, ValueError, TypeError) as e:
+        raise typer.BadParameter(f"{path}: not a task model: {e}") from None
+
+
+def parse_object(spec: str) -> SceneObject:
+    """``name:category:x,y,z[,yaw_deg]:seed`` → a synthetic scene object (world frame, table top z = 0)."""
+    parts = spec.split(":")
+    if len(parts) != 4:
+        raise typer.BadParameter(f"object {spec!r}: expected name:category:x,y,z[,yaw_deg]:seed")
+    name, cat, xyz, seed = parts
+    try:
+        v = [float(t) for t in xyz.split(",")]
+        seed_i = int(seed)
+    except ValueError:
+        raise typer.BadParameter(f"object {spec!r}: position and seed must be numbers") from None
+    if len(v) not in (3, 4):
+        raise typer.BadParameter(f"object {spec!r}: position needs x,y,z or x,y,z,yaw_deg")
+    yaw = np.radians(v[3]) if len(v) == 4 else 0.0
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    T[:3, 3] = v[:3]
+    return SceneObject(name=name, category=cat, pose=T.ravel().tolist(), instance_seed=seed_i)
+
+
+def register(app: typer.Typer) -> None:
+    ctl = typer.Typer(help="Remote-operate the Bi-KAC controller (bikvil/controller/<robot>/...).",
+                      no_args_is_help=True)
+    app.add_typer(ctl, name="control")
+
+    def bus():
+        from bikvil_shared.bus import Bus
+        return Bus("operator", announce=False)
+
+    def send(op: str, robot: str, **kw) -> Ack:
+        from bikvil_shared import topics
+        topics.check_name("robot", robot)
+        with bus() as b:
+            return _reply(_request(b, topics.controller_cmd(robot), Command(op=op, operator="cli", **kw)))
+
+    @ctl.command("load")
+    def load(task: Optional[str] = typer.Option(None, help="fetch this task's model from the bus"),
+             file: Optional[Path] = typer.Option(None, help="a task model JSON file"),
+             robot: str = typer.Option("armar6")):
+        """Load a task model (by task name from the learner, or from a file)."""
+        if (task is None) == (file is None):
+            raise typer.BadParameter("give exactly one of --task or --file")
+        r = send("load", robot, task=task or "", model=read_model(file) if file else None)
+        typer.echo(r.message)
+
+    @ctl.command("scene")
+    def scene(file: Optional[Path] = typer.Option(None, help="a Scene JSON file (controller.scene.v1)"),
+              obj: list[str] = typer.Option([], "--object", help="name:category:x,y,z[,yaw_deg]:seed (repeat)"),
+              robot: str = typer.Option("armar6")):
+        """Set the scene to reproduce the task in."""
+        if file is not None:
+            try:
+                sc = msgspec.json.decode(file.read_bytes(), type=Scene)
+            except (OSError, msgspec.DecodeError, msgspec.ValidationError) as e:
+                raise typer.BadParameter(f"{file}: not a scene: {e}") from None
+        elif obj:
+            sc = Scene(objects=[parse_object(o) for o in obj])
+        else:
+            raise typer.BadParameter("give --file or at least one --object")
+        typer.echo(send("set_scene", robot, scene=sc).message)
+
+    def watch(op: str, robot: str, timeout: float) -> None:
+        from rich.progress import Progress
+
+        from bikvil_shared import topics
+        with bus() as b:
+            last: list[ControllerState] = []
+            b.subscribe(topics.controller_state(robot), lambda k, m: last.append(m), ControllerState)
+            hb = b.publisher(topics.controller_heartbeat(robot), block=False)
+            stop = threading.Event()
+
+            def beat():
+                while not stop.is_set():
+                    hb.put(Heartbeat(operator="cli"))
+                    time.sleep(0.02)
+
+            t = threading.Thread(target=beat, daemon=True)
+            t.start()
+            time.sleep(0.15)
+            try:
+                r = _reply(_request(b, topics.controller_cmd(robot), Command(op=op, operator="cli")))
+                typer.echo(r.message)
+                end = time.time() + timeout
+                with Progress() as bar:
+                    job = bar.add_task("reproduction", total=1.0)
+                    while time.time() < end:
+                        time.sleep(0.1)
+                        if not last:
+                            continue
+                        st = last[-1]
+                        bar.update(job, completed=st.progress,
+                                   description=f"{st.state} {' '.join(f'{k}:{v}' for k, v in st.phase.items())}")
+                        if st.state not in ("running",):
+                            break
+                if last:
+                    typer.echo(f"{last[-1].state}: {last[-1].message}")
+            except KeyboardInterrupt:
+                b.request(topics.controller_cmd(robot), Command(op="pause", operator="cli"), timeout=5)
+                typer.echo("paused")
+            finally:
+                stop.set()
+                t.join(1)
+
+    @ctl.command("start")
+    def start(robot: str = typer.Option("armar6"), timeout: float = typer.Option(120.0, help="watch at most (s)")):
+        """Start the reproduction and watch it (keeps the operator heartbeat)."""
+        watch("start", robot, timeout)
+
+    @ctl.command("resume")
+    def resume(robot: str = typer.Option("armar6"), timeout: float = typer.Option(120.0)):
+        """Resume a paused reproduction and watch it."""
+        watch("resume", robot, timeout)
+
+    for name, doc in (("pause", "Pause (arms hold)."), ("stop", "Stop the reproduction."),
+                      ("estop", "Emergency stop: halt the arms now.")):
+        def cmd(robot: str = typer.Option("armar6"), _op: str = typer.Option(name, hidden=True)):
+            typer.echo(send(_op, robot).message)
+        cmd.__doc__ = doc
+        ctl.command(name)(cmd)
+
+    @ctl.command("status")
+    def status(robot: str = typer.Option("armar6")):
+        """Print the controller's state."""
+        r = send("status", robot)
+        typer.echo(json.dumps(r.detail, indent=2))
+
+
+def _request(b, key: str, cmd: Command):
+    try:
+        return b.request(key, cmd, timeout=10)
+    except (TimeoutError, RuntimeError) as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
+
+
+def _reply(r) -> Ack:
+    if isinstance(r, ErrorReply):
+        typer.echo(f"refused ({r.code}): {r.message}", err=True)
+        raise typer.Exit(1)
+    return r

@@ -1,0 +1,132 @@
+"""The controller service: the :class:`.runner.Runner` bound to the bus.
+
+- queryable ``bikvil/controller/<robot>/cmd``: Command → Ack / ErrorReply;
+- subscriber ``bikvil/controller/<robot>/heartbeat``: the operator's heartbeat (watchdog);
+- publisher ``bikvil/controller/<robot>/state``: ControllerState at ``state_rate`` Hz (congestion DROP);
+- a control thread at 1/dt Hz (Bi-KAC step, plant command, watchdog).
+
+Loading by task name queries ``bikvil/task/<task>/model`` (TaskModelUpdate or TaskModel).
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+from bikvil_proto.controller import Command, Heartbeat
+from bikvil_proto.model import TaskModel, TaskModelUpdate
+from bikvil_shared import topics
+from bikvil_shared.bus import Bus
+
+from .plants import KinematicPlant, Plant
+from .robot import Robot
+from .runner import Runner, RunnerSettings
+
+log = logging.getLogger("bikvil.controller")
+
+
+@dataclass
+class ServiceSettings:
+    """Service settings."""
+
+    #: robot name in the key expressions
+    robot: str = "armar6"
+    #: plant: kinematic, mujoco or bridge
+    plant: str = "kinematic"
+    #: state stream rate, Hz (≥ 50)
+    state_rate: float = 60.0
+    #: timeout of a task-model query, s
+    model_timeout: float = 5.0
+
+
+def make_plant(kind: str, robot: Robot, bus: Bus, robot_name: str) -> Plant:
+    if kind == "kinematic":
+        return KinematicPlant(robot.lower, robot.upper, robot.home)
+    if kind == "mujoco":
+        from .mujoco_plant import MujocoPlant
+        return MujocoPlant(robot)
+    if kind == "bridge":
+        from .bridge import BridgePlant
+        return BridgePlant(bus, robot_name, limits=(robot.lower, robot.upper))
+    raise ValueError(f"plant must be kinematic, mujoco or bridge, not {kind!r}")
+
+
+class ControllerService:
+    def __init__(self, bus: Bus, settings: ServiceSettings | None = None, runner_settings: RunnerSettings | None = None):
+        self.bus = bus
+        self.settings = s = settings or ServiceSettings()
+        topics.check_name("robot", s.robot)
+        self.robot = Robot()
+        self.plant = make_plant(s.plant, self.robot, bus, s.robot)
+        self.runner = Runner(s.robot, self.robot, self.plant, runner_settings, fetch_model=self._fetch_model)
+        self._stop = threading.Event()
+        self._state_pub = bus.publisher(topics.controller_state(s.robot), block=False)
+        bus.queryable(topics.controller_cmd(s.robot), self._on_cmd, Command)
+        bus.subscribe(topics.controller_heartbeat(s.robot), self._on_heartbeat, Heartbeat)
+        self._threads = [threading.Thread(target=self._control_loop, name="control", daemon=True),
+                         threading.Thread(target=self._state_loop, name="state", daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def _fetch_model(self, task: str) -> TaskModel:
+        topics.check_name("task", task)
+        msg = self.bus.request(topics.task_model(task), None, None, timeout=self.settings.model_timeout)
+        if isinstance(msg, TaskModelUpdate):
+            return msg.model
+        if isinstance(msg, TaskModel):
+            return msg
+        raise ValueError(f"bikvil/task/{task}/model answered with {type(msg).__name__}, not a task model")
+
+    def _on_cmd(self, key: str, cmd: Command):
+        reply = self.runner.handle(cmd)
+        log.info("command %s -> %s", cmd.op if cmd else None, getattr(reply, "message", reply))
+        return reply
+
+    def _on_heartbeat(self, key: str, hb: Heartbeat) -> None:
+        self.runner.heartbeat()
+
+    def _control_loop(self) -> None:
+        dt = self.runner.settings.dt
+        nxt = time.perf_counter()
+        while not self._stop.is_set():
+            try:
+                self.runner.tick()
+            except Exception as e:  # never leave the arms moving on a bug
+                log.exception("control cycle failed")
+                with self.runner.lock:
+                    self.plant.halt()
+                    self.runner.state, self.runner.message = "failed", f"control cycle failed: {e}"
+            nxt += dt
+            delay = nxt - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                nxt = time.perf_counter()
+
+    def _state_loop(self) -> None:
+        period = 1.0 / self.settings.state_rate
+        nxt = time.perf_counter()
+        seq = 0
+        while not self._stop.is_set():
+            try:
+                st = self.runner.snapshot()
+                st.header.seq = seq
+                st.header.source = self.bus.instance
+                self._state_pub.put(st)
+                seq += 1
+            except Exception:
+                log.exception("state publish failed")
+            nxt += period
+            delay = nxt - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                nxt = time.perf_counter()
+
+    def stop(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(2.0)
+        self.plant.halt()
+        self.plant.close()

@@ -1,0 +1,128 @@
+"""Hands of one demo in 3-D: detect per frame, make handedness consistent, lift with depth (pure but for the
+MediaPipe model, which ships inside the wheel and runs offline).
+
+    result = estimate_demo(rgb_frames, depth_frames, camera, settings, masks=mask_frames, hands=["right_hand"])
+    result.hands["right_hand"]    # (T, 21, 3) float32 metres, camera frame, NaN rows where not detected
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .assign import HANDS, consistent_hands
+from .detect import Detection, HandDetector, HandposeError
+from .lift import lift_hand
+from .settings import HandposeSettings
+
+
+@dataclass
+class Intrinsics:
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+
+@dataclass
+class HandResult:
+    """Per hand: ``hands`` (T, 21, 3) float32 metres (NaN rows where not detected), ``score`` (T,) detector
+    confidence (0 where not detected), ``visible`` (T, 21) joints lifted from their own depth reading."""
+
+    hands: dict[str, np.ndarray] = field(default_factory=dict)
+    score: dict[str, np.ndarray] = field(default_factory=dict)
+    visible: dict[str, np.ndarray] = field(default_factory=dict)
+    detections: int = 0
+
+
+def check_frame(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray | None, cam: Intrinsics, where: str) -> None:
+    """Shapes and types of one frame agree with the camera; HandposeError naming the frame otherwise."""
+    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise HandposeError(f"{where}: rgb must be (H, W, 3) uint8, got {getattr(rgb, 'dtype', '?')} "
+                            f"{getattr(rgb, 'shape', '?')}")
+    if rgb.shape[:2] != (cam.height, cam.width):
+        raise HandposeError(f"{where}: rgb is {rgb.shape[1]}x{rgb.shape[0]} but the camera is {cam.width}x{cam.height}")
+    if not isinstance(depth, np.ndarray) or depth.shape != rgb.shape[:2]:
+        raise HandposeError(f"{where}: depth must be (H, W) = {rgb.shape[:2]}, got {getattr(depth, 'shape', '?')}")
+    if mask is not None and mask.shape != rgb.shape[:2]:
+        raise HandposeError(f"{where}: mask must be (H, W) = {rgb.shape[:2]}, got {mask.shape}")
+
+
+def _select_expected(per_hand: dict[str, dict[int, Detection]], expected: Sequence[str] | None
+                     ) -> dict[str, dict[int, Detection]]:
+    """Keep the hands the demo is said to show; a single expected hand takes a lone track of the other label."""
+    if not expected:
+        return per_hand
+    exp = [h for h in expected if h in HANDS]
+    if len(exp) == 1:
+        h = exp[0]
+        other = HANDS[0] if h == HANDS[1] else HANDS[1]
+        if not per_hand[h] and per_hand[other]:
+            per_hand = {h: per_hand[other], other: {}}
+    return {h: per_hand.get(h, {}) for h in exp}
+
+
+def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: Intrinsics,
+                  settings: HandposeSettings | None = None, masks: Sequence[np.ndarray] | None = None,
+                  hands: Sequence[str] | None = None, where: str = "demo",
+                  detector: HandDetector | None = None) -> HandResult:
+    """Detect, label and lift the hands over a demo's frames (in order). ``depth`` in metres (NaN/0 missing)."""
+    s = settings or HandposeSettings()
+    T = len(rgb)
+    if T == 0:
+        raise HandposeError(f"{where}: no frames")
+    if len(depth) != T or (masks is not None and len(masks) not in (0, T)):
+        raise HandposeError(f"{where}: {T} rgb frames but {len(depth)} depth frames"
+                            + (f" and {len(masks)} masks" if masks is not None else ""))
+    masks = masks if masks else None
+    own = detector is None
+    det = detector or HandDetector(s)
+    try:
+        per_frame = []
+        for t in range(T):
+            m = masks[t] if masks is not None else None
+            check_frame(rgb[t], depth[t], m, cam, f"{where} frame {t}")
+            per_frame.append(det.detect(rgb[t], f"{where} frame {t}"))
+    finally:
+        if own:
+            det.close()
+    per_hand = consistent_hands(per_frame, cam.width, cam.height, s.track_gate, s.max_gap_frames,
+                                s.side_prior, s.side_weight, s.duplicate_fraction, s.min_track_frames)
+    per_hand = _select_expected(per_hand, hands)
+    out = HandResult(detections=sum(len(d) for d in per_frame))
+    for name, seen in per_hand.items():
+        if not seen:
+            continue
+        J = np.full((T, 21, 3), np.nan, np.float32)
+        score = np.zeros(T, np.float32)
+        vis = np.zeros((T, 21), bool)
+        for t, d in seen.items():
+            m = masks[t] if masks is not None else None
+            X, v = lift_hand(d.uv, d.world, np.asarray(depth[t], np.float64), cam.fx, cam.fy, cam.cx, cam.cy, s, m)
+            if np.isfinite(X).all():
+                J[t], score[t], vis[t] = X, d.score, v
+        if np.isfinite(J).any():
+            out.hands[name], out.score[name], out.visible[name] = J, score, vis
+    return out
+
+
+def pass_through(keypoints: dict[str, np.ndarray], indices: Sequence[int], where: str = "bundle") -> HandResult:
+    """Hand keypoints that came with a bundle ((N, 21, 3) metres per hand), taken at frame ``indices``."""
+    out = HandResult()
+    idx = np.asarray(indices, dtype=np.int64)
+    for name, kp in keypoints.items():
+        if name not in HANDS:
+            raise HandposeError(f"{where}: unknown hand {name!r}; hands are {' and '.join(HANDS)}")
+        a = np.asarray(kp, dtype=np.float32)
+        if a.ndim != 3 or a.shape[1:] != (21, 3):
+            raise HandposeError(f"{where}: {name} keypoints must be (N, 21, 3), got {a.shape}")
+        if idx.size and (idx.min() < 0 or idx.max() >= a.shape[0]):
+            raise HandposeError(f"{where}: {name} has {a.shape[0]} frames, frame {int(idx.max())} asked for")
+        a = a[idx]
+        ok = np.isfinite(a).all(axis=(1, 2))
+        out.hands[name], out.score[name] = a, ok.astype(np.float32)
+        out.visible[name] = np.repeat(ok[:, None], 21, axis=1)
+    return out

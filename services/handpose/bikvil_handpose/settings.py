@@ -1,0 +1,69 @@
+"""Handpose settings: detector thresholds, tracking gate and depth lifting, each with its default."""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, fields
+
+#: joints tried as the re-basing anchor, most trusted first: wrist, middle/index/ring/pinky MCP, thumb CMC,
+#: then the remaining finger joints from the palm outwards (fingertips last: thin and most often occluded)
+ANCHOR_PRIORITY = (0, 9, 5, 13, 17, 1, 10, 6, 14, 18, 2, 11, 7, 15, 19, 3, 12, 8, 16, 20, 4)
+
+
+@dataclass
+class HandposeSettings:
+    """MediaPipe Hands plus depth lifting. Defaults: MediaPipe's own for the detector, 640×480 RGB-D for the rest."""
+
+    max_num_hands: int = 2
+    """Most hands detected per frame (bimanual demos: 2)."""
+    model_complexity: int = 1
+    """MediaPipe hand landmark model: 0 lite, 1 full."""
+    min_detection_confidence: float = 0.5
+    """MediaPipe palm-detection confidence to accept a new hand."""
+    min_tracking_confidence: float = 0.5
+    """MediaPipe landmark-tracking confidence below which it re-detects."""
+    mirrored_input: bool = False
+    """True if frames are selfie-mirrored (MediaPipe's assumption); bikvil cameras are not, so labels are swapped."""
+    side_prior: str = "egocentric"
+    """Where each hand appears in the image: "egocentric" (camera behind/above the hands, as a head camera:
+    the right hand on the image's right), "facing" (camera facing the person: right hand on the left) or "none"."""
+    side_weight: float = 1.0
+    """Weight of the side prior against MediaPipe's handedness score in a track's label vote."""
+    duplicate_fraction: float = 0.3
+    """Two detections in one frame whose landmarks lie closer than this fraction of the hand's size (mean
+    distance over the 21 landmarks / bounding-box diagonal) are one hand found twice: the weaker is dropped."""
+    min_track_frames: int = 2
+    """Tracks seen in fewer frames are dropped as spurious detections."""
+    track_gate: float = 0.25
+    """Largest jump of a hand's centre between frames, as a fraction of the image diagonal, to keep its track."""
+    max_gap_frames: int = 15
+    """Frames a track may miss detections and still be continued."""
+    depth_window_px: int = 2
+    """Half side of the window around a landmark whose median depth is taken ((2r+1)² pixels)."""
+    occlusion_tolerance_m: float = 0.03
+    """A joint whose measured depth disagrees by more than this with the hand's depth (from MediaPipe's
+    relative z) is taken as occluded and placed relative to a visible joint instead."""
+    joint_depth_offset_m: float = 0.008
+    """Depth from the visible skin surface to the joint centre (about half a finger's thickness)."""
+    min_depth_m: float = 0.1
+    """Depth readings nearer than this are treated as missing."""
+    max_depth_m: float = 5.0
+    """Depth readings farther than this are treated as missing."""
+    min_visible_joints: int = 1
+    """Fewest visible joints needed to lift a detection to 3-D (otherwise the frame's row is NaN)."""
+
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None) -> "HandposeSettings":
+        """Override any setting by ``BIKVIL_HANDPOSE_<NAME>`` (e.g. BIKVIL_HANDPOSE_DEPTH_WINDOW_PX=3)."""
+        e = os.environ if env is None else env
+        s = cls()
+        for f in fields(cls):
+            v = e.get(f"BIKVIL_HANDPOSE_{f.name.upper()}")
+            if v is None or v == "":
+                continue
+            typ = type(getattr(s, f.name))
+            try:
+                val = v.lower() in ("1", "true", "yes", "on") if typ is bool else typ(v)
+            except ValueError:
+                raise ValueError(f"BIKVIL_HANDPOSE_{f.name.upper()}={v!r} is not a valid {typ.__name__}") from None
+            setattr(s, f.name, val)
+        return s

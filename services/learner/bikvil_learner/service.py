@@ -1,0 +1,273 @@
+"""The learner service: demos in, task models out.
+
+Core (:class:`LearnerCore`, no bus): keeps every demo of every task in the durable :class:`DemoStore`, re-learns a
+task, numbers its models (revisions go on counting across restarts) and diffs each model against the previous one.
+
+Adapter (:class:`LearnerService`, thin): subscribes to ``bikvil/demo/*/*/trajectory`` (DemoTrajectory); the
+subscriber only validates and queues, a worker thread stores and learns — demos that arrive during a learn wait in
+the queue, never lost; a burst is learned once. It publishes ``TaskModelUpdate`` on ``bikvil/task/<task>/model``
+(congestion control BLOCK), answers queries on that key with the latest update, reports progress on
+``bikvil/progress/learner/<task>`` and each demo's fate as a DemoStatus (``learned`` or ``failed`` with the reason)
+on ``bikvil/demo/<task>/<demo>/status``. On start-up it reloads the stored demos and republishes every task's
+model. A learner error is reported and the service carries on: a new demo the learner cannot use with the task's
+other demos is moved to the store's ``rejected/`` folder (kept on disk, with the reason) so it does not block the
+task's later demos.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from bikvil_proto import Progress
+from bikvil_proto.common import ErrorReply, Header
+from bikvil_proto.demo import DemoStatus, DemoTrajectory
+from bikvil_proto.model import TaskModel, TaskModelUpdate
+from bikvil_shared import topics
+from bikvil_shared.config import data_dir
+from bikvil_shared.trajectory import Demo, TrajectoryError
+
+from .diff import describe, model_diff
+from .store import Added, DemoStore
+
+log = logging.getLogger("bikvil.learner")
+
+
+@dataclass
+class ServiceSettings:
+    """Settings of the learner service."""
+
+    batch_wait: float = 0.3        #: seconds to wait after a demo for more of a burst before learning once
+    progress_interval: float = 0.1  #: least seconds between two Progress messages of one task
+
+
+class LearnerCore:
+    """Store, learn, number and diff — everything of the service but the bus."""
+
+    def __init__(self, store: DemoStore, learn_fn: Callable | None = None, source: str = "learner"):
+        if learn_fn is None:
+            from . import learn as learn_fn
+        self.store = store
+        self.learn_fn = learn_fn
+        self.source = source
+        self._latest: dict[str, TaskModelUpdate] = {}
+        self._lock = threading.Lock()
+
+    def start(self) -> list[str]:
+        """Load the stored demos and last updates; returns the tasks that have demos (to re-learn)."""
+        tasks = self.store.load()
+        for t in tasks:
+            up = self.store.load_update(t)
+            if up is not None:
+                with self._lock:
+                    self._latest[t] = up
+        return tasks
+
+    def add(self, demo: Demo) -> Added:
+        """Keep ``demo`` durably; TrajectoryError if invalid."""
+        return self.store.add(demo)
+
+    def latest(self, task: str) -> TaskModelUpdate | None:
+        with self._lock:
+            return self._latest.get(task)
+
+    def relearn(self, task: str, progress: Callable | None = None, exclude=()) -> TaskModelUpdate:
+        """Learn ``task`` from its demos (but those named in ``exclude``); the update carries the next revision and
+        the diff to the last model. Raises whatever the learner raises (LearnerError for unusable demos); nothing
+        is stored then.
+        """
+        demos = [d for d in self.store.demos(task) if d.demo not in set(exclude)]
+        if not demos:
+            raise ValueError(f"task {task!r} has no demos")
+        model: TaskModel = self.learn_fn(demos, progress=progress)
+        prev = self.latest(task)
+        up = TaskModelUpdate(model=model, revision=(prev.revision + 1) if prev else 1,
+                             diff=model_diff(prev.model if prev else None, model),
+                             header=Header(source=self.source))
+        self.store.save_update(up)
+        with self._lock:
+            self._latest[task] = up
+        return up
+
+
+class LearnerService:
+    """The bus adapter around :class:`LearnerCore` (see the module docstring)."""
+
+    def __init__(self, bus, core: LearnerCore, settings: ServiceSettings | None = None):
+        self.bus = bus
+        self.core = core
+        self.st = settings or ServiceSettings()
+        self._queue: queue.Queue = queue.Queue()     # ("demo", Demo) | ("relearn", task)
+        self._stop = threading.Event()
+        self._pubs: dict[str, object] = {}
+        self._last_progress: dict[str, float] = {}
+        self._worker = threading.Thread(target=self._run, name="learner-worker", daemon=True)
+
+    # -- bus side (thin) -------------------------------------------------------------------------------------
+    def start(self) -> None:
+        for task in self.core.start():
+            self._queue.put(("relearn", task))
+        for path, msg in self.core.store.problems:
+            log.error("stored file skipped: %s: %s", path, msg)
+        self.bus.subscribe(topics.DEMO_TRAJECTORY_ALL, self._on_trajectory, DemoTrajectory)
+        self.bus.queryable(topics.TASK_MODEL_ALL, self._on_query)
+        self._worker.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._worker.join(timeout=30)
+
+    def _on_trajectory(self, key: str, msg: DemoTrajectory) -> None:
+        parts = key.split("/")
+        task, demo = parts[2], parts[3]
+        if (msg.task, msg.demo) != (task, demo):
+            self._status(task, demo, "", "failed", f"{key}: message is for {msg.task}/{msg.demo}, not {task}/{demo}")
+            return
+        try:
+            d = Demo.from_message(msg)
+        except TrajectoryError as e:
+            self._status(task, demo, "", "failed", str(e))
+            return
+        self._queue.put(("demo", d))
+
+    def _on_query(self, key: str, req) -> object:
+        task = key.split("/")[2]
+        up = self.core.latest(task)
+        if up is None:
+            return ErrorReply(code="not_found", message=f"no model of task {task!r} yet (no demo learned)")
+        return up
+
+    def _status(self, task: str, demo: str, sha: str, stage: str, message: str = "") -> None:
+        if stage == "failed":
+            log.error("%s/%s: %s", task, demo, message)
+        try:
+            self.bus.put(topics.demo_status(task, demo),
+                         DemoStatus(task=task, demo=demo, sha256=sha, stage=stage, kind="trajectory",
+                                    message=message, header=Header(source=self.bus.instance)))
+        except Exception:  # noqa: BLE001 - reporting must not kill the worker
+            log.exception("could not publish the status of %s/%s", task, demo)
+
+    def _progress(self, task: str) -> Callable[[str, float, float], None]:
+        key = topics.progress("learner", task)
+
+        def report(stage: str, done: float, total: float) -> None:
+            now = time.monotonic()
+            if done < total and now - self._last_progress.get(task, 0.0) < self.st.progress_interval:
+                return
+            self._last_progress[task] = now
+            try:
+                self.bus.put(key, Progress(job=task, stage=stage, done=float(done), total=float(total)), block=False)
+            except Exception:  # noqa: BLE001
+                log.exception("could not publish progress")
+        return report
+
+    def _publish(self, up: TaskModelUpdate) -> None:
+        task = up.model.task
+        if task not in self._pubs:
+            self._pubs[task] = self.bus.publisher(topics.task_model(task), block=True)
+        self._pubs[task].put(up)
+
+    # -- worker --------------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                first = self._queue.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            batch = [first]
+            end = time.monotonic() + self.st.batch_wait
+            while time.monotonic() < end:       # gather a burst, then learn once per task
+                try:
+                    batch.append(self._queue.get(timeout=max(0.0, end - time.monotonic())))
+                except queue.Empty:
+                    break
+            try:
+                self._handle(batch)
+            except Exception:  # noqa: BLE001 - the worker never dies
+                log.exception("learner worker failed on a batch")
+
+    def _handle(self, batch: list[tuple[str, object]]) -> None:
+        todo: dict[str, list[tuple[str, str, str]]] = {}   # task -> [(demo, sha, note)]
+        for kind, item in batch:
+            if kind == "relearn":
+                todo.setdefault(item, [])
+                continue
+            d: Demo = item
+            try:
+                added = self.core.add(d)
+            except (TrajectoryError, OSError) as e:
+                self._status(d.task, d.demo, "", "failed", f"not stored: {e}")
+                continue
+            if added.status == "duplicate":
+                note = f"same content as demo {added.duplicate_of}; kept once"
+                log.info("%s/%s: %s", d.task, d.demo, note)
+                self._status(d.task, d.demo, added.sha256, "learned", note)
+                continue
+            log.info("%s/%s stored (%s)", d.task, d.demo, added.status)
+            todo.setdefault(d.task, []).append((d.demo, added.sha256, added.status))
+        for task, new in todo.items():
+            if new:
+                self._learn_new(task, new)
+            else:
+                self._learn_stored(task)
+
+    def _learn_once(self, task: str, exclude=()) -> TaskModelUpdate:
+        t0 = time.perf_counter()
+        up = self.core.relearn(task, progress=self._progress(task), exclude=exclude)
+        self._publish(up)
+        log.info("%s revision %d from %d demos in %.2f s: %s", task, up.revision, up.model.n_demos,
+                 time.perf_counter() - t0, describe(up.diff))
+        return up
+
+    def _learn_stored(self, task: str) -> None:
+        """Start-up: re-learn from the stored demos; if that fails, republish the stored model."""
+        try:
+            self._learn_once(task)
+        except Exception as e:  # noqa: BLE001
+            log.error("re-learning %s from its stored demos failed: %s", task, e)
+            up = self.core.latest(task)
+            if up is not None:
+                self._publish(up)
+
+    def _learn_new(self, task: str, new: list[tuple[str, str, str]]) -> None:
+        """Learn with the new demos; if that fails, add them one at a time and reject (move to ``rejected/``)
+        each one the learner cannot use with the others — the others' models still get published."""
+        try:
+            up = self._learn_once(task)
+        except Exception as e:  # noqa: BLE001 - LearnerError or a learner bug: find the culprit, keep running
+            if len(new) == 1:
+                self._reject(task, new[0], e)
+                return
+            log.warning("learning %s with %d new demos failed (%s); adding them one at a time", task, len(new), e)
+            pending = [n[0] for n in new]
+            for i, item in enumerate(new):
+                try:
+                    up = self._learn_once(task, exclude=pending[i + 1:])
+                except Exception as e1:  # noqa: BLE001
+                    self._reject(task, item, e1)
+                else:
+                    self._status(task, item[0], item[1], "learned", f"model revision {up.revision}")
+            return
+        for demo, sha, _ in new:
+            self._status(task, demo, sha, "learned", f"model revision {up.revision}")
+
+    def _reject(self, task: str, item: tuple[str, str, str], err: Exception) -> None:
+        demo, sha, _ = item
+        msg = f"learning {task} with demo {demo} failed: {err}"
+        try:
+            where = self.core.store.reject(task, demo, msg)
+        except OSError as e:
+            log.error("could not move %s/%s aside: %s", task, demo, e)
+            where = None
+        self._status(task, demo, sha, "failed", msg + (f" (demo kept in {where})" if where else ""))
+
+
+def start(bus, root=None, settings: ServiceSettings | None = None) -> Callable[[], None]:
+    """Start the learner service on ``bus`` (store under ``BIKVIL_DATA_DIR/learner``); returns its stop function."""
+    core = LearnerCore(DemoStore(root or data_dir() / "learner"), source=bus.instance)
+    svc = LearnerService(bus, core, settings)
+    svc.start()
+    return svc.stop

@@ -1,0 +1,261 @@
+"""The scripting kit shared by the task families: poses, smooth moves, grasp schedules, camera, build.
+
+A script places object instances on the table (world frame: z up, table top z = 0, the person sits at −y
+looking towards +y, their right hand at +x), schedules object moves (minimum-jerk timing along a smooth path
+through via points, rotations slerped) and grasps (hand, object, frames, wrist pose in the object frame).
+:meth:`Script.build` turns that into a :class:`~bikvil_synth.scene.SynthDemo`: objects not in a move stay
+put; a hand approaches its object (open, closing just before contact), moves rigidly with it while
+grasped, then opens and retreats to rest.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from bikvil_shared.geometry import rotation_about
+from bikvil_shared.objects import ObjectInstance, make_instance
+from bikvil_shared.objects.surfaces import catmull_rom
+
+from .. import hands as H
+from ..scene import Camera, SynthDemo
+
+
+@dataclass(frozen=True)
+class WorldSettings:
+    """The fixed facts of the synthetic world (camera, rest poses, timing); defaults mimic a head camera."""
+
+    fps: float = 15.0                      #: frames per second of every demo
+    width: int = 640                       #: image width, pixels
+    height: int = 480                      #: image height, pixels
+    focal: float = 610.0                   #: focal length, pixels (≈ 55° horizontal field of view)
+    cam_pos_lo: tuple = (-0.08, -0.78, 0.55)   #: camera position box, lower corner (m, world)
+    cam_pos_hi: tuple = (0.08, -0.68, 0.65)    #: camera position box, upper corner
+    cam_target_lo: tuple = (-0.04, -0.06, 0.0)  #: look-at point box, lower corner
+    cam_target_hi: tuple = (0.04, 0.0, 0.0)     #: look-at point box, upper corner
+    rest_left: tuple = (-0.22, -0.40, 0.07)    #: left wrist at rest (m)
+    rest_right: tuple = (0.22, -0.40, 0.07)    #: right wrist at rest (m)
+    approach_s: float = 0.7                #: hand approach duration before a grasp (s)
+    retreat_s: float = 0.6                 #: hand retreat duration after a release (s)
+    open_closure: float = 0.1              #: finger closure of a free hand (0 open, 1 fist)
+    pregrasp_lift: float = 0.05            #: the approach comes down from this height above the grasp (m)
+
+
+SETTINGS = WorldSettings()
+
+
+def pose(xyz, yaw: float = 0.0, R: np.ndarray | None = None) -> np.ndarray:
+    """A 4×4 pose at ``xyz`` rotated by ``R`` (default: ``yaw`` radians about z)."""
+    T = np.eye(4)
+    T[:3, :3] = rotation_about([0, 0, 1], yaw) if R is None else R
+    T[:3, 3] = xyz
+    return T
+
+
+def yaw_of(T: np.ndarray) -> float:
+    return float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+def min_jerk(s: np.ndarray) -> np.ndarray:
+    """Minimum-jerk time scaling 10s³ − 15s⁴ + 6s⁵ on s ∈ [0, 1]."""
+    s = np.clip(s, 0.0, 1.0)
+    return s ** 3 * (10 - 15 * s + 6 * s ** 2)
+
+
+def look_at(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """world_to_cam (4×4, OpenCV axes) for a camera at ``pos`` looking at ``target``, no roll."""
+    z = target - pos
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0, 0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, y, z])
+    T[:3, 3] = -T[:3, :3] @ pos
+    return T
+
+
+def random_camera(rng: np.random.Generator, s: WorldSettings = SETTINGS) -> Camera:
+    """A head-camera viewpoint behind the person's hands, looking down at the table."""
+    pos = rng.uniform(s.cam_pos_lo, s.cam_pos_hi)
+    tgt = rng.uniform(s.cam_target_lo, s.cam_target_hi)
+    K = np.array([[s.focal, 0, s.width / 2], [0, s.focal, s.height / 2], [0, 0, 1.0]])
+    return Camera(width=s.width, height=s.height, K=K, world_to_cam=look_at(pos, tgt))
+
+
+@dataclass
+class Grasp:
+    """A grasp: ``hand`` holds ``obj`` from frame f0 to f1 (exclusive) with the wrist at ``T_obj_wrist``."""
+
+    hand: str
+    obj: str
+    f0: int
+    f1: int
+    T_obj_wrist: np.ndarray
+    closure: float = 0.8
+
+
+@dataclass
+class _Move:
+    f0: int
+    f1: int
+    poses: list[np.ndarray]  # start, via..., end
+
+
+@dataclass
+class Script:
+    """One demo being scripted; see the module docstring."""
+
+    task: str
+    style: str
+    demo: str
+    rng: np.random.Generator
+    duration: float
+    settings: WorldSettings = SETTINGS
+    objects: dict[str, ObjectInstance] = field(default_factory=dict)
+    start: dict[str, np.ndarray] = field(default_factory=dict)
+    moves: dict[str, list[_Move]] = field(default_factory=dict)
+    grasps: list[Grasp] = field(default_factory=list)
+    truth: dict = field(default_factory=dict)
+    hand_shape: H.HandShape = H.HandShape()
+
+    def __post_init__(self) -> None:
+        self.T = int(round(self.duration * self.settings.fps))
+        self.hand_shape = H.HandShape(scale=float(self.rng.uniform(0.93, 1.07)))
+
+    def frame(self, seconds: float) -> int:
+        """Frame index of a time in seconds."""
+        return max(0, int(round(seconds * self.settings.fps)))
+
+    def finish(self, seconds: float) -> "Script":
+        """Fix the demo length (set after the schedule is known)."""
+        self.duration = float(seconds)
+        self.T = int(round(self.duration * self.settings.fps))
+        return self
+
+    def add(self, category: str, name: str, T0: np.ndarray) -> ObjectInstance:
+        inst = make_instance(category, self.rng, name)
+        self.objects[name] = inst
+        self.start[name] = np.asarray(T0, float)
+        self.moves[name] = []
+        return inst
+
+    def pose_at(self, name: str, f: int) -> np.ndarray:
+        """The object's pose at frame f given the moves scheduled so far."""
+        P = self.start[name]
+        for m in self.moves[name]:
+            if f >= m.f1:
+                P = m.poses[-1]
+            elif f > m.f0:
+                return _interp(m, np.array([f]))[0]
+        return P
+
+    def move(self, name: str, f0: int, f1: int, end: np.ndarray, via: list[np.ndarray] = ()) -> None:
+        """Move ``name`` from its pose at f0 to ``end`` at f1 through ``via`` poses (minimum-jerk)."""
+        if f1 <= f0:
+            raise ValueError(f"{self.task}: move of {name} must end after it starts ({f0} -> {f1})")
+        self.moves[name].append(_Move(f0, f1, [self.pose_at(name, f0), *via, np.asarray(end, float)]))
+
+    def grasp(self, hand: str, obj: str, f0: int, f1: int, point, fingers, palm_normal, closure=0.8) -> Grasp:
+        """Hold ``obj`` with ``hand`` over [f0, f1): the grasp point and directions are in the object frame."""
+        R = H.hand_frame(np.asarray(fingers, float), np.asarray(palm_normal, float))
+        g = Grasp(hand, obj, f0, f1, H.wrist_for_grasp(hand, R, point, self.hand_shape), closure)
+        self.grasps.append(g)
+        return g
+
+    # -------------------------------------------------------------- build
+    def object_poses(self) -> dict[str, np.ndarray]:
+        out = {}
+        for name in self.objects:
+            P = np.repeat(self.start[name][None], self.T, axis=0)
+            for m in self.moves[name]:
+                f = np.arange(m.f0, self.T)
+                P[m.f0:] = _interp(m, f)
+            out[name] = P
+        return out
+
+    def build(self, camera: Camera | None = None) -> SynthDemo:
+        poses = self.object_poses()
+        hands, gr = {}, {}
+        for hand in H.HANDS:
+            mine = sorted((g for g in self.grasps if g.hand == hand), key=lambda g: g.f0)
+            if not mine:
+                continue
+            hands[hand] = self._hand_track(hand, mine, poses)
+            gr[hand] = [(g.f0, g.f1, g.obj) for g in mine]
+        cam = camera or random_camera(self.rng, self.settings)
+        return SynthDemo(task=self.task, style=self.style, demo=self.demo, fps=self.settings.fps,
+                         objects=list(self.objects.values()), poses=poses, hands=hands, camera=cam,
+                         segment=(0, self.T), grasps=gr, truth=self.truth)
+
+    def _rest(self, hand: str) -> np.ndarray:
+        s = self.settings
+        left = hand == "left_hand"
+        xyz = np.array(s.rest_left if left else s.rest_right)
+        fingers = np.array([0.35 if left else -0.35, 1.0, -0.15])
+        return _wrist(H.hand_frame(fingers, [0, 0, -1.0]), xyz)
+
+    def _hand_track(self, hand: str, grasps: list[Grasp], poses: dict) -> np.ndarray:
+        s = self.settings
+        T = self.T
+        W = np.repeat(self._rest(hand)[None], T, axis=0)
+        closure = np.full(T, s.open_closure)
+        nA, nR = self.frame(s.approach_s), self.frame(s.retreat_s)
+        prev_end = 0
+        for k, g in enumerate(grasps):
+            held = poses[g.obj][g.f0:g.f1] @ g.T_obj_wrist
+            W[g.f0:g.f1] = held
+            closure[g.f0:g.f1] = g.closure
+            # approach: from where the hand is (rest or after the previous retreat) down onto the grasp
+            a0 = max(prev_end, g.f0 - nA)
+            if g.f0 > a0:
+                target = poses[g.obj][g.f0] @ g.T_obj_wrist
+                pre = target.copy()
+                pre[:3, 3] += np.array([0, 0, s.pregrasp_lift]) - 0.03 * target[:3, 0]
+                f = np.arange(a0, g.f0)
+                W[a0:g.f0] = _path([W[a0], pre, target], (f - a0) / (g.f0 - a0))
+                ramp = np.clip(((f - a0) / (g.f0 - a0) - 0.6) / 0.4, 0, 1)
+                closure[a0:g.f0] = s.open_closure + ramp * (g.closure - s.open_closure)
+            # retreat: open, lift, back to rest (or to the next approach start)
+            if g.f1 < T:
+                nxt = grasps[k + 1].f0 - nA if k + 1 < len(grasps) else T
+                r1 = min(T, g.f1 + nR, max(g.f1 + 1, nxt))
+                last = W[g.f1 - 1]
+                up = last.copy()
+                up[:3, 3] += np.array([0, 0, s.pregrasp_lift]) - 0.04 * last[:3, 0]
+                f = np.arange(g.f1, r1)
+                W[g.f1:r1] = _path([last, up, self._rest(hand)], (f - g.f1 + 1) / (r1 - g.f1))
+                closure[g.f1:r1] = g.closure + np.clip((f - g.f1 + 1) / max(1, 0.3 * (r1 - g.f1)), 0, 1) * (
+                    s.open_closure - g.closure)
+                W[r1:] = W[r1 - 1]
+                closure[r1:] = s.open_closure
+                prev_end = r1
+        return np.stack([H.place(hand, W[t], closure[t], self.hand_shape) for t in range(T)])
+
+
+def _wrist(R: np.ndarray, xyz: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, xyz
+    return T
+
+
+def _path(poses: list[np.ndarray], s: np.ndarray) -> np.ndarray:
+    """Poses along a smooth path through ``poses`` at phase s ∈ [0, 1] (minimum-jerk timing)."""
+    s = min_jerk(np.asarray(s, float))
+    xyz = np.stack([p[:3, 3] for p in poses])
+    pos = catmull_rom(xyz, s)
+    knots = np.linspace(0, 1, len(poses))
+    rot = Slerp(knots, Rotation.from_matrix(np.stack([p[:3, :3] for p in poses])))(s).as_matrix()
+    out = np.repeat(np.eye(4)[None], len(s), axis=0)
+    out[:, :3, :3], out[:, :3, 3] = rot, pos
+    return out
+
+
+def _interp(m: _Move, f: np.ndarray) -> np.ndarray:
+    return _path(m.poses, (f - m.f0) / (m.f1 - m.f0))
+
+
+def jitter(rng: np.random.Generator, scale: float = 0.12) -> float:
+    """A random timing factor around 1 (± ``scale``)."""
+    return float(rng.uniform(1 - scale, 1 + scale))

@@ -1,0 +1,67 @@
+"""``bikvil don ...``: train and check Dense Object Net descriptor models."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    don = typer.Typer(no_args_is_help=True, help="Dense Object Nets: per-category descriptor models for tracking.")
+    app.add_typer(don, name="don")
+
+    @don.command("train")
+    def train_cmd(category: str = typer.Argument(..., help="object category, e.g. cup"),
+                  data: Path = typer.Option(..., "--data", help="multi-view renders: DIR/<category>/<instance>/<view>.npz"),
+                  epochs: int = typer.Option(30, help="passes over the training views"),
+                  dim: int = typer.Option(8, help="descriptor dimension (3-16)"),
+                  width: int = typer.Option(12, help="network width (channels of the first stage)"),
+                  seed: int = typer.Option(0, help="random seed"),
+                  out: Path = typer.Option(None, help="checkpoint path (default BIKVIL_DATA_DIR/don/<category>.pt)")):
+        """Train the descriptor network of CATEGORY on its multi-view renders and cache the weights."""
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from .don.model import model_path
+        from .don.train import TrainSettings, train
+        from .don.views import ViewError, load_category
+
+        try:
+            views = load_category(data, category)
+        except ViewError as e:
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(2)
+        s = TrainSettings(dim=dim, width=width, epochs=epochs, seed=seed)
+        typer.echo(f"{len(views)} views of {category} ({len({v.instance for v in views})} instances)")
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn()) as bar:
+            job = bar.add_task(f"train {category}", total=epochs, loss=float("nan"))
+            try:
+                model = train(views, category, s, lambda ep, n, loss: bar.update(job, completed=ep, loss=loss))
+            except ValueError as e:
+                typer.echo(f"error: {e}", err=True)
+                raise typer.Exit(2)
+        path = model.save(out or model_path(category))
+        m = model.metrics
+        typer.echo(f"saved {path}")
+        typer.echo(f"train_seconds: {m['train_seconds']:.1f} s")
+        if "test_match_accuracy" in m:
+            typer.echo(f"held-out match accuracy: {m['test_match_accuracy']:.3f} "
+                       f"(median error {1000 * m['test_median_error_m']:.1f} mm over {m['test_n']} matches)")
+
+    @don.command("eval")
+    def eval_cmd(category: str = typer.Argument(...),
+                 data: Path = typer.Option(..., "--data", help="views to evaluate on"),
+                 model: Path = typer.Option(None, help="checkpoint (default BIKVIL_DATA_DIR/don/<category>.pt)")):
+        """Match accuracy of a descriptor model (yours or a trained one) on multi-view renders."""
+        from .don.model import DonModelError, load_model, model_path
+        from .don.train import TrainSettings, evaluate
+        from .don.views import ViewError, load_category
+
+        try:
+            m = load_model(model or model_path(category), category)
+            r = evaluate(m, load_category(data, category), TrainSettings())
+        except (DonModelError, ViewError) as e:
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(2)
+        typer.echo(f"match accuracy: {r['match_accuracy']:.3f} (median error {1000 * r['median_error_m']:.1f} mm, "
+                   f"{r['n']} matches)")

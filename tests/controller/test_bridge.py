@@ -1,0 +1,66 @@
+"""The real-robot path: the controller service with the bridge plant against a fake bridge process."""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import handmade as hm
+from bikvil_proto import Ack, ErrorReply
+from bikvil_proto.controller import JointStates
+from bikvil_shared import topics
+from test_service import Operator
+
+ROBOT = "armar6b"
+
+
+@pytest.fixture
+def controller(bus_env):
+    p = subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT, "--plant", "bridge",
+                          "--heartbeat-timeout", "0.08"], env=bus_env)
+    yield p
+    p.terminate()
+    p.wait(10)
+
+
+def test_bridge_plant_with_fake_bridge(controller, bus_env, make_bus):
+    op = Operator(make_bus("operator"), ROBOT)
+    end = time.time() + 20
+    while not op.states and time.time() < end:
+        time.sleep(0.05)
+    model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
+    op.beating.set()
+    assert isinstance(op.cmd("load", model=model), Ack)
+    assert isinstance(op.cmd("set_scene", scene=hm.scene_of(world)), Ack)
+    r = op.cmd_beating("start")
+    assert isinstance(r, ErrorReply) and r.code == "plant_not_ready" and "joint_states" in r.message
+    states = []
+    probe = make_bus("probe")
+    probe.subscribe(topics.robot_joint_states(ROBOT), lambda k, m: states.append(m), JointStates)
+    bridge = subprocess.Popen([sys.executable, "-m", "bikvil_controller.fake_bridge", "--robot", ROBOT], env=bus_env)
+    try:
+        end = time.time() + 20
+        while time.time() < end and not (isinstance(r, Ack)):
+            time.sleep(0.2)
+            r = op.cmd_beating("start")
+        assert isinstance(r, Ack), r
+        st = op.wait_state(lambda s: s.state in ("done", "failed") or "watchdog" in s.message, timeout=60)
+        assert st.state == "done", st.message
+        q0, q1 = np.array(states[0].q), np.array(states[-1].q)
+        assert np.abs(q1 - q0).max() > 0.1          # the bridge's robot moved
+        assert st.q == pytest.approx(states[-1].q, abs=0.05)  # and the controller reports the bridge's joints
+        # a running controller whose bridge goes silent halts and says why
+        assert isinstance(op.cmd("load", model=model), Ack)
+        assert isinstance(op.cmd("set_scene", scene=hm.scene_of(world)), Ack)
+        assert isinstance(op.cmd_beating("start"), Ack)
+        op.wait_state(lambda s: s.state == "running")
+        bridge.terminate()
+        bridge.wait(10)
+        st = op.wait_state(lambda s: s.state != "running", timeout=10)
+        assert st.state == "failed" and "old" in st.message and st.halted_at > 0
+    finally:
+        if bridge.poll() is None:
+            bridge.terminate()
+            bridge.wait(10)
+        op.close()

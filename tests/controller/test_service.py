@@ -1,0 +1,180 @@
+"""The controller service over a real router: commands, refusals, estop, watchdog, state rate."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+import handmade as hm
+from bikvil_proto import Ack, ErrorReply
+from bikvil_proto.controller import Command, ControllerState, Heartbeat
+from bikvil_proto.model import TaskModelUpdate
+from bikvil_shared import topics
+
+ROBOT = "armar6t"
+
+
+@pytest.fixture
+def service(bus_env):
+    p = subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT, "--heartbeat-timeout", "0.08"],
+                         env=bus_env)
+    yield p
+    p.terminate()
+    p.wait(10)
+
+
+class Operator:
+    """Sends commands, keeps a heartbeat, records the state stream."""
+
+    def __init__(self, bus, robot=ROBOT):
+        self.bus = bus
+        self.robot = robot
+        self.states: list[tuple[float, ControllerState]] = []
+        self.beating = threading.Event()
+        self.last_beat = 0.0
+        self._stop = threading.Event()
+        bus.subscribe(topics.controller_state(robot), lambda k, m: self.states.append((time.time(), m)),
+                      ControllerState)
+        self._hb = bus.publisher(topics.controller_heartbeat(robot), block=False)
+        self._t = threading.Thread(target=self._beat, daemon=True)
+        self._t.start()
+
+    def _beat(self):
+        while not self._stop.is_set():
+            if self.beating.is_set():
+                self._hb.put(Heartbeat(operator="test"))
+                self.last_beat = time.time()
+            time.sleep(0.02)
+
+    def cmd(self, op, **kw):
+        return self.bus.request(topics.controller_cmd(self.robot), Command(op=op, operator="test", **kw), timeout=10)
+
+    def cmd_beating(self, op, tries=5, **kw):
+        """A command that needs a fresh heartbeat: retried when a scheduling gap on a loaded machine made the
+        controller see a stale one (the refusal itself is tested elsewhere)."""
+        for _ in range(tries):
+            r = self.cmd(op, **kw)
+            if not (isinstance(r, ErrorReply) and r.code == "no_heartbeat"):
+                return r
+            time.sleep(0.05)
+        return r
+
+    def wait_state(self, pred, timeout=20.0):
+        end = time.time() + timeout
+        while time.time() < end:
+            if self.states and pred(self.states[-1][1]):
+                return self.states[-1][1]
+            time.sleep(0.01)
+        raise AssertionError(f"state not reached; last: {self.states[-1][1].state if self.states else None}")
+
+    def close(self):
+        self._stop.set()
+        self._t.join(1)
+
+
+@pytest.fixture
+def operator(service, make_bus):
+    op = Operator(make_bus("operator"))
+    end = time.time() + 20
+    while not op.states and time.time() < end:
+        time.sleep(0.05)
+    assert op.states, "no controller state received"
+    yield op
+    op.close()
+
+
+def test_command_sequence_and_refusals(operator, make_bus):
+    op = operator
+    model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
+    r = op.cmd("start")
+    assert isinstance(r, ErrorReply) and r.code == "wrong_state" and "idle" in r.message and "load" in r.message
+    r = op.cmd("load")
+    assert isinstance(r, ErrorReply) and "model or a task name" in r.message
+    # load by task name: a learner stand-in answers bikvil/task/<task>/model
+    lb = make_bus("learner")
+    lb.queryable(topics.task_model("handmade_p2p"), lambda k, req: TaskModelUpdate(model=model, revision=1))
+    time.sleep(0.5)  # let the router learn the new queryable
+    r = op.cmd("load", task="handmade_p2p")
+    assert isinstance(r, Ack), r
+    r = op.cmd("load", task="no_such_task")
+    assert isinstance(r, ErrorReply) and "no_such_task" in r.message
+    assert op.cmd("status").detail["state"] == "loaded"  # the failed load changed nothing
+    bad = hm.scene_of(world)
+    bad.objects = bad.objects[:1]
+    r = op.cmd("set_scene", scene=bad)
+    assert isinstance(r, ErrorReply) and "cube" in r.message
+    assert isinstance(op.cmd("set_scene", scene=hm.scene_of(world)), Ack)
+    r = op.cmd("start")
+    assert isinstance(r, ErrorReply) and r.code == "no_heartbeat"
+    op.beating.set()
+    time.sleep(0.1)
+    assert isinstance(op.cmd_beating("start"), Ack)
+    assert isinstance(op.cmd("resume"), ErrorReply)
+    op.wait_state(lambda s: s.state == "running" and s.phase.get("left") == "grasp")
+    assert isinstance(op.cmd("pause"), Ack)
+    st = op.wait_state(lambda s: s.state == "paused")
+    time.sleep(0.2)
+    assert op.states[-1][1].q == pytest.approx(st.q, abs=1e-9)  # paused: not moving
+    assert isinstance(op.cmd_beating("resume"), Ack)
+    st = op.wait_state(lambda s: s.state in ("done", "failed") or "watchdog" in s.message, timeout=40)
+    assert st.state == "done", st.message
+    assert st.progress == pytest.approx(1.0)
+    assert st.errors == {} or all(v < 0.05 for v in st.errors.values())
+    r = op.cmd("pause")
+    assert isinstance(r, ErrorReply) and "done" in r.message
+
+
+def test_bad_payloads(operator):
+    key = topics.controller_cmd(ROBOT)
+    r = operator.bus.request(key, b"\x93\x01\x02", timeout=10)
+    assert isinstance(r, ErrorReply) and r.code == "bad_request"
+    r = operator.bus.request(key, Heartbeat(), timeout=10)
+    assert isinstance(r, ErrorReply)
+    import msgspec
+    raw = msgspec.msgpack.encode({"type": "controller.command.v1", "op": "fly"})
+    r = operator.bus.request(key, raw, timeout=10)
+    assert isinstance(r, ErrorReply) and "op" in r.message
+
+
+def _start(op):
+    model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
+    op.beating.set()
+    assert isinstance(op.cmd("load", model=model), Ack)
+    assert isinstance(op.cmd("set_scene", scene=hm.scene_of(world)), Ack)
+    time.sleep(0.1)
+    assert isinstance(op.cmd_beating("start"), Ack)
+    op.wait_state(lambda s: s.state == "running" and any(abs(v) > 1e-3 for v in s.dq))
+
+
+def test_estop_halts(operator):
+    _start(operator)
+    r = operator.cmd("estop")
+    assert isinstance(r, Ack)
+    st = operator.wait_state(lambda s: s.state == "estopped")
+    assert all(v == 0.0 for v in st.dq)
+    time.sleep(0.2)
+    assert operator.states[-1][1].q == pytest.approx(st.q, abs=1e-12)
+    assert isinstance(operator.cmd("start"), ErrorReply)
+
+
+def test_watchdog_halts_within_100ms(operator):
+    _start(operator)
+    operator.beating.clear()
+    st = operator.wait_state(lambda s: s.halted_at > 0, timeout=5)
+    assert st.state == "paused" and "watchdog" in st.message
+    assert st.halted_at - st.last_heartbeat < 0.1 + 0.02  # timeout 0.08 s + one control period
+    time.sleep(0.2)
+    assert all(v == 0.0 for v in operator.states[-1][1].dq)
+    assert isinstance(operator.cmd("resume"), ErrorReply)  # no heartbeat, no resume
+
+
+def test_state_rate(operator):
+    n0, t0 = len(operator.states), time.time()
+    time.sleep(1.0)
+    rate = (len(operator.states) - n0) / (time.time() - t0)
+    assert rate >= 50, rate
+    st = operator.states[-1][1]
+    assert len(st.q) == 17 and st.joint_names[0] == "torso" and set(st.tcp) == {"left", "right"}

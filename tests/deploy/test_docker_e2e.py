@@ -1,0 +1,220 @@
+"""Tier 2, Docker: build the images from the wheelhouse, bring the compose stack up through the Docker SDK,
+check health, then run place-spoon end to end (HTTP upload → perception → learner → model on the bus →
+controller by remote command) when those services exist. Skipped with the reason when no daemon answers.
+
+    deploy/ci-docker.sh && .venv/bin/python -m pytest tests/deploy/test_docker_e2e.py -q -s
+
+Figures (build and stack-up times, image sizes) are printed as ``name: value unit`` lines.
+Environment: BIKVIL_E2E_DOCKER=0 skips; BIKVIL_E2E_KEEP=1 leaves the stack up.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import importlib.util
+
+import pytest
+from conftest import free_port
+
+from helpers import wait_for
+
+SERVICES = ["ingest", "tracking", "handpose", "learner", "controller", "recorder"]
+TASK = "place_spoon_1"
+BASE = "bikvil/base:bookworm"
+PROJECT = "bikvile2e"
+FIGURES: dict[str, str] = {}
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def load_compose_sdk():
+    """deploy/compose_sdk.py as a module (deploy/ is not a package)."""
+    spec = importlib.util.spec_from_file_location("bikvil_compose_sdk", ROOT / "deploy" / "compose_sdk.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod                    # dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def service_available(name: str) -> bool:
+    """A service can run once its adapter exists (``python -m bikvil_<name>``)."""
+    return (ROOT / "services" / name / f"bikvil_{name}" / "__main__.py").is_file()
+
+
+@pytest.fixture(scope="session")
+def docker_client():
+    """A Docker SDK client to a daemon that answers; the test is skipped (with the reason) otherwise."""
+    try:
+        import docker
+    except ImportError:
+        pytest.skip("the Docker SDK for Python (pip: docker) is not installed")
+    try:
+        client = docker.from_env(timeout=600)
+        client.ping()
+    except Exception as e:
+        pytest.skip(f"no Docker daemon answers ({type(e).__name__}: {e}); deploy/ci-docker.sh starts one")
+    yield client
+    client.close()
+
+pytestmark = [pytest.mark.timeout(3000),
+              pytest.mark.skipif(os.environ.get("BIKVIL_E2E_DOCKER") == "0", reason="BIKVIL_E2E_DOCKER=0")]
+
+
+def _figure(name: str, value: float, unit: str) -> None:
+    FIGURES[name] = f"{value:.1f} {unit}"
+    print(f"{name}: {value:.1f} {unit}", flush=True)
+
+
+def _run(cmd: list[str], what: str) -> float:
+    t0 = time.monotonic()
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.fail(f"{what} failed ({r.returncode}):\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
+    return time.monotonic() - t0
+
+
+@pytest.fixture(scope="module")
+def stack(docker_client):
+    """The stack up and healthy: {project, services, router, ingest_url, healthy_s}."""
+    client = docker_client
+    sdk = load_compose_sdk()
+    try:
+        client.images.get(BASE)
+    except Exception:
+        if not shutil.which("debootstrap"):
+            pytest.skip(f"base image {BASE} missing and debootstrap not installed (run deploy/ci-docker.sh)")
+        _figure("build_base_image", _run(["deploy/base/make-base-image.sh", BASE], "make-base-image"), "s")
+    _figure("wheelhouse", _run(["deploy/wheelhouse.sh"], "make wheelhouse"), "s")
+
+    services = ["router"] + [s for s in SERVICES if service_available(s)]
+    router_port, ingest_port = free_port(), free_port()
+    env = dict(os.environ, BASE_IMAGE=BASE, BIKVIL_ROUTER_PORT=str(router_port),
+               BIKVIL_INGEST_HOST_PORT=str(ingest_port), BIKVIL_LOG_LEVEL="INFO")
+    proj = sdk.Project.load(ROOT / "docker-compose.yml", PROJECT, env)
+    proj.down(client, volumes=True)                 # leftovers of an interrupted run
+    try:
+        t0 = time.monotonic()
+        builds = proj.up(client, services, build=True, log=lambda m: print(m, flush=True))
+        for n, s in builds.items():
+            _figure(f"build_image_{n}", s, "s")
+        t_up = time.monotonic()
+        healthy = proj.wait_healthy(client, services, timeout=300)
+        _figure("stack_up_to_healthy", time.monotonic() - t_up, "s")
+        _figure("stack_build_and_up", time.monotonic() - t0, "s")
+        for n in services:
+            img = client.images.get(proj.services[n].image)
+            _figure(f"image_size_{n}", img.attrs["Size"] / 1e6, "MB")
+        yield {"project": proj, "services": services, "router": f"tcp/127.0.0.1:{router_port}",
+               "ingest_url": f"http://127.0.0.1:{ingest_port}", "healthy_s": healthy, "client": client}
+    finally:
+        if os.environ.get("BIKVIL_E2E_KEEP") != "1":
+            proj.down(client, volumes=True)
+
+
+def test_stack_becomes_healthy(stack):
+    from bikvil_shared.bus import Bus
+    from bikvil_shared.config import BusConfig
+
+    assert set(stack["healthy_s"]) == set(stack["services"])
+    client, proj = stack["client"], stack["project"]
+    for n in stack["services"]:
+        c = client.containers.get(proj.container(n))
+        assert c.attrs["HostConfig"]["RestartPolicy"]["Name"] == "unless-stopped", n
+        assert c.attrs["State"]["Health"]["Status"] == "healthy", n
+    # a separate Zenoh client on the host, through the published router port, sees every service's token
+    bus = Bus("e2e-host", BusConfig(mode="client", connect=[stack["router"]]), announce=False)
+    try:
+        assert wait_for(lambda: set(stack["services"]) <= {s for s, _ in bus.alive()}, timeout=20), bus.alive()
+    finally:
+        bus.close()
+
+
+def _missing_for_pipeline() -> list[str]:
+    need = [s for s in ("ingest", "tracking", "handpose", "learner") if not service_available(s)]
+    r = subprocess.run([str(ROOT / ".venv" / "bin" / "bikvil"), "synth", "--help"], capture_output=True)
+    if r.returncode != 0:
+        need.append("`bikvil synth` command")
+    return need
+
+
+def test_place_spoon_end_to_end(stack, tmp_path):
+    """6 synthetic place-spoon bundles over HTTP → model on bikvil/task/<task>/model → controller succeeds."""
+    missing = _missing_for_pipeline()
+    if missing:
+        pytest.skip(f"pipeline parts not written yet: {', '.join(missing)}")
+    import httpx
+
+    from bikvil_proto import TaskModelUpdate
+    from bikvil_shared import topics
+    from bikvil_shared.bus import Bus
+    from bikvil_shared.config import BusConfig
+
+    out = tmp_path / "bundles"
+    t0 = time.monotonic()
+    subprocess.run([str(ROOT / ".venv" / "bin" / "bikvil"), "synth", TASK, "--demos", "6", "--out", str(out)],
+                   check=True, cwd=ROOT)
+    bundles = sorted(out.glob("*.zip"))
+    assert len(bundles) == 6, f"bikvil synth wrote {bundles}"
+    _figure("e2e_synth_bundles", time.monotonic() - t0, "s")
+
+    models: list = []
+    bus = Bus("e2e-operator", BusConfig(mode="client", connect=[stack["router"]]), announce=False)
+    try:
+        bus.subscribe(topics.task_model(TASK), lambda k, m: models.append(m), TaskModelUpdate)
+        time.sleep(1.0)
+        t0 = time.monotonic()
+        for b in bundles:
+            with b.open("rb") as f:
+                r = httpx.post(f"{stack['ingest_url']}/v1/demos", data={"task": TASK},
+                               files={"file": (b.name, f)}, timeout=120)
+            assert r.status_code == 201, f"upload of {b.name}: {r.status_code} {r.text}"
+        _figure("e2e_upload_6_bundles", time.monotonic() - t0, "s")
+        # the learner re-learns as demos arrive; wait for the model of all six
+        assert wait_for(lambda: models and models[-1].model.n_demos >= 6, timeout=1500, interval=1.0), \
+            (f"no 6-demo task model on {topics.task_model(TASK)} (got revisions "
+             f"{[(m.revision, m.model.n_demos) for m in models]}; demos: {_demo_states(stack, TASK)})")
+        assert models[-1].model.task == TASK and models[-1].model.objects
+        _figure("e2e_upload_to_model", time.monotonic() - t0, "s")
+
+        if not service_available("controller"):
+            pytest.skip("model received; the controller adapter is not written yet")
+        t0 = time.monotonic()
+        result = _reproduce(bus, TASK)
+        _figure("e2e_controller_run", time.monotonic() - t0, "s")
+        assert result.state == "done", f"controller ended {result.state}: {result.message}"
+    finally:
+        bus.close()
+
+
+def _demo_states(stack, task: str) -> str:
+    import httpx
+
+    try:
+        return httpx.get(f"{stack['ingest_url']}/v1/tasks", timeout=5).text[:2000]
+    except Exception as e:
+        return f"(ingest unreachable: {e})"
+
+
+def _reproduce(bus, task: str, robot: str = "armar6", timeout: float = 600.0):
+    """Remote operation: load the learned task, start it, send heartbeats, return the final state."""
+    from bikvil_proto import Ack
+    from bikvil_proto.controller import Command, ControllerState, Heartbeat
+    from bikvil_shared import topics
+
+    states: list[ControllerState] = []
+    bus.subscribe(topics.controller_state(robot), lambda k, m: states.append(m), ControllerState)
+    for op in ("load", "start"):
+        rep = bus.request(topics.controller_cmd(robot), Command(op=op, task=task, operator="e2e"), timeout=60)
+        assert isinstance(rep, Ack) and rep.ok, f"controller refused {op}: {rep}"
+    hb = bus.publisher(topics.controller_heartbeat(robot), block=False)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        hb.put(Heartbeat(operator="e2e"))
+        if states and states[-1].state in ("done", "failed", "stopped", "estopped"):
+            return states[-1]
+        time.sleep(0.02)
+    raise TimeoutError(f"controller still {states[-1].state if states else 'silent'} after {timeout} s")

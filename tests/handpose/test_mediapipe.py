@@ -1,0 +1,91 @@
+"""MediaPipe on a rendered demo with ground truth (committed fixture, see make_fixture.py), and the service
+on the real bus."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+
+import pytest
+
+pytest.importorskip("mediapipe")
+
+import numpy as np  # noqa: E402
+
+from bikvil_proto import Progress  # noqa: E402
+from bikvil_proto.perception import HandTracks  # noqa: E402
+from bikvil_handpose.core import estimate_demo  # noqa: E402
+from bikvil_handpose.frames import DemoBuffer, intrinsics  # noqa: E402
+from bikvil_handpose.settings import HandposeSettings  # noqa: E402
+from bikvil_shared import topics  # noqa: E402
+from helpers import wait_for  # noqa: E402
+
+
+def _errors(hands: dict, truth: dict) -> dict[str, np.ndarray]:
+    """Per hand, per frame and joint 3-D error (metres; NaN where not detected)."""
+    return {h: np.linalg.norm(J - truth[f"hands_cam/{h}"], axis=2) for h, J in hands.items()}
+
+
+def test_hand_keypoints_on_rendered_demo(fixture_demo):
+    fb, truth = fixture_demo
+    rgb, depth, masks = DemoBuffer.start(fb).decode()
+    res = estimate_demo(rgb, depth, intrinsics(fb.camera, "fixture"), HandposeSettings(), masks=masks,
+                        hands=fb.hands, where="fixture")
+    err = _errors(res.hands, truth)
+    assert "left_hand" in err, f"no left hand found ({res.detections} detections)"
+    seen = np.isfinite(err["left_hand"]).all(axis=1)
+    med = float(np.nanmedian(err["left_hand"]))
+    print(f"\nhandpose fixture: left hand in {seen.sum()}/{len(seen)} frames, median 3-D error {med * 1000:.1f} mm")
+    assert seen.sum() >= 10
+    assert med < 0.015
+    # handedness: every frame called left is the left hand (far from the right hand's truth)
+    assert np.median(err["left_hand"][seen], axis=1).max() < 0.06
+    if "right_hand" in err:  # MediaPipe rarely finds the rendered right hand here; if it does, it is right
+        assert float(np.nanmedian(err["right_hand"])) < 0.06
+
+
+class _Got:
+    def __init__(self):
+        self.items, self.lock = [], threading.Lock()
+
+    def __call__(self, key, msg):
+        with self.lock:
+            self.items.append(msg)
+
+
+def test_service_on_the_bus(bus_env, make_bus, fixture_demo):
+    fb, truth = fixture_demo
+    bus = make_bus("test-frames")
+    hands, progress = _Got(), _Got()
+    bus.subscribe("bikvil/demo/*/*/hands", hands, HandTracks)
+    bus.subscribe("bikvil/progress/handpose/*", progress, Progress)
+    env = dict(bus_env, BIKVIL_LOG_LEVEL="WARNING")
+    proc = subprocess.Popen([sys.executable, "-m", "bikvil_handpose"], env=env)
+    try:
+        assert wait_for(lambda: bus.alive("handpose"), 20)
+        import msgspec
+        key = topics.demo_frames(fb.task, "fx1")
+        half = fb.total // 2
+        a = msgspec.structs.replace(fb, demo="fx1", rgb=fb.rgb[:half], depth=fb.depth[:half], masks=fb.masks[:half])
+        b = msgspec.structs.replace(fb, demo="fx1", first=half, rgb=fb.rgb[half:], depth=fb.depth[half:],
+                                    masks=fb.masks[half:])
+        bus.put(key, b)  # out of order on purpose
+        bus.put(key, a)
+        # a demo whose hands came with the bundle is left alone; a broken one is reported failed
+        bus.put(topics.demo_frames(fb.task, "given"), msgspec.structs.replace(a, demo="given", total=half,
+                                                                               hands_given=True))
+        bus.put(topics.demo_frames(fb.task, "broken"),
+                msgspec.structs.replace(a, demo="broken", total=half, rgb=[b"junk"] * half))
+        assert wait_for(lambda: hands.items, 60)
+        msg = hands.items[0]
+        assert msg.demo == "fx1" and msg.time.to_numpy().shape == (fb.total,)
+        J = msg.hands["left_hand"].to_numpy()
+        assert J.shape == (fb.total, 21, 3)
+        assert float(np.nanmedian(np.linalg.norm(J - truth["hands_cam/left_hand"], axis=2))) < 0.015
+        assert wait_for(lambda: any(p.job == "broken" and p.stage == "failed" and "frame 0 rgb" in p.message
+                                    for p in progress.items), 20)
+        assert not any(m.demo == "given" for m in hands.items)
+        assert not any(p.job == "given" for p in progress.items)
+    finally:
+        proc.terminate()
+        assert proc.wait(20) == 0

@@ -1,0 +1,144 @@
+"""The learner service on a real router: demos in one by one, successive model updates with revisions and diffs,
+queries for the latest, a bad demo reported, kill -9 and restart reloading the stored demos."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from bikvil_proto.common import ErrorReply, Progress
+from bikvil_proto.demo import DemoStatus
+from bikvil_proto.model import TaskModelUpdate
+from bikvil_shared import topics
+from helpers import wait_for
+from learner.h4_demos import make_demos
+
+from bikvil_learner.service import LearnerCore
+from bikvil_learner.store import DemoStore
+
+TASK = "place_spoon"
+
+
+def test_core_numbers_diffs_and_survives_restart(tmp_path):
+    demos = make_demos(5)
+    core = LearnerCore(DemoStore(tmp_path))
+    assert core.start() == []
+    revs = []
+    for d in demos:
+        assert core.add(d).status == "new"
+        revs.append(core.relearn(TASK))
+    assert [u.revision for u in revs] == [1, 2, 3, 4, 5]
+    assert [u.model.n_demos for u in revs] == [1, 2, 3, 4, 5]
+    assert revs[0].diff.edges_appeared                                  # everything appears at first
+    assert any(u.diff.edges_vanished or u.diff.constraints_appeared for u in revs[1:])
+    assert core.add(demos[0]).status == "duplicate"
+    again = LearnerCore(DemoStore(tmp_path))                            # a restart
+    assert again.start() == [TASK]
+    assert again.latest(TASK).revision == 5
+    up = again.relearn(TASK)
+    assert up.revision == 6 and up.model.n_demos == 5
+    assert not (up.diff.edges_appeared or up.diff.edges_vanished)      # same demos, same graph
+
+
+def test_core_reports_learner_errors(tmp_path):
+    def broken(demos, progress=None):
+        raise ValueError("demo demo00: points/spoon: 3 points, other demos have 300")
+    core = LearnerCore(DemoStore(tmp_path), learn_fn=broken)
+    core.add(make_demos(1)[0])
+    with pytest.raises(ValueError, match="points/spoon"):
+        core.relearn(TASK)
+    assert core.latest(TASK) is None
+
+
+def _start(env):
+    return subprocess.Popen([sys.executable, "-m", "bikvil_learner"], env=dict(env, BIKVIL_INSTANCE="learner-t"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def _wait_ready(bus, proc, task=TASK, timeout=30.0):
+    """Until the service answers a query on the task's model key (its subscriber is declared before)."""
+    end = time.time() + timeout
+    while time.time() < end:
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        try:
+            return bus.request(topics.task_model(task), None, None, timeout=1.0)
+        except (TimeoutError, RuntimeError):
+            time.sleep(0.2)
+    raise TimeoutError("learner service did not come up")
+
+
+def test_service_end_to_end(bus_env, make_bus, tmp_path):
+    bus = make_bus("test-learner")
+    updates: list[TaskModelUpdate] = []
+    statuses: list[DemoStatus] = []
+    progress: list[Progress] = []
+    lock = threading.Lock()
+
+    def keep(lst):
+        def cb(key, msg):
+            with lock:
+                lst.append(msg)
+        return cb
+    bus.subscribe(topics.task_model(TASK), keep(updates), TaskModelUpdate)
+    bus.subscribe(f"{topics.ROOT}/demo/{TASK}/*/status", keep(statuses), DemoStatus)
+    bus.subscribe(topics.progress("learner", TASK), keep(progress), Progress)
+    demos = make_demos(6)
+    proc = _start(bus_env)
+    try:
+        first = _wait_ready(bus, proc)
+        assert isinstance(first, ErrorReply) and first.code == "not_found"
+        for i, d in enumerate(demos[:3]):                 # one by one: one update each
+            bus.put(topics.demo_trajectory(TASK, d.demo), d.to_message())
+            assert wait_for(lambda: len(updates) == i + 1, 30), f"no update for demo {i}"
+        assert [u.revision for u in updates] == [1, 2, 3]
+        assert [u.model.n_demos for u in updates] == [1, 2, 3]
+        assert "spoon->virtual_spoon" in updates[0].diff.edges_appeared    # 1 demo: a pose constraint only
+        assert "spoon->plate" in updates[2].diff.edges_appeared            # 3 demos: p2p on the plate appear
+        assert any(c.startswith("spoon->plate:p2p#") for c in updates[2].diff.constraints_appeared)
+        latest = bus.request(topics.task_model(TASK), None, TaskModelUpdate, timeout=5)
+        assert latest.revision == 3 and latest.model.n_demos == 3
+        assert wait_for(lambda: sum(s.stage == "learned" for s in statuses) == 3, 10)
+        assert progress and {p.stage for p in progress} >= {"preprocess", "coordination"}
+
+        # a bad demo (wrong point count) is reported and does not stop the service
+        bad = make_demos(1, seed=9, n_points=10)[0]
+        bad.demo = "bad"
+        bus.put(topics.demo_trajectory(TASK, "bad"), bad.to_message())
+        assert wait_for(lambda: any(s.demo == "bad" and s.stage == "failed" for s in statuses), 30)
+        msg = next(s.message for s in statuses if s.demo == "bad")
+        assert "spoon" in msg or "points" in msg, msg
+        # the same content again under another name: stored once, no new revision
+        dup = make_demos(1)[0]
+        dup.demo = "copy"
+        bus.put(topics.demo_trajectory(TASK, "copy"), dup.to_message())
+        assert wait_for(lambda: any(s.demo == "copy" for s in statuses), 10)
+        assert "same content" in next(s.message for s in statuses if s.demo == "copy")
+
+        os.kill(proc.pid, signal.SIGKILL)                 # kill -9, then restart: demos come back from disk
+        proc.wait(10)
+        n_before = len(updates)
+        proc = _start(bus_env)
+        assert wait_for(lambda: len(updates) > n_before, 40), "no republish after restart"
+        with lock:
+            up = updates[-1]
+        assert up.revision == 4 and up.model.n_demos == 3   # the bad demo was moved aside, the copy kept once
+        assert (tmp_path / "data" / "learner" / TASK / "rejected" / "bad.npz").exists()
+        for d in demos[3:]:                               # a burst: queued while learning, none lost
+            bus.put(topics.demo_trajectory(TASK, d.demo), d.to_message())
+        assert wait_for(lambda: updates[-1].model.n_demos == 6, 40)
+        latest = bus.request(topics.task_model(TASK), None, TaskModelUpdate, timeout=5)
+        assert latest.revision == updates[-1].revision and latest.model.n_demos == 6
+        assert sorted(latest.model.demos) == [d.demo for d in demos]
+        assert wait_for(lambda: {s.demo for s in statuses if s.stage == "learned"} >= {d.demo for d in demos}, 10)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()

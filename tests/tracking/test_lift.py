@@ -1,0 +1,70 @@
+"""Lifting pixels to 3-D: back-projection, depth windows, outliers, gap filling, smoothing."""
+import numpy as np
+
+from bikvil_shared.geometry import rotation_about
+from bikvil_tracking.lift import backproject, fill_rigid, lift_tracks, lof_inliers, smooth, window_depth
+from bikvil_tracking.settings import LiftSettings
+
+K = np.array([[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]])
+
+
+def test_backproject_inverts_projection():
+    X = np.array([[0.1, -0.05, 0.8], [0.0, 0.0, 1.2]])
+    uv = X[:, :2] / X[:, 2:] * 100 + [32, 24]
+    np.testing.assert_allclose(backproject(uv, X[:, 2], K), X, atol=1e-12)
+
+
+def test_window_depth_ignores_missing_and_other_objects():
+    d = np.full((20, 20), 0.8, np.float32)
+    d[10, 10] = 0.0                     # a hole right at the point
+    d[9, 9] = 5.0                       # a flying pixel
+    mask = np.ones((20, 20), bool)
+    mask[:, 12:] = False
+    d[:, 12:] = 0.3                     # another object next to it
+    z = window_depth(d, np.array([[10.0, 10.0], [11.4, 10.0], [3.0, 3.0]]), 2, 0.05, mask)
+    np.testing.assert_allclose(z, [0.8, 0.8, 0.8])
+    assert np.isnan(window_depth(np.zeros((20, 20), np.float32), np.array([[5.0, 5.0]]), 2, 0.05))[0]
+
+
+def test_local_outlier_factor_flags_a_far_point():
+    rng = np.random.default_rng(0)
+    pts = rng.normal(0, 0.01, (60, 3))
+    pts[7] = [0.2, 0.2, 0.2]
+    keep = lof_inliers(pts, LiftSettings())
+    assert not keep[7] and keep.sum() >= 55
+
+
+def test_fill_rigid_recovers_occluded_points_of_a_moving_body():
+    rng = np.random.default_rng(1)
+    P, T = 40, 10
+    body = rng.uniform(-0.05, 0.05, (P, 3))
+    xyz = np.stack([body @ rotation_about([0, 0, 1], 0.05 * t).T + [0.01 * t, 0, 0.7] for t in range(T)])
+    valid = np.ones((T, P), bool)
+    valid[4:, :10] = False                     # 10 points occluded from frame 4
+    noisy = xyz.copy()
+    noisy[~valid] = np.nan
+    filled = fill_rigid(noisy, valid, LiftSettings())
+    np.testing.assert_allclose(filled, xyz, atol=1e-9)
+
+
+def test_smooth_reduces_noise_and_keeps_a_line():
+    T = 30
+    t = np.arange(T)[:, None, None] * np.array([0.01, 0, 0])
+    line = t + np.zeros((T, 5, 3))
+    np.testing.assert_allclose(smooth(line, LiftSettings()), line, atol=1e-12)
+    noisy = line + np.random.default_rng(2).normal(0, 0.002, line.shape)
+    assert np.abs(smooth(noisy, LiftSettings()) - line).mean() < 0.7 * np.abs(noisy - line).mean()
+    assert smooth(line[:2], LiftSettings()).shape == (2, 5, 3)  # too short to smooth: unchanged
+
+
+def test_lift_tracks_marks_missing_depth_invalid_and_fills_it():
+    T, H, W = 5, 48, 64
+    depth = np.full((T, H, W), 0.8, np.float32)
+    depth[3, :, :] = 0.0
+    depth[3, 0, 0] = 0.8                       # frame 3 has (almost) no depth
+    uv = np.tile(np.array([[20.0, 20.0], [30.0, 25.0], [40.0, 10.0], [25.0, 30.0]], np.float32), (T, 1, 1))
+    valid = np.ones((T, 4), bool)
+    xyz, ok = lift_tracks(uv, valid, depth, K, LiftSettings())
+    assert not ok[3].any() and ok[[0, 1, 2, 4]].all()
+    assert np.isfinite(xyz).all()
+    np.testing.assert_allclose(xyz[3, :, 2], 0.8, atol=1e-5)

@@ -1,0 +1,52 @@
+"""Object masks from depth: table plane, clusters above it, identities over time; the SAM plug-in point."""
+import numpy as np
+import pytest
+
+from bikvil_tracking.masks import DepthSegmenter, MaskError, fit_plane, mask_iou, segment_demo
+from bikvil_tracking.sam import SamMasks, SamUnavailable
+from bikvil_tracking.settings import MaskSettings
+from scene import two_box_demo
+
+
+def test_ransac_plane_on_a_tilted_table_with_clutter():
+    rng = np.random.default_rng(0)
+    n = np.array([0.0, -0.6, 0.8])
+    xy = rng.uniform(-0.3, 0.3, (2000, 2))
+    z = (0.7 + 0.6 * xy[:, 1]) / 0.8  # the table: n·X = 0.7
+    pts = np.c_[xy, z]
+    pts += rng.normal(0, 0.001, pts.shape)
+    clutter = rng.uniform([-0.3, -0.3, 0.3], [0.3, 0.3, 0.8], (600, 3))
+    nn, d = fit_plane(np.r_[pts, clutter], MaskSettings(), rng)
+    assert abs(abs(nn @ n) - 1) < 1e-3
+    assert nn[2] < 0  # towards the camera
+    assert np.median(np.abs(pts @ nn + d)) < 0.002
+
+
+def test_depth_masks_match_truth_and_keep_identity_while_moving():
+    f, _ = two_box_demo(T=8)
+    ids = segment_demo(f.depth, f.K, f.objects, MaskSettings())
+    ious = [[mask_iou(ids[t] == k, f.masks[t] == k) for t in range(f.T)] for k in (1, 2)]
+    print("mask IoU per object (min over frames):", [round(min(i), 3) for i in ious])
+    assert min(min(i) for i in ious) > 0.9
+
+
+def test_too_few_objects_above_the_table_is_named():
+    f, _ = two_box_demo(T=1)
+    seg = DepthSegmenter(f.K, ["a", "b", "c"], MaskSettings())
+    with pytest.raises(MaskError, match="found 2 objects above the table, the bundle lists 3"):
+        seg.segment(f.depth[0])
+
+
+def test_sam_plug_in_reports_what_is_missing(tmp_path):
+    with pytest.raises(SamUnavailable, match="does not exist"):
+        SamMasks(str(tmp_path / "sam_vit_b.pth"))
+    ck = tmp_path / "sam_vit_b.pth"
+    ck.write_bytes(b"x")
+    try:
+        import segment_anything  # noqa: F401
+    except ImportError:
+        with pytest.raises(SamUnavailable, match="segment_anything is not installed"):
+            SamMasks(str(ck))
+    f, _ = two_box_demo(T=1)
+    with pytest.raises(SamUnavailable):
+        segment_demo(f.depth, f.K, f.objects, MaskSettings(sam_checkpoint=str(tmp_path / "missing.pth")), f.rgb)

@@ -1,0 +1,55 @@
+"""The tracking core end to end on exactly rendered scenes with ground truth."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from bikvil_tracking.pipeline import TrackingError, track_demo
+from bikvil_tracking.settings import TrackingSettings
+from scene import box_points, two_box_demo
+
+
+def _errors(res, f, boxes):
+    """Per object: (T, P) 3-D error of the tracks against the true motion of the frame-0 surface points."""
+    out = {}
+    for o, b in zip(f.objects, boxes):
+        P = res.tracks.points[o].to_numpy()
+        can = res.tracks.canonical[o].to_numpy()  # first demo: canonical = frame-0 points, camera frame
+        cx, cy, yaw = b.path[0]
+        c, s = np.cos(yaw), np.sin(yaw)
+        dx, dy = can[:, 0] - cx, can[:, 1] - cy
+        truth = box_points(b, np.stack([c * dx + s * dy, -s * dx + c * dy], 1))
+        out[o] = np.linalg.norm(P - truth, axis=-1)
+    return out
+
+
+@pytest.mark.parametrize("with_masks", [True, False], ids=["bundle-masks", "depth-masks"])
+def test_median_3d_error_of_tracked_points(with_masks):
+    f, boxes = two_box_demo(T=16, with_masks=with_masks)
+    res = track_demo(f, TrackingSettings())
+    err = _errors(res, f, boxes)
+    for o, e in err.items():
+        print(f"{o} ({'bundle' if with_masks else 'depth'} masks): median 3-D error {1000 * np.median(e):.2f} mm "
+              f"over {f.T} frames, valid {res.tracks.valid[o].to_numpy().mean():.2f}")
+        assert np.median(e) < 0.005
+    t = res.tracks
+    assert t.points["cup"].shape == [16, 300, 3] and t.valid["cup"].shape == [16, 300]
+    assert t.canonical["plate"].shape == [300, 3] and t.categories == {"cup": "cup", "plate": "plate"}
+    np.testing.assert_allclose(t.time.to_numpy()[:2], [0, 1 / 15])
+
+
+def test_tiny_mask_is_refused_with_the_object_named():
+    f, _ = two_box_demo(T=3)
+    m = f.masks.copy()
+    m[m == 2] = 0
+    m[0, 0, 0] = 2
+    with pytest.raises(TrackingError, match="object plate: mask in frame 0 has 1 pixels"):
+        track_demo(dataclasses.replace(f, masks=m), TrackingSettings())
+
+
+def test_second_demo_without_a_model_is_refused():
+    f, _ = two_box_demo(T=3)
+    first = track_demo(f, TrackingSettings())
+    assert set(first.new_refs) == {"cup", "plate"} and first.new_refs["cup"].descriptors is None
+    with pytest.raises(TrackingError, match="need a DON model of category 'cup'.*bikvil don train cup"):
+        track_demo(dataclasses.replace(f, demo="d1"), TrackingSettings(), refs=first.new_refs)
