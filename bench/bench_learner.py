@@ -52,6 +52,35 @@ def module_of(filename: str) -> str:
     return "other"
 
 
+def micro(ds) -> None:
+    """PME and VMP on the learner's sizes: one point per demo (8-20 points), 30-step keypoint trajectories."""
+    import numpy as np
+
+    from bikvil_learner import pme, vmp
+
+    rng = np.random.default_rng(0)
+    for n in (8, 20):
+        th = np.sort(rng.uniform(0, np.pi, n))
+        X = np.c_[0.1 * np.cos(th), 0.1 * np.sin(th), np.zeros(n)] + rng.normal(0, 0.002, (n, 3))
+        uv = rng.uniform(-1, 1, (n, 2))
+        S = np.c_[uv, 0.3 * (uv ** 2).sum(1)] * 0.1
+        for name, fit, data in (("fit_curve", pme.fit_curve, X), ("fit_surface", pme.fit_surface, S)):
+            fit(data)
+            t0 = time.perf_counter()
+            for _ in range(10):
+                fit(data)
+            print(f"pme_{name}_{n}pts: {(time.perf_counter() - t0) / 10 * 1000:.1f} ms")
+    trajs = [rng.normal(0, 0.01, (30, 3)).cumsum(0) for _ in range(len(ds))]
+    t0 = time.perf_counter()
+    for _ in range(20):
+        m = vmp.fit_vmp(trajs, [1.0] * len(trajs))
+    print(f"vmp_fit_{len(trajs)}demos: {(time.perf_counter() - t0) / 20 * 1000:.2f} ms")
+    t0 = time.perf_counter()
+    for _ in range(20):
+        vmp.rollout(vmp.adapt(m, goal=[0, 0, 0], via=[(0.5, [0.1, 0.1, 0.1])]), 100)
+    print(f"vmp_adapt_rollout_100: {(time.perf_counter() - t0) / 20 * 1000:.2f} ms")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--demos", type=int, default=6)
@@ -81,6 +110,7 @@ def main() -> None:
     print(f"model_edges: {len(model.edges)} count")
     print(f"model_constraints: {sum(len(e.constraints) for e in model.edges)} count")
 
+    micro(ds)
     stages: dict[str, float] = defaultdict(float)
     mark = {"stage": None, "t": 0.0}
 

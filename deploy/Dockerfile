@@ -7,10 +7,10 @@
 # from a registry) or bikvil/base:bookworm (deploy/base/make-base-image.sh, no registry). The bikvil base
 # already has the shared libraries; on another base they are installed with apt (the only network use).
 # Layers, from the most to the least stable: base + venv, third-party wheels, each service's pinned
-# dependencies, then the bikvil code (so a code change rebuilds only the last, small layers).
+# dependencies, then the bikvil code (so a code change rebuilds only the last, small layer of each image).
 ARG BASE_IMAGE=python:3.11-slim
 
-# ---- runtime: base + libraries + an empty venv + entrypoint/healthcheck --------------------------------------
+# ---- runtime: base + libraries + entrypoint/healthcheck (the venv comes whole from a deps stage) --------------------------------------
 FROM ${BASE_IMAGE} AS runtime
 ENV LANG=C.UTF-8 PYTHONUNBUFFERED=1 VIRTUAL_ENV=/opt/venv \
     PATH=/opt/venv/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
@@ -20,7 +20,7 @@ RUN set -e; libs="libusb-1.0-0 libgl1 libegl1 libglib2.0-0 libgomp1"; \
     if ! dpkg -s $libs >/dev/null 2>&1; then \
         apt-get update && apt-get install -y --no-install-recommends $libs && rm -rf /var/lib/apt/lists/*; \
     fi; \
-    python3 -m venv /opt/venv; mkdir -p /data
+    mkdir -p /data
 COPY deploy/entrypoint.sh deploy/healthcheck.py deploy/router_mesh.py /opt/bikvil/
 WORKDIR /data
 ENTRYPOINT ["/opt/bikvil/entrypoint.sh"]
@@ -28,61 +28,44 @@ ENTRYPOINT ["/opt/bikvil/entrypoint.sh"]
 # ---- wheels: the third-party wheelhouse (one cached layer shared by every build stage) ---------------------
 FROM runtime AS wheels
 ENV PIP_NO_INDEX=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
+RUN python3 -m venv /opt/venv
 COPY wheelhouse/deps/ /wheels/deps/
 
-# ---- one build stage per service: pinned deps first, then the bikvil wheels -----------------------------------
-FROM wheels AS build-router
+# ---- one dependency stage per service: its pinned third-party closure, into the venv --------------------------
+FROM wheels AS deps-router
 COPY wheelhouse/req/router.txt /wheels/req.txt
 RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
-COPY wheelhouse/bikvil/ /wheels/bikvil/
-RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_router-*.whl \
-    && pip check
 
-FROM wheels AS build-ingest
+FROM wheels AS deps-ingest
 COPY wheelhouse/req/ingest.txt /wheels/req.txt
 RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
-COPY wheelhouse/bikvil/ /wheels/bikvil/
-RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_ingest-*.whl \
-    && pip check
 
-FROM wheels AS build-tracking
+FROM wheels AS deps-tracking
 COPY wheelhouse/req/tracking.txt /wheels/req.txt
 RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
-COPY wheelhouse/bikvil/ /wheels/bikvil/
-RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_tracking-*.whl \
-    && pip check
 
-FROM wheels AS build-handpose
+FROM wheels AS deps-handpose
 COPY wheelhouse/req/handpose.txt /wheels/req.txt
 RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
-COPY wheelhouse/bikvil/ /wheels/bikvil/
-RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_handpose-*.whl \
-    && pip check && ! pip show -q opencv-python-headless 2>/dev/null
 
-FROM wheels AS build-learner
+FROM wheels AS deps-learner
 COPY wheelhouse/req/learner.txt /wheels/req.txt
 RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
-COPY wheelhouse/bikvil/ /wheels/bikvil/
-RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_learner-*.whl \
-    && pip check
 
-FROM wheels AS build-controller
+FROM wheels AS deps-controller
 COPY wheelhouse/req/controller.txt /wheels/req.txt
 RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
-COPY wheelhouse/bikvil/ /wheels/bikvil/
-RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_controller-*.whl \
-    && pip check
 
-FROM wheels AS build-recorder
+FROM wheels AS deps-recorder
 COPY wheelhouse/req/recorder.txt /wheels/req.txt
 RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
-COPY wheelhouse/bikvil/ /wheels/bikvil/
-RUN cd /wheels/bikvil && pip install --no-index --no-deps bikvil_proto-*.whl bikvil_shared-*.whl bikvil_recorder-*.whl \
-    && pip check
 
-# ---- final images: runtime + that service's venv only -------------------------------------------------------
+# ---- final images: runtime + that service's dependencies (cached) + the bikvil code (small last layer) ----------
 FROM runtime AS router
-COPY --from=build-router /opt/venv /opt/venv
+COPY --from=deps-router /opt/venv /opt/venv
+COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_router-*.whl /tmp/wheels/
+RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
+    && rm -rf /tmp/wheels
 ENV BIKVIL_SERVICE=router BIKVIL_ZENOH_CONNECT=
 EXPOSE 7447
 HEALTHCHECK --interval=10s --timeout=8s --start-period=20s --retries=3 \
@@ -90,38 +73,56 @@ HEALTHCHECK --interval=10s --timeout=8s --start-period=20s --retries=3 \
 CMD ["python", "-m", "bikvil_router", "--listen", "tcp/0.0.0.0:7447"]
 
 FROM runtime AS ingest
-COPY --from=build-ingest /opt/venv /opt/venv
+COPY --from=deps-ingest /opt/venv /opt/venv
+COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_ingest-*.whl /tmp/wheels/
+RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
+    && rm -rf /tmp/wheels
 ENV BIKVIL_SERVICE=ingest
 EXPOSE 8080
 HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
 CMD ["python", "-m", "bikvil_ingest"]
 
 FROM runtime AS tracking
-COPY --from=build-tracking /opt/venv /opt/venv
+COPY --from=deps-tracking /opt/venv /opt/venv
+COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_tracking-*.whl /tmp/wheels/
+RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
+    && rm -rf /tmp/wheels
 ENV BIKVIL_SERVICE=tracking
 HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
 CMD ["python", "-m", "bikvil_tracking"]
 
 FROM runtime AS handpose
-COPY --from=build-handpose /opt/venv /opt/venv
+COPY --from=deps-handpose /opt/venv /opt/venv
+COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_handpose-*.whl /tmp/wheels/
+RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check && ! pip show -q opencv-python-headless 2>/dev/null \
+    && rm -rf /tmp/wheels
 ENV BIKVIL_SERVICE=handpose
 HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
 CMD ["python", "-m", "bikvil_handpose"]
 
 FROM runtime AS learner
-COPY --from=build-learner /opt/venv /opt/venv
+COPY --from=deps-learner /opt/venv /opt/venv
+COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_learner-*.whl /tmp/wheels/
+RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
+    && rm -rf /tmp/wheels
 ENV BIKVIL_SERVICE=learner
 HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
 CMD ["python", "-m", "bikvil_learner"]
 
 FROM runtime AS controller
-COPY --from=build-controller /opt/venv /opt/venv
+COPY --from=deps-controller /opt/venv /opt/venv
+COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_controller-*.whl /tmp/wheels/
+RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
+    && rm -rf /tmp/wheels
 ENV BIKVIL_SERVICE=controller
 HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
 CMD ["python", "-m", "bikvil_controller", "--robot", "armar6"]
 
 FROM runtime AS recorder
-COPY --from=build-recorder /opt/venv /opt/venv
+COPY --from=deps-recorder /opt/venv /opt/venv
+COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_recorder-*.whl /tmp/wheels/
+RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
+    && rm -rf /tmp/wheels
 ENV BIKVIL_SERVICE=recorder
 HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
 CMD ["python", "-m", "bikvil_recorder"]

@@ -142,6 +142,8 @@ class ZipStore(Store):
                 raise BundleError(f"{self.label}: member {info.filename!r} {problem}; refusing the bundle")
             if info.is_dir():
                 continue
+            if info.filename in self._infos:
+                raise BundleError(f"{self.label}: member {info.filename!r} appears twice; refusing the bundle")
             if info.file_size > limits.max_member_bytes:
                 raise BundleError(f"{self.label}: {info.filename}: uncompressed size {info.file_size} B exceeds "
                                   f"max_member_bytes={limits.max_member_bytes}")
@@ -176,7 +178,8 @@ class ZipStore(Store):
         try:
             with self.zf.open(info) as f:
                 data = f.read(info.file_size + 1)
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError, NotImplementedError) as e:
+            # RuntimeError: encrypted member; NotImplementedError: unsupported compression method
             raise BundleError(f"{self.label}: {name}: cannot be read from the zip ({e})") from None
         if len(data) > info.file_size:
             raise BundleError(f"{self.label}: {name}: holds more data than its declared size")

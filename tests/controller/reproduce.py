@@ -14,6 +14,8 @@ from bikvil_controller.scene import build_world
 TASKS = ("place_spoon_5", "pour_water", "place_serving_tray", "place_spoon_banana")
 #: demos to learn from, and their seed; new scenes come from demo indices ≥ SCENE_OFFSET
 N_DEMOS, SEED, SCENE_OFFSET = 6, 0, 1000
+#: the kettle counts as pouring when tilted more than this with its spout over the cup, degrees
+POUR_TILT_DEG = 30.0
 
 
 @lru_cache(maxsize=None)
@@ -69,7 +71,10 @@ class Judge:
             tip, rim = anchor(world, "kettle", "spout_tip"), anchor(world, "cup", "rim_centre")
             r = float(np.linalg.norm(world.objects["cup"].anchors["rim_radius"]))
             over = np.linalg.norm((tip - rim)[:2]) < r and tip[2] > rim[2]
-            if over and tilt_deg(world, "kettle") > 30.0:
+            tilt = tilt_deg(world, "kettle")
+            self.spout_over_cup = getattr(self, "spout_over_cup", False) or bool(over)
+            self.max_tilt_over_cup = max(getattr(self, "max_tilt_over_cup", 0.0), tilt if over else 0.0)
+            if over and tilt > POUR_TILT_DEG:
                 self.poured = True
 
     def success(self, world) -> bool:
@@ -85,7 +90,8 @@ class Judge:
                 ok = ok and d["banana_to_mat_centre"] < 0.05
             return bool(ok)
         if t == "pour_water":
-            d["poured"] = self.poured
+            d.update(poured=self.poured, spout_over_cup=getattr(self, "spout_over_cup", False),
+                     max_tilt_over_cup_deg=round(getattr(self, "max_tilt_over_cup", 0.0), 1))
             return self.poured
         if t == "place_serving_tray":
             d["tray_to_mat_centre"] = float(np.linalg.norm(
@@ -108,11 +114,12 @@ def reproduce(task: str, k: int, robot, plant=None, settings=None):
     judge = Judge(task)
     st = settings or BiKACSettings(release=task != "pour_water")
     limits = {"ok": True}
+    tol = 1e-9 if plant.name == "kinematic" else 5e-3  # physics: position actuators settle ~1 mm past a limit
 
     def on_step(c, res, p):
         judge.step(c.world)
         q, _ = p.read()
-        limits["ok"] &= robot.within_limits(q, 1e-6)
+        limits["ok"] &= robot.within_limits(q, tol)
 
     c = run_offline(robot, model, world, plant, st, on_step=on_step, max_time=40.0)
     ok = judge.success(c.world) and not c.failed and limits["ok"]

@@ -46,3 +46,34 @@ def test_weld_grasp_carries_and_release_drops_on_table(robot):
     plate = plant.object_pose("plate")[:3, 3]
     assert end[2] < log["carried"][2] - 0.03                        # released: it fell ...
     assert np.linalg.norm(end[:2] - plate[:2]) < 0.06 and end[2] > plate[2]  # ... onto the plate, not through
+
+
+def test_render_reproduction_to_mp4(robot, tmp_path):
+    """Optional rendering (MUJOCO_GL=egl): a short clip of a reproduction decodes as H.264."""
+    import os
+    if os.environ.get("MUJOCO_GL") not in ("egl", "osmesa"):
+        import subprocess, sys
+        code = ("import sys; sys.path.insert(0, %r); import test_mujoco as t; from bikvil_controller.robot import Robot;"
+                " t._render(Robot(), %r)") % (os.path.dirname(__file__), str(tmp_path / "clip.mp4"))
+        r = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, MUJOCO_GL="egl"),
+                           capture_output=True, text=True, timeout=120)
+        if "RenderUnavailable" in r.stderr:
+            pytest.skip(f"no EGL here: {r.stderr.strip().splitlines()[-1]}")
+        assert r.returncode == 0, r.stderr
+    else:
+        _render(robot, str(tmp_path / "clip.mp4"))
+    import av
+    with av.open(str(tmp_path / "clip.mp4")) as c:
+        frames = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
+    assert len(frames) >= 10 and frames[0].shape == (240, 320, 3)
+    assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.5  # the robot moved
+
+
+def _render(robot, path):
+    from bikvil_controller.render import VideoRecorder, VideoSettings
+    model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
+    plant = MujocoPlant(robot)
+    plant.set_world(world)
+    rec = VideoRecorder(plant, path, VideoSettings(width=320, height=240, fps=10))
+    run_offline(robot, model, world, plant, max_time=2.0, on_step=lambda c, r, p: rec.capture())
+    rec.close()

@@ -43,6 +43,9 @@ def corpus(bundle_parts, zipper, traj_obj):
     slip = zipper({**good, "../../evil.txt": b"x"})
     absolute = zipper({**good, "/etc/evil": b"x"})
     bomb = zipper({**good, "rgb/huge.bin": bytes(30 << 20)})
+    stored = bytearray(zipper(good, compression=zipfile.ZIP_STORED))
+    k = stored.find(good["rgb/000001.png"][40:60])
+    stored[k:k + 4] = b"\x00\x01\x02\x03"  # flip bytes inside a member: its CRC no longer matches
     nan_points = _bad_traj(traj_obj, **{"points/cup": np.full((5, 6, 3), np.nan, np.float32)})
     bad_shape = _bad_traj(traj_obj, **{"hands/left_hand": np.zeros((5, 20, 3), np.float32)})
     unknown_key = _bad_traj(traj_obj, **{"extra": np.zeros(3)})
@@ -51,6 +54,7 @@ def corpus(bundle_parts, zipper, traj_obj):
         ("not an archive", dict(data=b"hello, this is text"), 400, ["neither a zip"]),
         ("empty file", dict(data=b""), 400, ["empty"]),
         ("truncated zip", dict(data=truncated), 400, ["zip"]),
+        ("corrupt member", dict(data=bytes(stored)), 400, ["rgb/000001.png", "corrupt"]),
         ("zip-slip", dict(data=slip), 400, ["zip-slip", "evil.txt"]),
         ("absolute member", dict(data=absolute), 400, ["/etc/evil"]),
         ("decompression bomb", dict(data=bomb), 413, ["compression ratio", "rgb/huge.bin"]),

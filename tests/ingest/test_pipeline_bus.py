@@ -8,7 +8,7 @@ import cv2
 import httpx
 import numpy as np
 
-from bikvil_proto import Ack, ErrorReply, NDArray
+from bikvil_proto import Ack, ErrorReply, NDArray, Progress
 from bikvil_proto.demo import DemoStatus, DemoTrajectory, DemoUpload
 from bikvil_proto.model import Coordination, TaskModel, TaskModelUpdate
 from bikvil_proto.perception import FrameBatch, HandTracks, ObjectTracks
@@ -110,6 +110,18 @@ def test_bundle_hands_pass_through_and_trajectory_upload(ingest_server, make_bus
     assert wait_for(lambda: got.of(DemoTrajectory), 10)
     kp = np.load(__import__("io").BytesIO(bundle_parts(n=5, seed=9)["hands.npz"]))["right_hand"]
     np.testing.assert_allclose(got.of(DemoTrajectory)[0].hands["right_hand"].to_numpy(), kp, atol=1e-6)
+    # tracking gives up on a demo → failed with its reason; republish sends it again
+    r = srv.upload(make_bundle(n=3, hands=True, seed=10))
+    bad = r.json()["id"]
+    assert wait_for(lambda: httpx.get(f"{srv.url}/v1/demos/{bad}").json()["stage"] == "tracking", 10)
+    n_before = len(got.of(FrameBatch))
+    bus.put(topics.progress("tracking", f"pour/{bad}"),
+            Progress(job=f"pour/{bad}", stage="failed", done=0, total=1, message="no object found"))
+    assert wait_for(lambda: httpx.get(f"{srv.url}/v1/demos/{bad}").json()["stage"] == "failed", 10)
+    assert "tracking failed: no object found" in httpx.get(f"{srv.url}/v1/demos/{bad}").json()["messages"][-1]
+    assert httpx.post(f"{srv.url}/v1/demos/{bad}/republish").status_code == 200
+    assert wait_for(lambda: len(got.of(FrameBatch)) > n_before, 10)
+    assert wait_for(lambda: httpx.get(f"{srv.url}/v1/demos/{bad}").json()["stage"] == "tracking", 10)
     # a trajectory npz goes straight to the learner
     r = srv.upload(make_traj(seed=4), filename="t.npz")
     tid = r.json()["id"]

@@ -60,3 +60,13 @@ def test_levels_longest_path_and_cycle_error():
     assert lv == {"vs": 0, "plate": 1, "spoon": 2, "left_hand": 3}
     with pytest.raises(ValueError, match="cycle"):
         levels([("a", "b"), ("b", "a")], ["a", "b"])
+
+
+def test_prune_redundant_pairs_given_a_static_real_master():
+    from bikvil_learner.truncation import prune_redundant
+    pr = {"p2p": 0, "p2P": 1}.__getitem__
+    kept = {("tablemat", "banana"): ["p2p"], ("plate", "banana"): ["p2P"], ("virtual_banana", "banana"): ["p2p"],
+            ("spoon", "banana"): ["p2P"], ("virtual_spoon", "spoon"): ["p2P"], ("plate", "spoon"): ["p2P"],
+            ("pan", "cutboard"): ["p2P"]}
+    out = prune_redundant(kept, {"tablemat", "plate"}, {"virtual_banana", "virtual_spoon"}, pr)
+    assert set(out) == {("tablemat", "banana"), ("plate", "spoon"), ("pan", "cutboard")}

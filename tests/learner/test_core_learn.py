@@ -87,3 +87,48 @@ def test_model_from_json_rejects_bad_data():
     with pytest.raises(ValueError):
         model_from_json([1, 2])
     assert issubclass(LearnerError, ValueError) and msgspec is not None
+
+
+def test_no_hands_nothing_moving_and_very_short_demos():
+    ds = make("place_spoon", 4)
+    for d in ds:
+        d.hands = {}
+    m = learn(ds)
+    assert not [e for e in m.edges if e.kind == "grasp"]
+    assert m.coordination.strategy == "uncoordinated_unimanual" and m.coordination.dominant is None
+    assert ("spoon", "plate") in {(e.slave, e.master) for e in m.edges}
+    ds = make("unimanual", 3)
+    for d in ds:
+        d.points, d.canonical, d.categories = {"plate": d.points["plate"]}, {}, {}
+        d.hands = {}
+    m = learn(ds)
+    assert m.edges == [] and json.dumps(model_to_json(m))
+    ds = make("pour", 3)
+    for d in ds:                                                   # three samples per demo: window clamps
+        idx = [0, 25, 49]
+        d.time = d.time[idx]
+        d.points = {k: v[idx] for k, v in d.points.items()}
+        d.hands = {k: v[idx] for k, v in d.hands.items()}
+    m = learn(ds)
+    assert {(e.slave, e.master) for e in m.edges if e.kind == "grasp"} == {("left_hand", "kettle"),
+                                                                          ("right_hand", "cup")}
+
+
+def test_redundant_pairs_pruning_is_a_setting():
+    ds = make("two_tasks", 6)
+    st = Settings()
+    st.pce.prune_redundant = False
+    loose = {(e.slave, e.master) for e in learn(ds, st).edges}
+    tight = {(e.slave, e.master) for e in learn(ds).edges}
+    assert tight < loose
+
+
+def test_learning_is_deterministic():
+    ds = make("pour", 5, seed=4)
+    assert encode_model(learn(ds)) == encode_model(learn(ds))
+
+
+def encode_model(m):
+    d = model_to_json(m)
+    d.pop("header", None)
+    return json.dumps(d, sort_keys=True)

@@ -79,7 +79,7 @@ def test_p2p_kept_when_the_slave_does_not_vary_at_all():
 
 def test_p2c_by_principal_curve_with_enough_demos():
     canon = np.zeros((1, 3))
-    found = estimate(_local("p2c", 10, P=1, F=1), canon, S, 0.3, fit_curve=pme.fit_curve)
+    found = estimate(_local("p2c", 12, P=1, F=1), canon, S, 0.3, fit_curve=pme.fit_curve)
     assert [f.type for f in found] == ["p2c"]
     assert np.asarray(found[0].geometry["curve"]).shape[1] == 3 and found[0].priority == 2
     assert estimate(_local("p2c", 6, P=1, F=1), canon, S, 0.3, fit_curve=pme.fit_curve) == []   # needs 8

@@ -114,3 +114,12 @@ def test_bad_inputs_are_clear_errors():
         pme.fit_surface(np.c_[np.linspace(0, 1, 8), np.zeros(8), np.zeros(8)])
     with pytest.raises(ValueError, match="N >= 4"):
         pme.fit_surface(np.eye(3))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_few_noisy_points_on_a_line_are_not_a_bent_curve(seed):
+    # 8 demo points along a 20 cm line with 1 cm noise: the curve must smooth the noise, not wind through it
+    # (else the learner would accept a p2c where a p2l holds)
+    rng = np.random.default_rng(seed)
+    X = np.c_[np.linspace(0, 0.2, 8), np.zeros(8), np.zeros(8)] + rng.normal(0, 0.01, (8, 3))
+    assert pme.fit_curve(X).curvature < 0.3

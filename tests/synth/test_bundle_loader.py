@@ -259,3 +259,16 @@ def test_stream_present_twice(good, tmp_path):
     v = write(tmp_path / "v", rgb_video=True)
     shutil.copy(v / "rgb.mp4", good / "rgb.mp4")
     expect(good, "both rgb.mp4 and rgb/")
+
+
+def test_duplicate_zip_member(good):
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")                  # zipfile warns about the duplicate name
+        data = zip_dir(good, {"meta.json": b"{}"})
+    expect(data, "'meta.json' appears twice")
+
+
+def test_truncated_zip(good):
+    data = zip_dir(good)
+    expect(data[: len(data) // 2], "not a readable zip")

@@ -175,3 +175,34 @@ def test_hands_are_rendered_and_exported(tmp_path):
         assert b.meta.hands == ["right_hand"]
         wc = sd.camera.world_to_cam
         assert np.allclose(b.hands["right_hand"][0], j @ wc[:3, :3].T + wc[:3, 3], atol=1e-5)
+
+
+def test_scripted_demo_masks_agree_with_object_ids():
+    world = pytest.importorskip("bikvil_synth.world")
+    from dataclasses import replace
+    from scipy.spatial import cKDTree
+    sd = world.generate("pour_water", 1, seed=3)[0]
+    t0 = sd.T // 2
+    sd = replace(sd, poses={k: v[t0:t0 + 2] for k, v in sd.poses.items()},
+                 hands={k: v[t0:t0 + 2] for k, v in sd.hands.items()})
+    w, h = 320, 240
+    from bikvil_synth.render import scaled_K
+    K, wc = scaled_K(sd.camera, w, h), sd.camera.world_to_cam
+    for t, fr in enumerate(render_demo(sd, w, h, with_flow=False)):
+        X = backproject(fr.depth, K)
+        for oid, obj in enumerate(sd.objects, start=1):
+            Tc = wc @ sd.poses[obj.name][t]
+            p = obj.points @ Tc[:3, :3].T + Tc[:3, 3]
+            u = np.round(K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2]).astype(int)
+            v = np.round(K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]).astype(int)
+            ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+            seen = np.zeros(len(p), bool)
+            seen[ok] = np.abs(fr.depth[v[ok], u[ok]] - p[ok, 2]) < 0.003     # the point is what the pixel shows
+            seen[ok] &= fr.hand_mask[v[ok], u[ok]] == 0                      # (not a finger touching it)
+            assert seen.sum() > 10, obj.name
+            assert np.mean(fr.mask[v[seen], u[seen]] == oid) > 0.95, obj.name
+            # and every pixel labelled with this id lies on this object's surface
+            pix = X[fr.mask == oid]
+            local = (pix - Tc[:3, 3]) @ Tc[:3, :3]
+            d, _ = cKDTree(obj.vertices).query(local)
+            assert np.percentile(d, 99) < 0.015, (obj.name, np.percentile(d, 99))

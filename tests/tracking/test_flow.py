@@ -61,12 +61,27 @@ def test_points_leaving_the_mask_are_frozen_and_flagged():
     rgb, mask, truth = _pattern(T)
     masks = mask.copy()
     masks[4:, :, :80] = False  # the left half of the card is "occluded" from frame 4 on
-    uv, valid = track_points(rgb, {"card": truth[0].astype(np.float32)}, {"card": masks}, FlowSettings())
+    frozen = FlowSettings(follow_when_lost=False, reacquire=False)
+    uv, valid = track_points(rgb, {"card": truth[0].astype(np.float32)}, {"card": masks}, frozen)
     left = truth[4, :, 0] < 78
     assert left.any() and (~left).any()
     assert not valid["card"][4:, left].any()
     assert valid["card"][:, ~left].all()
     np.testing.assert_array_equal(uv["card"][7, left], uv["card"][3, left])  # frozen at the last good position
+
+
+def test_lost_points_follow_their_object_and_are_reacquired():
+    T = 12
+    rgb, mask, truth = _pattern(T)
+    masks = mask.copy()
+    masks[4:8, :, :80] = False  # the left half is occluded in frames 4..7, visible again from 8
+    uv, valid = track_points(rgb, {"card": truth[0].astype(np.float32)}, {"card": masks}, FlowSettings())
+    left = truth[7, :, 0] < 76                     # clear of the edge (masks are grown by 2 px)
+    assert left.sum() >= 4
+    assert not valid["card"][4:8, left].any()
+    assert valid["card"][9:, left].all()          # back once visible
+    err = np.linalg.norm(uv["card"] - truth, axis=-1)
+    assert np.median(err[6, left]) < 1.0 and np.median(err[-1]) < 1.0  # carried along while lost
 
 
 def test_forward_backward_check_rejects_inconsistent_flow():
@@ -85,7 +100,8 @@ def test_forward_backward_check_rejects_inconsistent_flow():
         return f
 
     start = np.array([[10.0, 20.0], [40.0, 20.0]], np.float32)
-    uv, valid = track_points(rgb, {"o": start}, None, FlowSettings(fb_max_px=1.0), backend=backend)
+    uv, valid = track_points(rgb, {"o": start}, None, FlowSettings(fb_max_px=1.0, follow_when_lost=False),
+                             backend=backend)
     assert valid["o"][:, 0].all() and not valid["o"][1:, 1].any()
     np.testing.assert_allclose(uv["o"][2, 0], [12.0, 20.0])
     np.testing.assert_allclose(uv["o"][2, 1], [40.0, 20.0])  # frozen

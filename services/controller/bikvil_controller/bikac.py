@@ -39,8 +39,8 @@ class BiKACSettings:
 
     #: spring stiffness over damping, 1/s (admittance limit: task velocity = k_p · error)
     k_p: float = 4.0
-    #: weight ratio between consecutive priorities (priority 0 weight 1)
-    priority_decay: float = 0.3
+    #: weight ratio between consecutive priorities (priority 0 weight 1; small ≈ a strict hierarchy)
+    priority_decay: float = 0.01
     #: weight of following the VMP target (all directions)
     w_track: float = 1.0
     #: weight of the constraint residual, ramped in as (1 − s)² towards the end of transport
@@ -51,6 +51,10 @@ class BiKACSettings:
     w_hold: float = 0.5
     #: weight of the pull towards the home posture (null-space preference)
     w_posture: float = 1e-3
+    #: weight of the second hand of a symmetric grasp staying at its grasp on the object
+    w_follow: float = 2.0
+    #: weight of keeping the held object's grasp-time orientation where the constraints leave it free
+    w_keep_orientation: float = 0.02
     #: weight of a small angular-velocity penalty at the TCPs (keeps free rotations still)
     w_spin: float = 1e-3
     #: maximum TCP speed commanded by reach tasks, m/s
@@ -122,6 +126,8 @@ class BiKAC:
         durations = [t.msg.vmp.duration for p in self.plans.values() for t in p.tasks if t.msg.vmp is not None]
         self.duration = max(self.s.min_duration, self.s.time_scale * max(durations, default=0.0))
         self._vmps: dict[int, VMPEval] = {}
+        self._static_frames: dict = {}
+        self._cycle_frames: dict = {}
         self._pose_start: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.kp_tcp: dict[tuple[str, int], np.ndarray] = {}
         self.failed = ""
@@ -137,8 +143,13 @@ class BiKAC:
         return float(np.clip(1.0 - (self.t - self.transport_t0) / self.duration, 0.0, 1.0))
 
     def _frame(self, task: KeypointTask, points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        pts = self.world.initial[task.master] if task.master_virtual else points[task.master]
-        return frame_pose(task.frame, pts, task.frame_coords)
+        """(R, o) of the task's master frame: virtual masters' frames once, the others once per cycle."""
+        key = (id(task.frame), task.master, task.master_virtual)
+        cache = self._static_frames if task.master_virtual else self._cycle_frames
+        if key not in cache:
+            pts = self.world.initial[task.master] if task.master_virtual else points[task.master]
+            cache[key] = frame_pose(task.frame, pts, task.frame_coords)
+        return cache[key]
 
     def _grasp_target(self, side: str) -> np.ndarray:
         plan = self.plans[side]
@@ -235,6 +246,7 @@ class BiKAC:
         Ts = {sd: rb.tcp_pose(sd) for sd in SIDES}
         self.world.follow(Ts)
         points = {n: o.world_points() for n, o in self.world.objects.items()}
+        self._cycle_frames = {}
         stack = TaskStack(rb.model.nv)
         stack.add(np.eye(rb.model.nv), st.k_p * (rb.home - q), st.w_posture)
         errors: dict[str, float] = {}
@@ -257,24 +269,36 @@ class BiKAC:
                 errors[f"{side}:reach"] = d
                 if d < st.reach_tolerance and not self.closed[side]:
                     self.closed[side] = True
-                    self.world.grasp(self.plans[side].obj, side, T)
+                    self.world.grasp(self.plans[side].obj, side, T, self.plans[side].primary)
                     self.phase_start[side] = self.t
                     events.append(f"{side}:close")
                 elif self.closed[side] and age >= st.hand_time:
                     self._set_phase(side, "transport", events)
                     self.hold_pose[side] = T.copy()
             elif ph == "transport":
+                obj = self.world.objects[self.plans[side].obj]
                 if self.transport_t0 is None:
                     self._hold(stack, side, J, T)  # wait for the other hand
+                elif side in obj.followers:       # second hand of a symmetric grasp: stay on the object
+                    T_des = obj.pose @ inverse(obj.followers[side])
+                    err = np.r_[T_des[:3, 3] - T[:3, 3], pin.log3(T_des[:3, :3] @ T[:3, :3].T)]
+                    stack.add(J, st.k_p * err, st.w_follow)
+                    errors[f"{side}:follow"] = float(np.linalg.norm(err[:3]))
                 else:
                     self._keypoint_tasks(stack, side, J, T, points, errors)
                     if not self.plans[side].tasks:
                         self._hold(stack, side, J, T)
+                    else:  # a weak preference for the grasp-time orientation where constraints leave it free
+                        Rh = self.hold_pose[side][:3, :3]
+                        stack.add(J[3:], st.k_p * pin.log3(Rh @ T[:3, :3].T), st.w_keep_orientation)
             elif ph == "release":
                 self._hold(stack, side, J, T)
                 if self.closed[side]:
                     self.closed[side] = False
-                    self.world.release(self.plans[side].obj)
+                    if self.world.objects[self.plans[side].obj].held_by == side:
+                        self.world.release(self.plans[side].obj)
+                    else:
+                        self.world.objects[self.plans[side].obj].followers.pop(side, None)
                     events.append(f"{side}:open")
                     self.phase_start[side] = self.t
                 elif age >= st.hand_time:

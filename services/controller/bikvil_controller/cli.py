@@ -49,8 +49,8 @@ def read_model(path: Path) -> TaskModel:
     if isinstance(data, dict):
         data.setdefault("type", "task.model.v1")
     try:
-        return msgspec.convert(_arrays(data), TaskModel, dec_hook=None, builtin_types=(bytes,))
-    except (msgspec.ValidationError, ValueError, TypeError) as e:
+        return msgspec.json.decode(json.dumps(_arrays(data)).encode(), type=TaskModel)
+    except (msgspec.ValidationError, msgspec.DecodeError, ValueError, TypeError) as e:
         raise typer.BadParameter(f"{path}: not a task model: {e}") from None
 
 

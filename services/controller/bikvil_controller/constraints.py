@@ -16,7 +16,20 @@ from __future__ import annotations
 import numpy as np
 
 from bikvil_proto.model import Constraint, LocalFrame
-from bikvil_shared.geometry import kabsch
+
+
+def kabsch_fast(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unweighted Kabsch for (N, 3) point sets: (R, t) minimising Σ‖R src_i + t − dst_i‖² (a lean version of
+    ``bikvil_shared.geometry.kabsch`` for the control cycle)."""
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    H = (src - cs).T @ (dst - cd)
+    U, _, Vt = np.linalg.svd(H)
+    R = Vt.T @ U.T
+    if np.linalg.det(R) < 0:
+        Vt = Vt.copy()
+        Vt[2] *= -1
+        R = Vt.T @ U.T
+    return R, cd - R @ cs
 
 
 class ConstraintError(ValueError):
@@ -31,7 +44,7 @@ def frame_pose(frame: LocalFrame, master_points: np.ndarray, local_coords: np.nd
     if nb.size and (nb.max() >= len(master_points) or nb.min() < 0):
         raise ConstraintError(f"frame {frame.index} on {frame.master!r}: neighbour index {int(nb.max())} "
                               f"outside the master's {len(master_points)} points")
-    return kabsch(lc, master_points[nb])
+    return kabsch_fast(lc, master_points[nb])
 
 
 def _vec(geom: dict, key: str, ctype: str) -> np.ndarray:

@@ -1,7 +1,7 @@
 """MuJoCo plant: the sanitised ARMAR-6 URDF in MuJoCo (headless, CPU), same joint order as the controller.
 
-- robot: position actuators (kp, kv) on all 17 joints, gravity compensated, its geoms do not collide
-  (the controller owns the arm motion; contacts are between objects and the table);
+- robot: position actuators (kp, kv) on all 17 joints, gravity compensated, its collision meshes touch
+  nothing (contype 2, conaffinity 0: the controller owns the arm motion; contacts are objects ↔ table/objects);
 - objects: free bodies whose collision shape is the convex hull of their mesh (or keypoints), on a table;
 - grasps: one weld equality per (hand, object), switched on at run time with the relative pose at that
   moment, off at release (the object then falls onto the table under gravity).
@@ -56,6 +56,10 @@ def robot_spec() -> mujoco.MjSpec:
     return mujoco.MjSpec.from_string(x)
 
 
+def _palette(i: int) -> list[float]:
+    return [[0.85, 0.3, 0.2], [0.2, 0.5, 0.85], [0.3, 0.7, 0.35], [0.9, 0.75, 0.2], [0.6, 0.4, 0.8]][i % 5]
+
+
 def _quat(R: np.ndarray) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
@@ -82,7 +86,15 @@ class MujocoPlant:
             if b.name != "world":
                 b.gravcomp = 1.0
         for g in spec.geoms:
-            g.contype, g.conaffinity = 0, 0
+            if g.contype == 0 and g.conaffinity == 0:
+                continue  # URDF visual geoms: discarded by the compiler (discardvisual)
+            # robot collision geoms: contype 2, conaffinity 0 → they touch nothing (objects/table are 1/1)
+            g.contype, g.conaffinity = 2, 0
+            g.group, g.rgba = 0, [0.75, 0.75, 0.78, 1.0]
+        spec.worldbody.add_light(pos=[1.5, 0.0, 3.0], dir=[-0.4, 0.0, -1.0], diffuse=[0.8, 0.8, 0.8])
+        spec.worldbody.add_light(pos=[-1.0, 1.5, 2.5], dir=[0.5, -0.5, -1.0], diffuse=[0.4, 0.4, 0.4])
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], rgba=[0.35, 0.38, 0.42, 1],
+                                contype=2, conaffinity=0)
         for j in spec.joints:
             j.armature = s.armature
         for jn in URDF_JOINT_NAMES:
@@ -94,14 +106,16 @@ class MujocoPlant:
             top = float(min(lows))
             tb = spec.worldbody.add_body(name="table", pos=[s.table_x, 0, top - s.table_thickness / 2])
             tb.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[*s.table_half, s.table_thickness / 2],
-                        friction=[1.0, 0.01, 0.001])
+                        friction=[1.0, 0.01, 0.001], rgba=[0.55, 0.42, 0.3, 1])
             for name, o in world.objects.items():
                 verts = o.mesh_vertices if getattr(o, "mesh_vertices", None) is not None else o.points
                 spec.add_mesh(name=f"mesh_{name}", uservert=np.asarray(verts, float).ravel().tolist())
                 body = spec.worldbody.add_body(name=f"obj_{name}", pos=o.pose[:3, 3], quat=_quat(o.pose[:3, :3]))
                 body.add_freejoint(name=f"free_{name}")
+                rgb = getattr(o, "color", None)
                 body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"mesh_{name}", mass=s.object_mass,
-                              friction=[1.0, 0.01, 0.001], condim=4)
+                              friction=[1.0, 0.01, 0.001], condim=4,
+                              rgba=[*(rgb if rgb is not None else _palette(len(self.objects))), 1.0])
                 for side in SIDES:
                     spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name=f"weld_{side}_{name}",
                                       name1=_HAND_BODY[side], name2=f"obj_{name}",

@@ -76,6 +76,7 @@ class HandPlan:
     grasp_frame: LocalFrame | None = None
     grasp_coords: np.ndarray | None = None
     grasp_local: np.ndarray | None = None
+    primary: bool = True        # False: the second hand on an object another hand moves (symmetric grasp)
 
 
 def compile_plan(model: TaskModel, objects: dict[str, int], categories: dict[str, str],
@@ -133,6 +134,8 @@ def compile_plan(model: TaskModel, objects: dict[str, int], categories: dict[str
             plans[side].grasp_frame = model.frames[g.frame]
             plans[side].grasp_coords = coords
             plans[side].grasp_local = hp[list(grasp_keypoints)].mean(axis=0)
+    for side, p in plans.items():
+        p.primary = p.obj is None or held[p.obj] == side
     for i, e in enumerate(model.edges):
         if e.kind != "constraint":
             continue

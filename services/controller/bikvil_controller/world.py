@@ -23,6 +23,7 @@ class TrackedObject:
     held_by: str | None = None
     tcp_to_object: np.ndarray | None = None
     anchors: dict = field(default_factory=dict)   # named object-frame points (synthetic instances)
+    followers: dict = field(default_factory=dict)  # side → TCP→object of a second hand on the same object
 
     def world_points(self) -> np.ndarray:
         return self.points @ self.pose[:3, :3].T + self.pose[:3, 3]
@@ -44,15 +45,23 @@ class World:
         self.initial = {o.name: o.world_points() for o in objects}
         self.initial_pose = {o.name: o.pose.copy() for o in objects}
 
-    def grasp(self, name: str, side: str, tcp_pose: np.ndarray) -> None:
+    def grasp(self, name: str, side: str, tcp_pose: np.ndarray, primary: bool = True) -> None:
+        """``side`` takes the object; with two hands on it, the ``primary`` one moves it, the other follows."""
         o = self.objects[name]
-        o.held_by = side
-        o.tcp_to_object = inverse(tcp_pose) @ o.pose
+        G = inverse(tcp_pose) @ o.pose
+        if o.held_by is None:
+            o.held_by, o.tcp_to_object = side, G
+        elif primary:
+            o.followers[o.held_by] = o.tcp_to_object
+            o.held_by, o.tcp_to_object = side, G
+        else:
+            o.followers[side] = G
 
     def release(self, name: str) -> None:
         o = self.objects[name]
         o.held_by = None
         o.tcp_to_object = None
+        o.followers.clear()
 
     def follow(self, tcp_poses: dict[str, np.ndarray]) -> None:
         """Move every held object rigidly with its hand's TCP."""

@@ -56,7 +56,12 @@ class HandposeService:
             with self.lock:
                 buf = self.buffers.get(k)
                 if buf is None:
-                    buf = self.buffers[k] = DemoBuffer.start(fb)
+                    buf = DemoBuffer.start(fb)
+                    while len(self.buffers) >= self.settings.max_pending_demos:  # drop the oldest unfinished
+                        old = next(iter(self.buffers))
+                        log.warning("dropping unfinished demo %s/%s (too many pending)", *old)
+                        del self.buffers[old]
+                    self.buffers[k] = buf
                 else:
                     buf.add(fb)
                 done = buf.complete
@@ -89,8 +94,14 @@ class HandposeService:
         where = f"demo {buf.task}/{buf.demo}"
         self._progress(buf.demo, "detecting", 0, buf.total)
         rgb, depth, masks = buf.decode()
+        every = max(1, buf.total // 10)
+
+        def report(done: int, total: int) -> None:
+            if done % every == 0 or done == total:
+                self._progress(buf.demo, "detecting", done, total)
+
         res = estimate_demo(rgb, depth, intrinsics(buf.camera, where), self.settings, masks=masks,
-                            hands=buf.hands, where=where)
+                            hands=buf.hands, where=where, progress=report)
         t = np.arange(buf.total, dtype=np.float64) / buf.fps
         msg = HandTracks(task=buf.task, demo=buf.demo, time=NDArray.from_numpy(t),
                          hands={k: NDArray.from_numpy(v) for k, v in res.hands.items()},

@@ -68,8 +68,9 @@ def _select_expected(per_hand: dict[str, dict[int, Detection]], expected: Sequen
 def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: Intrinsics,
                   settings: HandposeSettings | None = None, masks: Sequence[np.ndarray] | None = None,
                   hands: Sequence[str] | None = None, where: str = "demo",
-                  detector: HandDetector | None = None) -> HandResult:
-    """Detect, label and lift the hands over a demo's frames (in order). ``depth`` in metres (NaN/0 missing)."""
+                  detector: HandDetector | None = None, progress=None) -> HandResult:
+    """Detect, label and lift the hands over a demo's frames (in order). ``depth`` in metres (NaN/0 missing).
+    ``progress(done, total)`` is called after each detected frame when given."""
     s = settings or HandposeSettings()
     T = len(rgb)
     if T == 0:
@@ -86,6 +87,8 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
             m = masks[t] if masks is not None else None
             check_frame(rgb[t], depth[t], m, cam, f"{where} frame {t}")
             per_frame.append(det.detect(rgb[t], f"{where} frame {t}"))
+            if progress is not None:
+                progress(t + 1, T)
     finally:
         if own:
             det.close()

@@ -51,6 +51,9 @@ class HandposeSettings:
     min_visible_joints: int = 1
     """Fewest visible joints needed to lift a detection to 3-D (otherwise the frame's row is NaN)."""
 
+    max_pending_demos: int = 8
+    """Demos whose frames are still arriving kept at once; the oldest unfinished one is dropped beyond this."""
+
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> "HandposeSettings":
         """Override any setting by ``BIKVIL_HANDPOSE_<NAME>`` (e.g. BIKVIL_HANDPOSE_DEPTH_WINDOW_PX=3)."""

@@ -2,7 +2,10 @@
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 import time
+import zipfile
 from pathlib import Path
 
 import typer
@@ -40,7 +43,7 @@ def _message(r) -> str:
 
 def register(app: typer.Typer) -> None:
     @app.command("upload")
-    def upload(file: Path = typer.Argument(..., help="a demo bundle .zip or a trajectory .npz"),
+    def upload(file: Path = typer.Argument(..., help="a demo bundle (.zip or its directory) or a trajectory .npz"),
                task: str = typer.Option(..., "--task", "-t", help="the task this demo shows"),
                url: str = typer.Option(os.environ.get("BIKVIL_INGEST_URL", DEFAULT_URL), help="ingest server"),
                token: str = typer.Option(os.environ.get("BIKVIL_INGEST_TOKEN", ""), help="upload token"),
@@ -50,21 +53,21 @@ def register(app: typer.Typer) -> None:
         import httpx
         from rich.progress import BarColumn, DownloadColumn, Progress, TransferSpeedColumn
 
-        if file.is_dir():
-            _fail(f"{file} is a directory; zip the bundle first (cd {file} && zip -r ../{file.name}.zip .)")
-        if not file.is_file():
+        if not file.exists():
             _fail(f"{file}: no such file")
         headers = {"Authorization": f"Bearer {token}"} if token else {}
-        size = file.stat().st_size
-        try:
-            with Progress("[progress.description]{task.description}", BarColumn(), DownloadColumn(),
-                          TransferSpeedColumn(), transient=True) as prog, file.open("rb") as f:
-                tid = prog.add_task(f"uploading {file.name}", total=size)
-                r = httpx.post(f"{url.rstrip('/')}/v1/demos", data={"task": task},
-                               files={"file": (file.name, _ProgressReader(f, prog, tid))}, headers=headers,
-                               timeout=httpx.Timeout(30.0, read=600.0, write=600.0))
-        except httpx.HTTPError as e:
-            _fail(f"cannot reach {url}: {e}")
+        with tempfile.TemporaryDirectory() as tmp:
+            path = _zip_dir(file, Path(tmp)) if file.is_dir() else file
+            size = path.stat().st_size
+            try:
+                with Progress("[progress.description]{task.description}", BarColumn(), DownloadColumn(),
+                              TransferSpeedColumn(), transient=True) as prog, path.open("rb") as f:
+                    tid = prog.add_task(f"uploading {path.name}", total=size)
+                    r = httpx.post(f"{url.rstrip('/')}/v1/demos", data={"task": task},
+                                   files={"file": (path.name, _ProgressReader(f, prog, tid))}, headers=headers,
+                                   timeout=httpx.Timeout(30.0, read=600.0, write=600.0))
+            except httpx.HTTPError as e:
+                _fail(f"cannot reach {url}: {e}")
         if r.status_code >= 400:
             _fail(_message(r))
         j = r.json()
@@ -92,6 +95,20 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"demo {j['id']} task {j['task']}: {j['stage']} (done: {', '.join(j['stages_done']) or '-'})")
         for m in j["messages"][-5:]:
             typer.echo(f"  {m}")
+
+
+def _zip_dir(folder: Path, tmp: Path) -> Path:
+    """A bundle directory as a zip (members in name order, fixed time stamps: the same folder gives the same
+    bytes, so uploading it twice is recognised as a duplicate)."""
+    out = tmp / f"{folder.resolve().name}.zip"
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for p in files:
+            info = zipfile.ZipInfo(p.relative_to(folder).as_posix(), date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with p.open("rb") as src, z.open(info, "w") as dst:
+                shutil.copyfileobj(src, dst, 1 << 20)
+    return out
 
 
 def _follow(url: str, demo_id: str, timeout: float) -> None:

@@ -43,16 +43,32 @@ def plan(n_frames: int, fps: float, camera: CameraInfo, frame_step: int, max_fra
     return Plan(indices=indices, step=step, scale=scale, camera=cam, fps=float(fps) / step)
 
 
-def encode_png(img: np.ndarray, what: str) -> bytes:
-    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+#: PNG options: fast deflate; run-length strategy for colour images (about 2x faster, ~same size on renders)
+_PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+_PNG_RGB = _PNG + [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+
+
+def encode_png(img: np.ndarray, what: str, params=_PNG) -> bytes:
+    ok, buf = cv2.imencode(".png", img, params)
     if not ok:
         raise ValueError(f"{what}: PNG encoding failed")
     return buf.tobytes()
 
 
-def encode_frame(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray | None, cam: CameraInfo
-                 ) -> tuple[bytes, bytes, bytes | None]:
-    """PNG bytes of one frame at the plan's size: RGB (8-bit), depth (16-bit mm, 0 = unknown), mask (8-bit)."""
+def encode_rgb(rgb: np.ndarray, encoding: str = "png", jpeg_quality: int = 95) -> bytes:
+    bgr = cv2.cvtColor(np.ascontiguousarray(rgb, np.uint8), cv2.COLOR_RGB2BGR)
+    if encoding == "jpeg":
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+        if not ok:
+            raise ValueError("rgb: JPEG encoding failed")
+        return buf.tobytes()
+    return encode_png(bgr, "rgb", _PNG_RGB)
+
+
+def encode_frame(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray | None, cam: CameraInfo,
+                 rgb_encoding: str = "png", jpeg_quality: int = 95) -> tuple[bytes, bytes, bytes | None]:
+    """Bytes of one frame at the plan's size: RGB (PNG or JPEG), depth (16-bit PNG, mm, 0 = unknown), mask
+    (8-bit PNG)."""
     size = (cam.width, cam.height)
     if rgb.shape[1] != cam.width or rgb.shape[0] != cam.height:
         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
@@ -61,14 +77,13 @@ def encode_frame(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray | None, 
             mask = cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
     d = np.nan_to_num(np.asarray(depth_m, np.float64), nan=0.0, posinf=0.0, neginf=0.0) / cam.depth_scale
     d = np.clip(np.rint(d), 0, MAX_DEPTH_UNITS).astype(np.uint16)
-    rgb_png = encode_png(cv2.cvtColor(np.ascontiguousarray(rgb, np.uint8), cv2.COLOR_RGB2BGR), "rgb")
-    return rgb_png, encode_png(d, "depth"), (encode_png(np.asarray(mask, np.uint8), "mask") if mask is not None
+    return encode_rgb(rgb, rgb_encoding, jpeg_quality), encode_png(d, "depth"), (encode_png(np.asarray(mask, np.uint8), "mask") if mask is not None
                                              else None)
 
 
 def batches(task: str, demo: str, p: Plan, frames: Iterable[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]],
             objects: list[str], categories: dict[str, str], hands: list[str], batch_frames: int,
-            hands_given: bool = False) -> Iterator[FrameBatch]:
+            hands_given: bool = False, rgb_encoding: str = "png", jpeg_quality: int = 95) -> Iterator[FrameBatch]:
     """FrameBatch messages of ``batch_frames`` frames each, in order, from ``(index, rgb, depth, mask)``."""
     total = len(p.indices)
     rgb, depth, masks, first, sent = [], [], [], 0, 0
@@ -77,10 +92,10 @@ def batches(task: str, demo: str, p: Plan, frames: Iterable[tuple[int, np.ndarra
         return FrameBatch(task=task, demo=demo, first=first, total=total, fps=p.fps, camera=p.camera,
                           objects=list(objects), rgb=list(rgb), depth=list(depth),
                           masks=list(masks) if len(masks) == len(rgb) else [], categories=dict(categories),
-                          hands=list(hands), hands_given=hands_given)
+                          hands=list(hands), hands_given=hands_given, rgb_encoding=rgb_encoding)
 
     for _index, c, d, m in frames:
-        r, dd, mm = encode_frame(c, d, m, p.camera)
+        r, dd, mm = encode_frame(c, d, m, p.camera, rgb_encoding, jpeg_quality)
         rgb.append(r)
         depth.append(dd)
         if mm is not None:

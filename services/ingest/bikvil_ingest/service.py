@@ -59,7 +59,7 @@ class IngestService:
             self.bus.subscribe("bikvil/demo/*/*/hands", self._on_hands, HandTracks)
             self.bus.subscribe(topics.TASK_MODEL_ALL, self._on_model, TaskModelUpdate)
             for service in pipeline.PERCEPTION_SERVICES:
-                self.bus.subscribe(topics.progress(service, "*"), self._on_progress, Progress)
+                self.bus.subscribe(topics.progress(service, "**"), self._on_progress, Progress)
             self.bus.queryable(topics.INGEST_UPLOAD, self._on_upload_query)
         self._worker.start()
         if self.settings.republish_on_start:
@@ -179,7 +179,7 @@ class IngestService:
         """A perception service that gives up on a demo says so with Progress(stage="failed")."""
         if msg.stage != "failed":
             return
-        rec = self.store.get(msg.job)
+        rec = self.store.get(msg.job.rsplit("/", 1)[-1])  # job is "<demo>" or "<task>/<demo>"
         if rec is None or rec.stage in ("learned", "failed"):
             return
         service = key.split("/")[2]
@@ -263,7 +263,8 @@ class IngestService:
         sent = 0
         for fb in frames.batches(rec.task, rec.id, p, bundles.iter_frames(b, n, p.step, rec.filename),
                                  bundles.object_names(b), bundles.categories(b), rec.hands, s.batch_frames,
-                                 hands_given="handpose" in rec.stages_done):
+                                 hands_given="handpose" in rec.stages_done, rgb_encoding=s.rgb_encoding,
+                                 jpeg_quality=s.jpeg_quality):
             self.bus.put(key, fb, block=True)
             sent += len(fb.rgb)
             self.bus.put(prog_key, Progress(job=rec.id, stage="frames", done=sent, total=len(p.indices),
@@ -273,6 +274,9 @@ class IngestService:
         if pipeline.waiting_stage(rec.stages_done) is not None:
             self._status(self.store.update(rec.id, stage=pipeline.waiting_stage(rec.stages_done)))
             return
+        if self.store.result_is_newest(rec.id, "trajectory.npz", ("objects.msgpack", "hands.msgpack")) \
+                and rec.stage in ("trajectory", "learned"):
+            return  # already assembled from these very results (a second job for the same results)
         try:
             objs = decode(self.store.get_result(rec.id, "objects.msgpack") or b"", ObjectTracks)
             hands = decode(self.store.get_result(rec.id, "hands.msgpack") or b"", HandTracks)

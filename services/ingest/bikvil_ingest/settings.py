@@ -6,6 +6,8 @@
 | BIKVIL_INGEST_TOKEN | when set, uploads need ``Authorization: Bearer <token>`` (or DemoUpload.token) |
 | BIKVIL_INGEST_MAX_UPLOAD_MB | largest accepted upload |
 | BIKVIL_INGEST_FRAME_STEP / _MAX_FRAMES / _MAX_WIDTH | downsampling of the frames sent to perception |
+| BIKVIL_INGEST_BATCH_FRAMES / _RGB_ENCODING / _JPEG_QUALITY | how frames travel (frames per message, png/jpeg) |
+| BIKVIL_INGEST_REPUBLISH_ON_START | re-send demos still waiting when the service starts (1/0) |
 | BIKVIL_DATA_DIR | storage root; ingest keeps its files under ``<data>/ingest/`` |
 """
 from __future__ import annotations
@@ -45,6 +47,10 @@ class IngestSettings:
     """Most frames sent per demo; the step grows when a demo has more."""
     max_width: int = 640
     """Frames wider than this are scaled down (intrinsics scaled alike)."""
+    rgb_encoding: str = "png"
+    """How RGB frames travel to perception: "png" (lossless) or "jpeg" (smaller, faster, lossy)."""
+    jpeg_quality: int = 95
+    """JPEG quality when rgb_encoding is "jpeg"."""
     batch_frames: int = 8
     """Frames per FrameBatch message."""
     republish_on_start: bool = True
@@ -65,7 +71,8 @@ class IngestSettings:
         s = cls(data_root=data_dir(e))
         names = {f.name: f for f in fields(cls)}
         plain = {"HOST": "host", "PORT": "port", "TOKEN": "token", "FRAME_STEP": "frame_step",
-                 "MAX_FRAMES": "max_frames", "MAX_WIDTH": "max_width", "BATCH_FRAMES": "batch_frames"}
+                 "MAX_FRAMES": "max_frames", "MAX_WIDTH": "max_width", "BATCH_FRAMES": "batch_frames",
+                 "RGB_ENCODING": "rgb_encoding", "JPEG_QUALITY": "jpeg_quality"}
         for var, attr in plain.items():
             v = e.get(f"BIKVIL_INGEST_{var}")
             if v is not None and v != "":
@@ -84,6 +91,8 @@ class IngestSettings:
         return s
 
     def check(self) -> None:
+        if self.rgb_encoding not in ("png", "jpeg"):
+            raise ValueError(f"ingest setting rgb_encoding must be png or jpeg, not {self.rgb_encoding!r}")
         for attr in ("port", "frame_step", "max_frames", "max_width", "batch_frames", "max_upload_bytes"):
             if getattr(self, attr) < (0 if attr == "port" else 1):
                 raise ValueError(f"ingest setting {attr} must be positive, got {getattr(self, attr)}")

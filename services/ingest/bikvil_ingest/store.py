@@ -175,6 +175,15 @@ class DemoStore:
         p = self.result_path(demo_id, name)
         return p.read_bytes() if p.exists() else None
 
+    def result_is_newest(self, demo_id: str, name: str, inputs: tuple[str, ...]) -> bool:
+        """True when result ``name`` exists and was written after every one of ``inputs``."""
+        p = self.result_path(demo_id, name)
+        if not p.exists():
+            return False
+        t = p.stat().st_mtime_ns
+        return all(not self.result_path(demo_id, i).exists() or self.result_path(demo_id, i).stat().st_mtime_ns < t
+                   for i in inputs)
+
     # -- models -----------------------------------------------------------------------------------
     def put_model(self, task: str, data: bytes) -> None:
         atomic_write(self.root / "models" / f"{task}.msgpack", data)

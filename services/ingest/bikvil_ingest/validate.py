@@ -14,6 +14,7 @@ import hashlib
 import io
 import stat
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import PurePosixPath
 
@@ -103,7 +104,8 @@ def check_archive(data: bytes, filename: str, s: IngestSettings) -> zipfile.ZipF
             with zf.open(info) as f:
                 while f.read(1 << 20):
                     pass
-        except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError, RuntimeError) as e:
+        except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, NotImplementedError,
+                RuntimeError) as e:
             where = f"{filename}:{info.filename}"
             raise bad("bad_archive", f"{where}: corrupt member ({e})", where) from None
     return zf

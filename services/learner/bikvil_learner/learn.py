@@ -2,8 +2,9 @@
 
 Steps: preprocess → motion saliency and virtual objects → grasps → pose invariance (order of the moving
 objects) → rough graph (every moving object under every static/virtual object and every moving object ranked
-above it) → candidate frames and PCE per pair → truncation, pose constraints for free moving masters →
-coordination → VMPs → :class:`bikvil_proto.model.TaskModel`.
+above it) → candidate frames and PCE per pair → truncation (empty pairs; pairs a static real master makes
+redundant) and pose constraints for free moving masters → VMPs → grasp edges, levels, coordination →
+:class:`bikvil_proto.model.TaskModel`. Every trajectory is lightly Savitzky–Golay smoothed after resampling.
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ from .pce import PRIORITY, Found, estimate
 from .preprocess import Prepared, prepare
 from .saliency import saliency, smooth, virtual_name, virtual_points
 from .settings import LearnerError, SaliencySettings, Settings
-from .truncation import levels, truncate
+from .truncation import levels, prune_redundant, truncate
 
 Progress = Callable[[str, int, int], None]
 
@@ -151,7 +152,10 @@ def learn(demos: list[Demo], settings: Settings | None = None, progress: Progres
                                  pme.fit_curve, pme.fit_surface)
     report("constraints", len(rough), len(rough))
 
-    kept, free = truncate(found, moving)
+    kept, _ = truncate(found, moving)
+    if st.pce.prune_redundant:
+        kept = prune_redundant(kept, set(static), {virtual_name(m) for m in moving}, lambda f: f.priority)
+    kept, free = truncate(kept, moving)
     reg = FrameRegistry()
     edges: list[Edge] = []
     n_vmp = sum(len(v) for v in kept.values()) + len(free)

@@ -146,7 +146,7 @@ def _manifolds(local_end, sigma, dist, in_c, taken, s_slave, st, fit_curve, fit_
                 continue
             try:
                 m = fit(local_end[f, :, p])
-            except (ValueError, np.linalg.LinAlgError):
+            except (ValueError, RuntimeError, FloatingPointError, np.linalg.LinAlgError):
                 continue
             res = m.rms / max(s_slave, 1e-9)
             if not (st.curvature_min <= m.curvature <= st.curvature_max and res < st.manifold_residual):

@@ -9,8 +9,9 @@ The method, implemented from the paper's description:
 3. **Smoothing step.** A thin-plate spline f: R^d → R^D minimising
    Σ_j θ_j ‖μ_j − f(t_j)‖² + λ·J(f) (J the thin-plate bending energy), solved in closed form:
    f(t) = Σ_j s_j η(‖t − t_j‖) + a_0 + A t with η(r) = r³ (d = 1) or r² log r (d = 2), and
-   [[E + λ W⁻¹, P], [Pᵀ, 0]] [s; a] = [μ; 0]. λ is picked by generalised cross-validation of this linear
-   smoother at the initial parameters.
+   [[E + λ W⁻¹, P], [Pᵀ, 0]] [s; a] = [μ; 0]. λ is picked by generalised cross-validation of this
+   linear smoother at the initial parameters (for curves keeping at least two residual degrees of
+   freedom, so a few noisy points are smoothed rather than interpolated; see ``PMESettings``).
 4. **Projection step.** t_j ← argmin_t ‖μ_j − f(t)‖ (dense evaluation, then Gauss-Newton refinement).
 5. Repeat 3-4 until the weighted mean squared distance changes by less than ``tol`` (relative).
 
@@ -41,6 +42,11 @@ class PMESettings:
     n_neighbours: int = 5            #: k of the ISOMAP neighbour graph (raised until the graph is connected)
     lambdas: tuple[float, ...] = tuple(float(x) for x in np.logspace(-8, 1, 10))
     """candidate smoothing weights λ (relative to the data's scale: the parameters are scaled to unit range)"""
+    min_residual_dof: float = 2.0
+    """a curve's λ keeps at least this many residual degrees of freedom n − tr H: with 8-20 noisy points plain GCV
+    often nearly interpolates them, an S-shaped curve through the noise that scores as strongly bent"""
+    gcv_gamma: float = 1.0
+    """γ of the (modified) GCV n·RSS / (n − γ·tr H)² that picks λ (1 = plain GCV)"""
     max_iter: int = 10               #: most alternations of smoothing and projection
     tol: float = 1e-3
     """stop when the mean squared distance (unit-scaled data) changes by less than tol·max(msd, 0.01)"""
@@ -112,8 +118,10 @@ def _tps_fit(t: np.ndarray, Y: np.ndarray, w: np.ndarray, lam: float) -> _TPS:
     return _TPS(t.copy(), sol[:n], sol[n:])
 
 
-def _gcv_lambda(t: np.ndarray, Y: np.ndarray, w: np.ndarray, lambdas) -> float:
-    """λ minimising GCV(λ) = n·RSS_w / (n − tr H)², H the smoother matrix of the spline at parameters t."""
+def _gcv_lambda(t: np.ndarray, Y: np.ndarray, w: np.ndarray, lambdas, gamma: float = 1.0,
+                min_dof: float = 0.5) -> float:
+    """λ minimising GCV(λ) = n·RSS_w / (n − γ·tr H)², H the smoother matrix of the spline at parameters t
+    (γ > 1: the modified GCV that keeps few points from being interpolated)."""
     n, d = t.shape
     if n <= d + 2:
         return float(min(lambdas))
@@ -129,8 +137,9 @@ def _gcv_lambda(t: np.ndarray, Y: np.ndarray, w: np.ndarray, lambdas) -> float:
         H = np.hstack([E, _poly(t)]) @ inv           # fitted values = H Y
         res = Y - H @ Y
         rss = float(np.sum(w[:, None] * res ** 2))
-        dof = n - float(np.trace(H))
-        if dof <= 0.5:
+        tr = float(np.trace(H))
+        dof = n - gamma * tr
+        if dof <= 0.5 or n - tr < min_dof:
             continue
         score = n * rss / dof ** 2
         if score < best_score * (1 - 1e-9):
@@ -255,7 +264,7 @@ def _fit(X: np.ndarray, d: int, st: PMESettings) -> tuple[_TPS, np.ndarray, np.n
     if d == 2 and (sv.shape[0] < 2 or sv[1] < 1e-6 * sv[0]):
         raise ValueError("PME surface input points lie on one line: no surface to fit")
     t_iso = _normalise(_isomap(Y, d, st.n_neighbours))
-    lam = _gcv_lambda(t_iso, Y, w, st.lambdas)
+    lam = _gcv_lambda(t_iso, Y, w, st.lambdas, st.gcv_gamma, st.min_residual_dof if d == 1 else 0.5)
     fits = [_alternate(Y, w, t_iso, lam, st)]
     if d == 2:
         fits.append(_alternate(Y, w, Y @ Vt[:d].T, lam, st))
@@ -265,29 +274,35 @@ def _fit(X: np.ndarray, d: int, st: PMESettings) -> tuple[_TPS, np.ndarray, np.n
     return f, lo, hi, t, msd * scale ** 2
 
 
-def _surface_turning(f: _TPS, t: np.ndarray, n_dir: int) -> float:
+def _surface_turning(f: _TPS, t: np.ndarray, n_dir: int, n_samples: int = 81) -> float:
     """Largest total turning (radians) of the surface along straight parameter lines near the centroid of the data's
     parameters t (n, 2): ``n_dir`` directions × 5 offsets (0, ±½, ±1 standard deviation), clipped to the hull of t."""
-    from scipy.spatial import Delaunay, QhullError
+    from scipy.spatial import ConvexHull, QhullError
 
     c = t.mean(axis=0)
     half = float(np.linalg.norm(t.max(0) - t.min(0)))
-    a = np.linspace(-half, half, 201)
+    a = np.linspace(-half, half, n_samples)
+    sd = float(t.std(axis=0).mean())
+    th = np.linspace(0.0, np.pi, n_dir, endpoint=False)
+    e = np.stack([np.cos(th), np.sin(th)], 1)                        # (n_dir, 2) directions
+    nrm = np.stack([-np.sin(th), np.cos(th)], 1)
+    offs = np.array([-sd, -0.5 * sd, 0.0, 0.5 * sd, sd])
+    lines = (c + offs[None, :, None, None] * nrm[:, None, None, :]
+             + a[None, None, :, None] * e[:, None, None, :]).reshape(-1, n_samples, 2)   # (L, S, 2)
     try:
-        hull = Delaunay(t)
+        eq = ConvexHull(t).equations                                   # facets: n·x + b <= 0 inside
+        inside = ((lines @ eq[:, :2].T + eq[:, 2]) <= 1e-9).all(axis=2)
     except (QhullError, ValueError):
-        hull = None
+        inside = np.ones(lines.shape[:2], bool)
+    keep = inside.sum(1) >= 3
+    if not keep.any():
+        return 0.0
+    lines, inside = lines[keep], inside[keep]
+    P = f(lines.reshape(-1, 2)).reshape(lines.shape[0], n_samples, -1)
     best = 0.0
-    sd = t.std(axis=0).mean()
-    for th in np.linspace(0.0, np.pi, n_dir, endpoint=False):
-        e, n = np.array([np.cos(th), np.sin(th)]), np.array([-np.sin(th), np.cos(th)])
-        for off in (-sd, -0.5 * sd, 0.0, 0.5 * sd, sd):
-            line = c + off * n + a[:, None] * e
-            inside = hull.find_simplex(line) >= 0 if hull is not None else np.ones(len(a), bool)
-            if inside.sum() < 3:
-                continue
-            idx = np.flatnonzero(inside)
-            best = max(best, _turning(f(line[idx[0]:idx[-1] + 1])))
+    for k in range(P.shape[0]):
+        idx = np.flatnonzero(inside[k])
+        best = max(best, _turning(P[k, idx[0]:idx[-1] + 1]))
     return best
 
 

@@ -132,6 +132,31 @@ def _route(p, q, pos, skip, st: GraphStyle, prefer: float) -> float:
     return min(cands, key=lambda r: (_hits(p, q, r, pos, skip, st), abs(r)))
 
 
+def _label_box(x: float, y: float, label: str, st: GraphStyle) -> tuple[float, float, float, float]:
+    """Approximate half extents of a label in data units (1 unit ≈ 76 pt at the figure scale used)."""
+    return x, y, 0.5 * (0.0085 * st.font_size * len(label) + 0.08), 0.5 * (0.022 * st.font_size + 0.04)
+
+
+def _label_spot(p0, p1, rad: float, label: str, placed: list, pos: dict, st: GraphStyle) -> tuple[float, float]:
+    """A point on the edge's path (middle first, then further out) where the label overlaps no placed label
+    and no node; the middle if none is free. The chosen box is appended to ``placed``."""
+    path = _bezier(p0, p1, rad, 20)
+    a, b = st.node_width / 2, st.node_height / 2
+    best = None
+    for i in (10, 8, 12, 6, 14, 5, 15, 4, 16):
+        x, y, hw, hh = box = _label_box(*path[i], label, st)
+        clash = any(abs(x - px) < hw + pw and abs(y - py) < hh + ph for px, py, pw, ph in placed)
+        clash = clash or any(((x - c[0]) / (a + hw * 0.8)) ** 2 + ((y - c[1]) / (b + hh)) ** 2 < 1
+                             for c in pos.values())
+        if not clash:
+            best = box
+            break
+    if best is None:
+        best = _label_box(*path[10], label, st)
+    placed.append(best)
+    return best[0], best[1]
+
+
 def node_label(name: str) -> str:
     """``virtual_plate`` → ``virtual\\nplate``; ``left_hand`` → ``left\\nhand``."""
     if name.startswith("virtual_"):
@@ -156,6 +181,7 @@ def draw_graph(model: TaskModel, out: str | Path, style: GraphStyle | None = Non
     a, b = st.node_width / 2, st.node_height / 2
     # edges first, below the nodes
     pairs = Counter((e.slave, e.master) for e in model.edges)
+    placed: list[tuple[float, float, float, float]] = []   # label boxes (x, y, half width, half height)
     seen: Counter = Counter()
     for e in model.edges:
         if e.slave not in pos or e.master not in pos:
@@ -176,9 +202,8 @@ def draw_graph(model: TaskModel, out: str | Path, style: GraphStyle | None = Non
         label = "grasp" if e.kind == "grasp" else constraint_label([c.type for c in e.constraints])
         if e.kind == "grasp" and e.constraints:
             label += ", " + constraint_label([c.type for c in e.constraints])
-        mx, my = (p0[0] + p1[0]) / 2, (p0[1] + p1[1]) / 2
-        mx, my = mx + 0.5 * rad * (p1[1] - p0[1]), my - 0.5 * rad * (p1[0] - p0[0])
         if label:
+            mx, my = _label_spot(p0, p1, rad, label, placed, pos, st)
             ax.text(mx, my, label, ha="center", va="center", fontsize=st.font_size - 1, color=colour, zorder=3,
                     bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
     coord = model.coordination

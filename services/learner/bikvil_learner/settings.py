@@ -74,6 +74,7 @@ class PCESettings:
     min_demos_p2S: int = 10
     cluster_distance: float = 0.4     #: slave points are clustered (average linkage) at this × s_slave
     origin_weight: float = 0.5        #: selection score = spread / threshold + this × ‖keypoint − origin‖ / s_master
+    prune_redundant: bool = True      #: drop pairs a static real master makes redundant (truncation.prune_redundant)
 
 
 @dataclass

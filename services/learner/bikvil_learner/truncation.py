@@ -21,6 +21,33 @@ def truncate(pairs: Mapping[tuple[str, str], Sequence], moving: Sequence[str]
     return kept, free
 
 
+def prune_redundant(kept: Mapping[tuple[str, str], Sequence], static_real: set[str], virtual: set[str],
+                    priority) -> dict[tuple[str, str], list]:
+    """Drop pairs a static real master makes redundant (paper §VI-B: "the virtual object is not required in the
+    presence of a static real object from which the spatial invariances of the moving objects are more salient").
+
+    For a slave with constraints to a static real object (best priority P_real over those pairs):
+    - a pair with a virtual master whose best priority is not better than P_real is dropped;
+    - when P_real is 0 (a p2p: the slave's end position is fixed in the static world), any other pair holding
+      only weaker constraints (p2l/p2P/p2c/p2S) is dropped too: it adds nothing to where the slave ends.
+    ``priority(found) -> int``. Returns a new mapping.
+    """
+    best = {pair: min(priority(f) for f in fs) for pair, fs in kept.items()}
+    real: dict[str, int] = {}
+    for (m, s), p in best.items():
+        if m in static_real:
+            real[s] = min(real.get(s, p), p)
+    out = {}
+    for (m, s), fs in kept.items():
+        if s in real:
+            if m in virtual and best[(m, s)] >= real[s]:
+                continue
+            if real[s] == 0 and best[(m, s)] > 0:
+                continue
+        out[(m, s)] = list(fs)
+    return out
+
+
 def levels(edges: Sequence[tuple[str, str]], nodes: Sequence[str]) -> dict[str, int]:
     """Level of each node: 0 for nodes without master, else 1 + the largest level of its masters.
 

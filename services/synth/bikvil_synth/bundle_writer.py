@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +56,14 @@ def truth_arrays(sd: SynthDemo, width: int, height: int) -> dict[str, np.ndarray
     return out
 
 
+def save_npz(path: Path, arrays: dict[str, np.ndarray], level: int = 1) -> None:
+    """Like ``np.savez_compressed`` (readable by ``np.load``) but with a fast deflate level."""
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=level) as z:
+        for k, a in arrays.items():
+            with z.open(k + ".npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(a), allow_pickle=False)
+
+
 def write_bundle(sd: SynthDemo, out_dir, fmt: str = "dir", width: int = 640, height: int = 480,
                  video: bool = True, hands_npz: bool = False, with_flow: bool = True,
                  settings: RenderSettings = RenderSettings(), video_settings: VideoSettings = VideoSettings(),
@@ -69,20 +78,22 @@ def write_bundle(sd: SynthDemo, out_dir, fmt: str = "dir", width: int = 640, hei
     truth = truth_arrays(sd, width, height)
     writer = BundleWriter(out_dir / sd.demo, meta, camera_json(sd, width, height), fmt=fmt, rgb_video=video,
                           depth_video=video, video=video_settings)
-    flows, hand_masks = [], []
+    T = sd.T
+    flows = np.full((T - 1, height, width, 2), np.nan, np.float16) if with_flow and T > 1 else None
+    hand_masks = np.zeros((T, height, width), np.uint8)
     for t, fr in enumerate(render_demo(sd, width, height, settings, with_flow=with_flow)):
         writer.add(fr.rgb, fr.depth, fr.mask)
-        hand_masks.append(fr.hand_mask)
-        if fr.flow is not None:
-            flows.append(fr.flow.astype(np.float16))
+        hand_masks[t] = fr.hand_mask
+        if flows is not None and fr.flow is not None:
+            flows[t] = fr.flow
         if progress:
-            progress(t + 1, sd.T)
+            progress(t + 1, T)
     hands = {h: truth[f"hands_cam/{h}"] for h in sd.hands} if hands_npz else None
     path = writer.close(hands=hands)
-    if flows:
-        truth["flow"] = np.stack(flows)
-    truth["hand_mask"] = np.stack(hand_masks)
+    if flows is not None:
+        truth["flow"] = flows
+    truth["hand_mask"] = hand_masks
     truth["segment"] = np.array(meta["segment"])
     truth["meta"] = np.array(json.dumps(meta))
-    np.savez_compressed(out_dir / f"{sd.demo}.truth.npz", **truth)
+    save_npz(out_dir / f"{sd.demo}.truth.npz", truth)
     return path

@@ -34,7 +34,7 @@ class RenderSettings:
     texture_amplitude: float = 0.22           #: relative albedo variation of object texture (optical-flow features)
     hand_texture_amplitude: float = 0.05      #: hands stay smooth skin so hand detectors see hands
     table_size_m: float = 3.0                 #: side of the square table plane at z = 0
-    table_color: tuple[float, float, float] = (0.62, 0.50, 0.38)
+    table_color: tuple[float, float, float] = (0.58, 0.60, 0.63)   #: grey: contrasts with skin
     table_texture_amplitude: float = 0.25
     background: tuple[float, float, float] = (0.78, 0.80, 0.84)  #: colour where no ray hits (depth unknown)
 
@@ -60,13 +60,15 @@ class Geom:
 
 @dataclass
 class Hits:
-    """Per-pixel ray-cast result; ``geom`` -1 where nothing was hit."""
+    """Ray-cast result for a rectangle of pixels whose top-left pixel is ``origin`` (u0, v0); ``geom`` -1 where
+    nothing was hit. (h, w) is the rectangle's size (the whole image unless a region was cast)."""
 
-    depth: np.ndarray        # (H, W) float32 metres, NaN where nothing was hit
-    geom: np.ndarray         # (H, W) int index into the frame's geom list
-    face: np.ndarray         # (H, W) int face index inside that geom
-    bary: np.ndarray         # (H, W, 2) float32 (a, b)
-    normal: np.ndarray       # (H, W, 3) float32 camera-frame face normal, facing the camera
+    depth: np.ndarray        # (h, w) float32 metres, NaN where nothing was hit
+    geom: np.ndarray         # (h, w) int index into the frame's geom list
+    face: np.ndarray         # (h, w) int face index (into the frame's concatenated faces)
+    bary: np.ndarray         # (h, w, 2) float32 (a, b)
+    normal: np.ndarray       # (h, w, 3) float32 camera-frame face normal, facing the camera
+    origin: tuple[int, int] = (0, 0)
 
 
 def scaled_K(camera: Camera, width: int, height: int) -> np.ndarray:
@@ -157,31 +159,26 @@ class Raycaster:
         return (*span(u, self.w), *span(v, self.h))
 
     def cast(self, m: FrameMeshes, region: tuple[int, int, int, int] | None = None) -> Hits:
-        """Ray-cast all pixels, or only those inside ``region`` (u0, u1, v0, v1; the rest count as misses)."""
-        H, W = self.h, self.w
-        u0, u1, v0, v1 = region if region is not None else (0, W, 0, H)
-        depth = np.full((H, W), np.nan, np.float32)
-        geom = np.full((H, W), -1, np.int64)
-        face = np.full((H, W), -1, np.int64)
-        bary = np.zeros((H, W, 2), np.float32)
-        normal = np.zeros((H, W, 3), np.float32)
-        if len(m.F) == 0 or u1 <= u0 or v1 <= v0:
-            return Hits(depth, geom, face, bary, normal)
+        """Ray-cast all pixels, or only those inside ``region`` (u0, u1, v0, v1) giving region-sized Hits."""
+        u0, u1, v0, v1 = region if region is not None else (0, self.w, 0, self.h)
+        dirs = self.dirs[v0:v1, u0:u1]
+        h, w = dirs.shape[:2]
+        if len(m.F) == 0 or h == 0 or w == 0:
+            return Hits(np.full((h, w), np.nan, np.float32), np.full((h, w), -1, np.int64),
+                        np.full((h, w), -1, np.int64), np.zeros((h, w, 2), np.float32),
+                        np.zeros((h, w, 3), np.float32), (u0, v0))
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(o3d.core.Tensor(m.V), o3d.core.Tensor(m.F.astype(np.uint32)))
-        dirs = self.dirs[v0:v1, u0:u1]
         rays = np.concatenate([np.zeros_like(dirs), dirs], -1)
         r = scene.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays)))
         t = r["t_hit"].numpy()
         hit = np.isfinite(t)
-        prim = r["primitive_ids"].numpy().astype(np.int64)
-        face[v0:v1, u0:u1] = np.where(hit, prim, -1)
-        geom[v0:v1, u0:u1] = np.where(hit, m.face_geom[np.where(hit, prim, 0)], -1)
+        prim = np.where(hit, r["primitive_ids"].numpy().astype(np.int64), -1)
+        geom = np.where(hit, m.face_geom[np.maximum(prim, 0)], -1)
         n = r["primitive_normals"].numpy()
-        normal[v0:v1, u0:u1] = np.where((np.sum(n * dirs, -1) > 0)[..., None], -n, n)
-        depth[v0:v1, u0:u1] = np.where(hit, t, np.nan)
-        bary[v0:v1, u0:u1] = r["primitive_uvs"].numpy()
-        return Hits(depth, geom, face, bary, normal)
+        n = np.where((np.sum(n * dirs, -1) > 0)[..., None], -n, n)
+        return Hits(np.where(hit, t, np.nan).astype(np.float32), geom, prim, r["primitive_uvs"].numpy(),
+                    n.astype(np.float32), (u0, v0))
 
 
 def interpolate(hits: Hits, F: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -195,10 +192,11 @@ def interpolate(hits: Hits, F: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, n
 
 def shade_flow(hits: Hits, m: FrameMeshes, nxt: FrameMeshes | None, K: np.ndarray, light_cam: np.ndarray,
                s: RenderSettings) -> tuple[np.ndarray, np.ndarray | None]:
-    """RGB (H, W, 3) uint8 — vertex colour × texture × Lambert shading, background colour where no hit — and
-    optical flow (H, W, 2) float32 pixels to the next frame (NaN where no hit or the mesh is gone; None
-    without a next frame)."""
+    """RGB (h, w, 3) uint8 — vertex colour × texture × Lambert shading, background colour where no hit — and
+    optical flow (h, w, 2) float32 pixels to the next frame (NaN where no hit or the mesh is gone; None
+    without a next frame), both of the size of ``hits``."""
     H, W = hits.depth.shape
+    u0, v0 = hits.origin
     attrs = [m.colors, m.tex] + ([m.aligned_vertices(nxt)] if nxt is not None else [])
     idx, vals = interpolate(hits, m.F, np.concatenate(attrs, 1))
     img = np.empty((H * W, 3), np.float32)
@@ -215,8 +213,8 @@ def shade_flow(hits: Hits, m: FrameMeshes, nxt: FrameMeshes | None, K: np.ndarra
     fl = np.full((H * W, 2), np.nan, np.float32)
     p = vals[:, 6:9]
     with np.errstate(invalid="ignore", divide="ignore"):
-        fl[idx, 0] = K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2] - idx % W
-        fl[idx, 1] = K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2] - idx // W
+        fl[idx, 0] = K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2] - (idx % W + u0)
+        fl[idx, 1] = K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2] - (idx // W + v0)
     return rgb, fl.reshape(H, W, 2)
 
 
@@ -283,19 +281,25 @@ def render_demo(sd: SynthDemo, width: int = 640, height: int = 480, settings: Re
     static = FrameMeshes([table_geom(wc, settings)])
     s_hits = caster.cast(static)
     s_rgb, _ = shade_flow(s_hits, static, None, K, light, settings)
-    s_flow = np.where(np.isfinite(s_hits.depth)[..., None], 0.0, np.nan).astype(np.float32)
+    s_flow = np.repeat(np.where(np.isfinite(s_hits.depth), 0.0, np.nan)[..., None], 2, -1).astype(np.float32)
     cache: dict = {}
     meshes = FrameMeshes(frame_geoms(sd, 0, settings, cache))
     for t in range(sd.T):
         nxt = FrameMeshes(frame_geoms(sd, t + 1, settings, cache)) if t + 1 < sd.T else None
-        hits = caster.cast(meshes, caster.region(meshes.V))
+        u0, u1, v0, v1 = caster.region(meshes.V)
+        hits = caster.cast(meshes, (u0, u1, v0, v1))
         rgb, f = shade_flow(hits, meshes, nxt if with_flow else None, K, light, settings)
-        front = (hits.geom >= 0) & ~(hits.depth >= s_hits.depth)      # NaN-safe: no table behind = in front
-        yield Frame(rgb=np.where(front[..., None], rgb, s_rgb),
-                    depth=np.where(front, hits.depth, s_hits.depth),
-                    mask=np.where(front, meshes.mask_ids[hits.geom], 0).astype(np.uint8),
-                    hand_mask=np.where(front, meshes.hand_ids[hits.geom], 0).astype(np.uint8),
-                    flow=np.where(front[..., None], f, s_flow) if f is not None else None)
+        win = (slice(v0, v1), slice(u0, u1))
+        front = (hits.geom >= 0) & ~(hits.depth >= s_hits.depth[win])  # NaN-safe: no table behind = in front
+        out = Frame(s_rgb.copy(), s_hits.depth.copy(), np.zeros((height, width), np.uint8),
+                    np.zeros((height, width), np.uint8), s_flow.copy() if f is not None else None)
+        out.rgb[win][front] = rgb[front]
+        out.depth[win][front] = hits.depth[front]
+        out.mask[win][front] = meshes.mask_ids[hits.geom[front]]
+        out.hand_mask[win][front] = meshes.hand_ids[hits.geom[front]]
+        if f is not None:
+            out.flow[win][front] = f[front]
+        yield out
         meshes = nxt
 
 

@@ -17,6 +17,7 @@ def register(app: typer.Typer) -> None:
                   dim: int = typer.Option(8, help="descriptor dimension (3-16)"),
                   width: int = typer.Option(12, help="network width (channels of the first stage)"),
                   seed: int = typer.Option(0, help="random seed"),
+                  threads: int = typer.Option(0, help="CPU threads for torch (0 = default)"),
                   out: Path = typer.Option(None, help="checkpoint path (default BIKVIL_DATA_DIR/don/<category>.pt)")):
         """Train the descriptor network of CATEGORY on its multi-view renders and cache the weights."""
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -30,7 +31,7 @@ def register(app: typer.Typer) -> None:
         except ViewError as e:
             typer.echo(f"error: {e}", err=True)
             raise typer.Exit(2)
-        s = TrainSettings(dim=dim, width=width, epochs=epochs, seed=seed)
+        s = TrainSettings(dim=dim, width=width, epochs=epochs, seed=seed, threads=threads)
         typer.echo(f"{len(views)} views of {category} ({len({v.instance for v in views})} instances)")
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn()) as bar:

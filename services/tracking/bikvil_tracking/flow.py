@@ -4,10 +4,13 @@ Points are kept as FLOAT pixel coordinates (u, v) and the flow is sampled biline
 ``p_t = p_{t-1} + F_{t-1→t}(p_{t-1})``. Truncating to integer pixels every frame accumulates up to half a pixel
 of error per frame (tens of pixels over a demo); keeping floats leaves only the flow's own error.
 
-A point is checked every frame (else it is frozen at its last position and flagged invalid for the rest of the
-demo — re-acquiring a point after occlusion would need a new descriptor match):
+A point is checked every frame:
 - forward-backward: ``‖p_t + F_{t→t-1}(p_t) − p_{t-1}‖ ≤ fb_max_px``;
 - it stays inside the image and inside its object's mask (grown by ``mask_dilate_px``).
+A point failing a check is flagged invalid and no longer follows its own flow (which sees the occluder). It is
+frozen at its last position — or, with ``follow_when_lost``, carried along by its object's 2-D motion (a
+similarity transform fitted by RANSAC to the object's valid points). With ``reacquire`` it becomes valid again
+once its own flow passes both checks and agrees with the object's motion within ``reacquire_px``.
 """
 from __future__ import annotations
 
@@ -80,6 +83,38 @@ def inside(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return res
 
 
+def _step(prev: np.ndarray, live: np.ndarray, fwd: np.ndarray, bwd: np.ndarray, region: np.ndarray | None,
+          s: FlowSettings) -> tuple[np.ndarray, np.ndarray]:
+    """One frame for one object's points: (P, 2) positions and (P,) valid at t from those at t-1."""
+    cur, ok = prev.copy(), np.zeros(len(prev), bool)
+    fin = np.isfinite(prev).all(axis=1)
+    if not fin.any():
+        return cur, ok
+    area = region if region is not None else np.ones(fwd.shape[:2], bool)
+    p = prev[fin].astype(np.float64)
+    q = p + sample_bilinear(fwd, p)
+    back = q + sample_bilinear(bwd, q)
+    consistent = (np.linalg.norm(back - p, axis=1) <= s.fb_max_px) & inside(area, q)
+    was = live[fin]
+    good = consistent & was
+    idx = np.flatnonzero(fin)
+    cur[idx[good]], ok[idx[good]] = q[good], True
+    rest = ~good
+    if not rest.any() or not s.follow_when_lost or good.sum() < 3:
+        return cur, ok
+    A, _ = cv2.estimateAffinePartial2D(p[good].reshape(-1, 1, 2), q[good].reshape(-1, 1, 2), method=cv2.RANSAC,
+                                       ransacReprojThreshold=1.0)
+    if A is None:
+        return cur, ok
+    pred = p[rest] @ A[:, :2].T + A[:, 2]
+    cur[idx[rest]] = pred
+    if s.reacquire:
+        back_ok = consistent[rest] & (np.linalg.norm(q[rest] - pred, axis=1) <= s.reacquire_px)
+        r = idx[rest][back_ok]
+        cur[r], ok[r] = q[rest][back_ok], True
+    return cur, ok
+
+
 def track_points(rgb: np.ndarray, start: dict[str, np.ndarray], masks: dict[str, np.ndarray] | None,
                  s: FlowSettings, backend: FlowBackend | None = None,
                  progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
@@ -111,19 +146,7 @@ def track_points(rgb: np.ndarray, start: dict[str, np.ndarray], masks: dict[str,
         fwd = backend(rgb[t - 1], rgb[t])
         bwd = backend(rgb[t], rgb[t - 1])
         for o in start:
-            prev, live = uv[o][t - 1], valid[o][t - 1]
-            cur = prev.copy()
-            if live.any():
-                p = prev[live].astype(np.float64)
-                q = p + sample_bilinear(fwd, p)
-                back = q + sample_bilinear(bwd, q)
-                good = np.linalg.norm(back - p, axis=1) <= s.fb_max_px
-                m = region(o, t)
-                good &= inside(m, q) if m is not None else inside(np.ones(rgb.shape[1:3], bool), q)
-                idx = np.flatnonzero(live)
-                cur[idx[good]] = q[good]
-                valid[o][t, idx[good]] = True
-            uv[o][t] = cur  # frozen points keep their last position
+            uv[o][t], valid[o][t] = _step(uv[o][t - 1], valid[o][t - 1], fwd, bwd, region(o, t), s)
         if progress:
             progress(t, T - 1)
     return uv, valid

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.signal import savgol_filter
+from scipy.spatial import cKDTree
 from sklearn.neighbors import LocalOutlierFactor
 
 from bikvil_shared.geometry import kabsch
@@ -44,6 +45,18 @@ def window_depth(depth: np.ndarray, uv: np.ndarray, k: int, min_depth: float,
     return out
 
 
+def masked_cloud(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, s: LiftSettings,
+                 max_points: int = 2000) -> np.ndarray | None:
+    """(N, 3) points of the object's masked depth (None when fewer than ``icp_min_points``)."""
+    v, u = np.nonzero(mask & (depth > s.min_depth_m))
+    if len(v) < s.icp_min_points:
+        return None
+    if len(v) > max_points:
+        k = np.linspace(0, len(v) - 1, max_points).astype(int)
+        v, u = v[k], u[k]
+    return backproject(np.stack([u, v], 1).astype(np.float64), depth[v, u].astype(np.float64), K)
+
+
 def lof_inliers(pts: np.ndarray, s: LiftSettings) -> np.ndarray:
     """(N,) bool: not a local outlier (LOF score ≤ ``lof_threshold``) among the object's points in one frame."""
     n = len(pts)
@@ -54,11 +67,26 @@ def lof_inliers(pts: np.ndarray, s: LiftSettings) -> np.ndarray:
     return -lof.negative_outlier_factor_ <= s.lof_threshold
 
 
-def fill_rigid(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings) -> np.ndarray:
+def icp(src: np.ndarray, dst: np.ndarray, s: LiftSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid (R, t) moving points ``src`` onto the cloud ``dst``: trimmed point-to-point ICP, started by matching
+    the centroids (objects may have moved far while unseen)."""
+    tree = cKDTree(dst)
+    R, t = np.eye(3), dst.mean(axis=0) - src.mean(axis=0)
+    keep = max(3, int(s.icp_trim * len(src)))
+    for _ in range(s.icp_iterations):
+        cur = src @ R.T + t
+        d, j = tree.query(cur)
+        sel = np.argsort(d)[:keep]
+        R, t = kabsch(src[sel], dst[j[sel]])
+    return R, t
+
+
+def fill_rigid(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
+               clouds: list[np.ndarray | None] | None = None) -> np.ndarray:
     """Fill invalid points by the object's rigid motion: for frame t, (R, t) = Kabsch from the reference
-    positions of the points valid at t (their last valid position in frame 0 .. t-1 ... or first valid
-    position) to their positions at t; invalid points = R · reference + t. Frames with too few valid points keep
-    the previous frame's positions."""
+    positions of the points valid at t (their first valid position) to their positions at t; invalid points =
+    R · reference + t. With too few valid points, (R, t) comes from ICP of the previous frame's points to the
+    object's masked depth cloud ``clouds[t]``; without one, the previous frame's positions are kept."""
     T, P, _ = xyz.shape
     out = xyz.copy()
     ref = np.full((P, 3), np.nan)
@@ -75,6 +103,9 @@ def fill_rigid(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings) -> np.ndarra
         if v.sum() >= need:
             R, tr = kabsch(ref[v], xyz[t, v])
             out[t, miss] = ref[miss] @ R.T + tr
+        elif t > 0 and clouds is not None and clouds[t] is not None and np.isfinite(out[t - 1]).all():
+            R, tr = icp(out[t - 1], clouds[t], s)
+            out[t, miss] = out[t - 1, miss] @ R.T + tr
         elif t > 0:
             out[t, miss] = out[t - 1, miss]
     # points never valid before: take the first frame where they got a value, backwards
@@ -84,17 +115,19 @@ def fill_rigid(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings) -> np.ndarra
     return out
 
 
-def smooth(xyz: np.ndarray, s: LiftSettings) -> np.ndarray:
-    """Savitzky–Golay over time (window shrunk to the demo's length, kept odd and > order)."""
+def smooth(xyz: np.ndarray, s: LiftSettings, fps: float = 15.0) -> np.ndarray:
+    """Savitzky–Golay over time: window ``savgol_window_s``·fps frames (odd, shrunk to the demo's length)."""
     T = xyz.shape[0]
-    w = min(s.savgol_window, T if T % 2 else T - 1)
+    w = int(round(s.savgol_window_s * fps))
+    w = w if w % 2 else w + 1
+    w = min(w, T if T % 2 else T - 1)
     if w <= s.savgol_order or not np.isfinite(xyz).all():
         return xyz
     return savgol_filter(xyz, w, s.savgol_order, axis=0)
 
 
 def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndarray, s: LiftSettings,
-                masks: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                masks: np.ndarray | None = None, fps: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
     """3-D trajectories of one object's tracked pixels.
 
     ``uv`` (T, P, 2), ``valid`` (T, P), ``depth`` (T, H, W) metres, ``masks`` (T, H, W) bool or None.
@@ -104,8 +137,11 @@ def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndar
     T, P, _ = uv.shape
     xyz = np.full((T, P, 3), np.nan)
     ok = valid.copy()
+    clouds: list[np.ndarray | None] = [None] * T
     for t in range(T):
         m = masks[t] if masks is not None else None
+        if m is not None:
+            clouds[t] = masked_cloud(depth[t], m, K, s)
         z = window_depth(depth[t], uv[t], s.depth_window, s.min_depth_m, m)
         ok[t] &= np.isfinite(z)
         if not ok[t].any():
@@ -117,5 +153,5 @@ def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndar
         ok[t, idx[~keep]] = False
     if not ok.any():
         return np.zeros((T, P, 3), np.float32), ok
-    filled = fill_rigid(xyz, ok, s)
-    return smooth(filled, s).astype(np.float32), ok
+    filled = fill_rigid(xyz, ok, s, clouds)
+    return smooth(filled, s, fps).astype(np.float32), ok

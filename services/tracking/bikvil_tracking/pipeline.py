@@ -110,7 +110,7 @@ def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] |
                              progress=lambda t, n: prog("flow", t, n))
     points, valid3 = {}, {}
     for k, o in enumerate(f.objects):
-        points[o], valid3[o] = lift_tracks(uv[o], valid[o], f.depth, f.K, s.lift, masks[o])
+        points[o], valid3[o] = lift_tracks(uv[o], valid[o], f.depth, f.K, s.lift, masks[o], f.fps)
         prog("lift", k + 1, len(f.objects))
     tracks = ObjectTracks(
         task=f.task, demo=f.demo, time=NDArray.from_numpy(np.arange(f.T, dtype=np.float64) / max(f.fps, 1e-9)),

@@ -35,6 +35,9 @@ class FlowSettings:
     raft_small: bool = True              #: weights are for raft_small (else raft_large)
     fb_max_px: float = 1.5               #: forward-backward consistency: max round-trip error (px)
     mask_dilate_px: int = 2              #: a point stays valid while inside the object's mask grown by this (px)
+    follow_when_lost: bool = True        #: a lost point moves with its object's 2-D motion (else it stays frozen)
+    reacquire: bool = True               #: a lost point whose own flow passes the checks again becomes valid again
+    reacquire_px: float = 1.5            #: ... when its own flow agrees with its object's motion within this (px)
 
 
 @dataclass
@@ -45,9 +48,12 @@ class LiftSettings:
     min_depth_m: float = 0.05            #: depth below this is missing
     lof_neighbors: int = 20              #: local outlier factor: neighbours
     lof_threshold: float = 2.0           #: a point is an outlier when its LOF score exceeds this
-    savgol_window: int = 15              #: Savitzky–Golay window over time (frames, odd; paper: 15)
+    savgol_window_s: float = 1.0         #: Savitzky–Golay window over time (s; the paper's 15 frames at 15 fps)
     savgol_order: int = 2                #: Savitzky–Golay polynomial order (paper: 2)
     min_valid_fraction: float = 0.2      #: need this fraction of valid points to estimate an object's rigid motion
+    icp_iterations: int = 30             #: too few valid points: rigid motion by ICP of the points to the masked depth
+    icp_trim: float = 0.7                #: ICP keeps this fraction of closest pairs (partial views, occluders)
+    icp_min_points: int = 20             #: ICP needs this many masked depth pixels in the frame
 
 
 @dataclass

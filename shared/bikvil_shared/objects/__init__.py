@@ -83,7 +83,7 @@ SPECS: dict[str, CategorySpec] = {s.name: s for s in [
     CategorySpec("kettle", {"height": (0.14, 0.19), "radius": (0.065, 0.085), "spout": (0.08, 0.11),
                             "spout_angle": (40.0, 55.0), "handle": (0.02, 0.035)},
                  ((0.75, 0.75, 0.78), (0.8, 0.15, 0.1), (0.1, 0.3, 0.6), (0.95, 0.95, 0.95)), kitchen.kettle,
-                 {"spout": _and(_patch("spout"), _u(0.6, 1)), "handle": _patch("handle"),
+                 {"spout": _and(_patch("spout"), _u(0.7, 1)), "handle": _patch("handle"),
                   "lid": _and(_patch("body"), _u(5 / 8, 1)), "body": _and(_patch("body"), _u(1 / 8, 5 / 8)),
                   "bottom": _and(_patch("body"), _u(0, 1 / 8))}),
     CategorySpec("plate", {"radius": (0.10, 0.13), "floor": (0.55, 0.7), "rim": (0.014, 0.024)},

@@ -36,8 +36,9 @@ class WorldSettings:
     cam_target_hi: tuple = (0.04, 0.0, 0.0)     #: look-at point box, upper corner
     rest_left: tuple = (-0.22, -0.40, 0.07)    #: left wrist at rest (m)
     rest_right: tuple = (0.22, -0.40, 0.07)    #: right wrist at rest (m)
-    approach_s: float = 0.7                #: hand approach duration before a grasp (s)
-    retreat_s: float = 0.6                 #: hand retreat duration after a release (s)
+    approach_s: float = 0.6                #: shortest hand reach (approach or retreat), seconds
+    reach_max_s: float = 2.0               #: longest hand reach, seconds
+    reach_speed: float = 0.4              #: mean wrist speed of a reach (m/s); peak ≈ 1.9 × this
     open_closure: float = 0.1              #: finger closure of a free hand (0 open, 1 fist)
     pregrasp_lift: float = 0.05            #: the approach comes down from this height above the grasp (m)
 
@@ -175,7 +176,35 @@ class Script:
             out[name] = P
         return out
 
+    #: keys of ``truth`` that hold frame indices (shifted with the schedule)
+    FRAME_KEYS = ("pour_start", "both_hold")
+
+    def _lead_in(self) -> None:
+        """Prepend idle frames when a first reach from rest would have to be faster than the settings allow."""
+        poses = self.object_poses()
+        lead = 0
+        for hand in H.HANDS:
+            mine = sorted((g for g in self.grasps if g.hand == hand), key=lambda g: g.f0)
+            if mine and mine[0].f0 > 0:
+                g = mine[0]
+                need = self._reach_frames(self._rest(hand), poses[g.obj][g.f0] @ g.T_obj_wrist)
+                lead = max(lead, need - g.f0)
+        if lead <= 0:
+            return
+        for ms in self.moves.values():
+            for m in ms:
+                m.f0, m.f1 = m.f0 + lead, m.f1 + lead
+        for g in self.grasps:
+            g.f0, g.f1 = (g.f0 + lead if g.f0 > 0 else 0), g.f1 + lead
+        for k in self.FRAME_KEYS:
+            if k in self.truth:
+                v = self.truth[k]
+                self.truth[k] = [x + lead for x in v] if isinstance(v, list) else v + lead
+        self.T += lead
+        self.duration = self.T / self.settings.fps
+
     def build(self, camera: Camera | None = None) -> SynthDemo:
+        self._lead_in()
         poses = self.object_poses()
         hands, gr = {}, {}
         for hand in H.HANDS:
@@ -196,21 +225,26 @@ class Script:
         fingers = np.array([0.35 if left else -0.35, 1.0, -0.15])
         return _wrist(H.hand_frame(fingers, [0, 0, -1.0]), xyz)
 
+    def _reach_frames(self, a: np.ndarray, b: np.ndarray) -> int:
+        """Frames a reach from wrist pose a to b takes (distance / reach speed, within the settings' bounds)."""
+        s = self.settings
+        d = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
+        return self.frame(float(np.clip(d / s.reach_speed, s.approach_s, s.reach_max_s)))
+
     def _hand_track(self, hand: str, grasps: list[Grasp], poses: dict) -> np.ndarray:
         s = self.settings
         T = self.T
         W = np.repeat(self._rest(hand)[None], T, axis=0)
         closure = np.full(T, s.open_closure)
-        nA, nR = self.frame(s.approach_s), self.frame(s.retreat_s)
         prev_end = 0
         for k, g in enumerate(grasps):
             held = poses[g.obj][g.f0:g.f1] @ g.T_obj_wrist
             W[g.f0:g.f1] = held
             closure[g.f0:g.f1] = g.closure
             # approach: from where the hand is (rest or after the previous retreat) down onto the grasp
-            a0 = max(prev_end, g.f0 - nA)
+            target = poses[g.obj][g.f0] @ g.T_obj_wrist
+            a0 = max(prev_end, g.f0 - self._reach_frames(W[prev_end], target))
             if g.f0 > a0:
-                target = poses[g.obj][g.f0] @ g.T_obj_wrist
                 pre = target.copy()
                 pre[:3, 3] += np.array([0, 0, s.pregrasp_lift]) - 0.03 * target[:3, 0]
                 f = np.arange(a0, g.f0)
@@ -219,14 +253,16 @@ class Script:
                 closure[a0:g.f0] = s.open_closure + ramp * (g.closure - s.open_closure)
             # retreat: open, lift, back to rest (or to the next approach start)
             if g.f1 < T:
-                nxt = grasps[k + 1].f0 - nA if k + 1 < len(grasps) else T
-                r1 = min(T, g.f1 + nR, max(g.f1 + 1, nxt))
                 last = W[g.f1 - 1]
+                nR = self._reach_frames(last, self._rest(hand))
+                nxt = grasps[k + 1].f0 - nR if k + 1 < len(grasps) else 10 ** 9
+                n = max(1, min(nR, nxt - g.f1))   # the reach's length (it may run past the demo's end)
+                r1 = min(T, g.f1 + n)
                 up = last.copy()
                 up[:3, 3] += np.array([0, 0, s.pregrasp_lift]) - 0.04 * last[:3, 0]
                 f = np.arange(g.f1, r1)
-                W[g.f1:r1] = _path([last, up, self._rest(hand)], (f - g.f1 + 1) / (r1 - g.f1))
-                closure[g.f1:r1] = g.closure + np.clip((f - g.f1 + 1) / max(1, 0.3 * (r1 - g.f1)), 0, 1) * (
+                W[g.f1:r1] = _path([last, up, self._rest(hand)], (f - g.f1 + 1) / n)
+                closure[g.f1:r1] = g.closure + np.clip((f - g.f1 + 1) / max(1, 0.3 * n), 0, 1) * (
                     s.open_closure - g.closure)
                 W[r1:] = W[r1 - 1]
                 closure[r1:] = s.open_closure
@@ -241,12 +277,19 @@ def _wrist(R: np.ndarray, xyz: np.ndarray) -> np.ndarray:
 
 
 def _path(poses: list[np.ndarray], s: np.ndarray) -> np.ndarray:
-    """Poses along a smooth path through ``poses`` at phase s ∈ [0, 1] (minimum-jerk timing)."""
+    """Poses along a smooth path through ``poses`` at phase s ∈ [0, 1].
+
+    Minimum-jerk timing over the whole path, with the knots spaced by chord length (plus a little for the
+    rotation), so the speed does not jump between a long and a short segment.
+    """
     s = min_jerk(np.asarray(s, float))
     xyz = np.stack([p[:3, 3] for p in poses])
-    pos = catmull_rom(xyz, s)
-    knots = np.linspace(0, 1, len(poses))
-    rot = Slerp(knots, Rotation.from_matrix(np.stack([p[:3, :3] for p in poses])))(s).as_matrix()
+    rots = Rotation.from_matrix(np.stack([p[:3, :3] for p in poses]))
+    seg = np.linalg.norm(np.diff(xyz, axis=0), axis=1) + 0.05 * (rots[1:] * rots[:-1].inv()).magnitude() + 1e-9
+    knots = np.concatenate([[0.0], np.cumsum(seg)]) / seg.sum()
+    u = np.interp(s, knots, np.linspace(0, 1, len(poses)))  # chord-length phase → uniform spline parameter
+    pos = catmull_rom(xyz, u)
+    rot = Slerp(knots, rots)(s).as_matrix()
     out = np.repeat(np.eye(4)[None], len(s), axis=0)
     out[:, :3, :3], out[:, :3, 3] = rot, pos
     return out

@@ -40,15 +40,16 @@ def perpendicular_fingers(P: np.ndarray, axis_obj: np.ndarray, prefer_world=(0, 
 
 
 def side_grasp(s: Script, hand: str, obj: str, f0: int, f1: int, height: float, radius: float,
-               closure: float = 0.85) -> Grasp:
-    """Wrap the hand around an upright body of ``radius`` at ``height``, from the side facing the hand."""
+               closure: float = 0.55) -> Grasp:
+    """Wrap the hand around an upright body of ``radius`` at ``height`` from the hand's outer side.
+
+    The palm faces the body from the left (left hand) or right (right hand), slightly from the person's
+    side; the fingers point forward around the body and the thumb up.
+    """
     P = s.pose_at(obj, f0)
-    rest = np.array(s.settings.rest_left if hand == "left_hand" else s.settings.rest_right)
-    u = rest - P[:3, 3]
-    u[2] = 0
-    u = _unit(u)
+    u = _unit(np.array([-1.0 if hand == "left_hand" else 1.0, -0.35, 0.0]))
     axis = P[:3, 3] + P[:3, :3] @ np.array([0, 0, height])
-    point_w = axis + u * (radius - 0.035)
+    point_w = axis + u * (radius - 0.028)
     fingers = np.cross(u, [0, 0, 1.0]) if hand == "left_hand" else np.cross([0, 0, 1.0], u)
     point = P[:3, :3].T @ (point_w - P[:3, 3])
     return s.grasp(hand, obj, f0, f1, point, _to_obj(P, _unit(fingers)), _to_obj(P, -u), closure)

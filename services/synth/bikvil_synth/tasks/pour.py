@@ -30,7 +30,7 @@ def _cup_move(s: Script, name: str, height: float, radius: float, j: float, tilt
     f_g, f0, f1 = s.frame(1.0 * j), s.frame(1.2 * j), s.frame(2.5 * j)
     side_grasp(s, "left_hand", name, f_g, 10 ** 6, height, radius)
     P0 = s.pose_at(name, f0)
-    d = np.array([s.rng.uniform(0.06, 0.12), s.rng.uniform(0.0, 0.06), s.rng.uniform(0.10, 0.15)])
+    d = np.array([s.rng.uniform(0.06, 0.12), s.rng.uniform(0.0, 0.06), s.rng.uniform(0.05, 0.09)])
     R = rotation_about(Z, s.rng.uniform(-0.2, 0.2)) @ P0[:3, :3]
     if tilt_towards is not None:
         e = _unit(np.array([tilt_towards[0], tilt_towards[1], 0.0]))
@@ -41,7 +41,7 @@ def _cup_move(s: Script, name: str, height: float, radius: float, j: float, tilt
     return f1, end
 
 
-def _pour_knots(s: Script, container, C: np.ndarray, tip_obj: np.ndarray, back: np.ndarray,
+def _pour_knots(s: Script, container, pourer, C: np.ndarray, tip_obj: np.ndarray, back: np.ndarray,
                 rotation, theta_max: float, up_end: float) -> list[np.ndarray]:
     """Poses of the pourer whose tip runs from outside the rim into the space above the container."""
     rim = C[:3, :3] @ container.anchors["rim_centre"] + C[:3, 3]
@@ -51,7 +51,11 @@ def _pour_knots(s: Script, container, C: np.ndarray, tip_obj: np.ndarray, back: 
                            (1.0, 0.15 * r, up_end)):
         R = rotation(frac * theta_max)
         tip = rim + back * dist + Z * up
-        out.append(pose(tip - R @ tip_obj, R=R))
+        P = pose(tip - R @ tip_obj, R=R)
+        low = (pourer.vertices @ R.T + P[:3, 3])[:, 2].min()
+        if frac == 0.0 and low < 0.02:  # an upright tall pourer would reach into the table: hold it higher
+            P[2, 3] += 0.02 - low
+        out.append(P)
     return out
 
 
@@ -64,7 +68,7 @@ def script(s: Script, liquid: str) -> Script:
     if liquid not in ("water", "beer"):
         raise ValueError(f"pour has water or beer, not {liquid!r}")
     # the pour happens 10-30 cm above the table: the head camera looks higher
-    s.settings = replace(s.settings, cam_target_lo=(-0.04, 0.0, 0.10), cam_target_hi=(0.04, 0.06, 0.14))
+    s.settings = replace(s.settings, cam_target_lo=(-0.04, 0.02, 0.12), cam_target_hi=(0.04, 0.08, 0.16))
     j = jitter(s.rng)
     cname, pname = ("cup", "kettle") if liquid == "water" else ("glass", "beer_bottle")
     cup = s.add(cname, cname, pose([s.rng.uniform(-0.2, -0.11), s.rng.uniform(0.02, 0.12), 0],
@@ -90,7 +94,7 @@ def script(s: Script, liquid: str) -> Script:
         d = _unit((C[:3, 3] - K0[:3, 3]) * [1, 1, 0])
         psi = np.arctan2(d[1], d[0])
         theta = s.rng.uniform(0.7, 0.95)
-        knots = _pour_knots(s, cup, C, pourer.anchors["spout_tip"], -d,
+        knots = _pour_knots(s, cup, pourer, C, pourer.anchors["spout_tip"], -d,
                             lambda a: rotation_about(Z, psi) @ rotation_about([0, 1, 0], a), theta,
                             s.rng.uniform(0.015, 0.03))
         tip = "spout_tip"
@@ -100,7 +104,7 @@ def script(s: Script, liquid: str) -> Script:
                    pourer.params["radius"])
         d = _unit((C[:3, 3] - B0[:3, 3]) * [1, 1, 0])
         theta = s.rng.uniform(1.6, 1.95)
-        knots = _pour_knots(s, cup, C, pourer.anchors["mouth"], -d,
+        knots = _pour_knots(s, cup, pourer, C, pourer.anchors["mouth"], -d,
                             lambda a: rotation_about(np.cross(Z, d), a) @ B0[:3, :3], theta,
                             s.rng.uniform(0.01, 0.025))
         tip = "mouth"

@@ -63,10 +63,10 @@ def model_path(category: str, directory: str | Path | None = None) -> Path:
 
 def _from_state(sd: dict, path: Path) -> DescriptorNet:
     try:
-        width = int(sd["enc1.0.0.weight"].shape[0])
+        width = int(sd["enc1.0.weight"].shape[0])
         dim = int(sd["head.weight"].shape[0])
     except (KeyError, AttributeError, IndexError):
-        raise DonModelError(f"{path}: not a DescriptorNet state dict (no enc1.0.0.weight / head.weight)") from None
+        raise DonModelError(f"{path}: not a DescriptorNet state dict (no enc1.0.weight / head.weight)") from None
     net = DescriptorNet(dim=dim, width=width)
     try:
         net.load_state_dict(sd)

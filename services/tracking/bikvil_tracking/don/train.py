@@ -39,6 +39,7 @@ class TrainSettings:
     held_out: float = 0.2            #: fraction of views per instance held out for evaluation
     accuracy_radius_m: float = 0.01  #: a match is correct when its canonical point is within this (m)
     seed: int = 0                    #: seed of the split, the pair sampling and the initial weights
+    threads: int = 0                 #: torch CPU threads while training (0 = torch's default)
 
 
 def _pairs(views: list[View], n: int, cross: float, rng: np.random.Generator) -> list[tuple[View, View]]:
@@ -152,6 +153,17 @@ def train(views: list[View], category: str, s: TrainSettings | None = None,
         raise ValueError(f"need at least 2 views of {category} to train, found {len(views)}")
     rng = np.random.default_rng(s.seed)
     torch.manual_seed(s.seed)
+    threads_before = torch.get_num_threads()
+    if s.threads > 0:
+        torch.set_num_threads(s.threads)
+    try:
+        return _train(views, category, s, rng, progress)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _train(views: list[View], category: str, s: TrainSettings, rng: np.random.Generator,
+           progress: Callable[[int, int, float], None] | None) -> DonModel:
     train_v, test_v = split_views(views, s.held_out, s.seed)
     net = DescriptorNet(dim=s.dim, width=s.width)
     opt = torch.optim.Adam(net.parameters(), lr=s.lr)

@@ -1,0 +1,72 @@
+"""``bikvil control ...`` against a controller service over a real router."""
+import json
+import subprocess
+import sys
+
+import msgspec
+import pytest
+import typer
+from typer.testing import CliRunner
+
+import handmade as hm
+from bikvil_controller.cli import register
+
+ROBOT = "armar6c"
+
+
+@pytest.fixture
+def app():
+    a = typer.Typer()
+    register(a)
+
+    @a.command("noop")
+    def noop():
+        pass
+    return a
+
+
+@pytest.fixture
+def service(bus_env):
+    p = subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT], env=bus_env)
+    yield p
+    p.terminate()
+    p.wait(10)
+
+
+def test_control_commands(app, service, bus_env, tmp_path):
+    run = CliRunner()
+    env = {k: bus_env[k] for k in ("BIKVIL_ZENOH_CONNECT", "BIKVIL_ZENOH_MODE")}
+    model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
+    mfile, sfile = tmp_path / "model.json", tmp_path / "scene.json"
+    mfile.write_bytes(msgspec.json.encode(model))
+    sfile.write_bytes(msgspec.json.encode(hm.scene_of(world)))
+    (tmp_path / "bad.json").write_text("{not json")
+
+    def call(*args):
+        return run.invoke(app, ["control", *args, "--robot", ROBOT], env=env)
+
+    r = call("status")
+    for _ in range(20):  # the service may still be starting
+        if r.exit_code == 0:
+            break
+        r = call("status")
+    assert r.exit_code == 0 and json.loads(r.output)["state"] == "idle"
+    r = call("start")
+    assert r.exit_code == 1 and "refused (wrong_state)" in r.output
+    r = call("load", "--file", str(tmp_path / "bad.json"))
+    assert r.exit_code != 0 and "bad.json" in r.output and "Traceback" not in r.output
+    assert call("load", "--file", str(mfile)).exit_code == 0
+    assert call("scene", "--file", str(sfile)).exit_code == 0
+    r = call("start", "--timeout", "60")
+    assert r.exit_code == 0 and "done" in r.output, r.output
+    assert json.loads(call("status").output)["state"] == "done"
+    r = call("estop")
+    assert r.exit_code == 0 and "emergency stop" in r.output
+
+
+def test_object_specs():
+    from bikvil_controller.cli import parse_object
+    o = parse_object("cup:cup:0.1,0.2,0,90:3")
+    assert o.instance_seed == 3 and o.pose[3] == pytest.approx(0.1) and o.pose[1] == pytest.approx(-1.0)
+    with pytest.raises(typer.BadParameter, match="name:category"):
+        parse_object("cup:0.1,0.2,0")

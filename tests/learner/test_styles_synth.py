@@ -1,0 +1,80 @@
+"""Every task style of the synthetic world (bikvil_synth, ground-truth trajectories) against the paper's
+expectations (bikvil_synth.expectations: Tables I/II, Fig. 1): grasps, coordination, dominant hand, master
+choice, required and forbidden pairs; and §VI-A's compaction from place-spoon style 1 to style 2.
+
+Deviations that come from the synthetic data, not the learner, are marked xfail with the reason.
+"""
+import functools
+
+import pytest
+
+synth = pytest.importorskip("bikvil_synth.expectations")
+from bikvil_synth.truth import to_demo            # noqa: E402
+from bikvil_synth.world import TASKS, generate    # noqa: E402
+
+from bikvil_learner import learn                  # noqa: E402
+
+N = 6
+
+#: (task, check) -> why the synthetic data makes the paper's expectation fail
+DATA_LIMITS = {
+    ("place_spoon_4", "not_edges"): "the synthetic plate turns ~17° RMS about its axis relative to its start while the "
+                                    "spoon keeps its heading within ~9°, so by the paper's invariance criterion the "
+                                    "spoon is the more invariant object",
+    ("place_spoon_4", "dominant"): "follows from the master choice above",
+    ("place_spoon_4", "edges"): "follows from the master choice above",
+    ("pour_beer", "not_edges"): "noise-free ground truth: the bottle's end position relative to its start lies "
+                                "exactly on a plane, a genuine p2P of the data",
+    ("place_spoon_3", "edges"): "the paper's spoon -> virtual spoon p2P needs the spoon's end points on one plane "
+                                "relative to its start; in the synthetic demos they are not",
+    ("pour_water", "edges"): "the synthetic cup ends on the table (a p2P to the virtual kettle), so it has a master "
+                             "and needs no pose constraint",
+}
+
+
+@functools.lru_cache(maxsize=None)
+def _model(task, n=N):
+    return learn([to_demo(sd) for sd in generate(task, n, seed=0)])
+
+
+def _check(task, what):
+    if (task, what) in DATA_LIMITS:
+        pytest.xfail(DATA_LIMITS[(task, what)])
+
+
+def _cons(m):
+    return {(e.slave, e.master): {c.type for c in e.constraints} for e in m.edges if e.kind == "constraint"}
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_grasps_coordination_and_dominant_hand(task):
+    m, ex = _model(task), synth.expected(task, N)
+    assert {(e.slave, e.master) for e in m.edges if e.kind == "grasp"} == ex["grasps"]
+    assert m.coordination.strategy == ex["strategy"]
+    _check(task, "dominant")
+    assert m.coordination.dominant == ex["dominant"]
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_forbidden_pairs_are_absent(task):
+    """Includes the master choice: never spoon over plate, never the kettle over the cup."""
+    m, ex = _model(task), synth.expected(task, N)
+    _check(task, "not_edges")
+    assert not set(_cons(m)) & ex["not_edges"]
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_required_pairs_are_found(task):
+    m, ex = _model(task), synth.expected(task, N)
+    _check(task, "edges")
+    assert ex["edges"] <= set(_cons(m))
+    statics = {o.name for o in m.objects if o.static and o.kind == "object"}
+    assert ex["static"] <= statics
+
+
+def test_more_variation_makes_place_spoon_more_compact():
+    """§VI-A: plates starting above the table (style 2) remove the redundant pairs with the virtual plate."""
+    one, two = _cons(_model("place_spoon_1")), _cons(_model("place_spoon_2"))
+    assert any(m == "virtual_plate" for _, m in one)
+    assert not any(m == "virtual_plate" for _, m in two)
+    assert len(two) < len(one)

@@ -1,0 +1,116 @@
+"""The tracking adapter on a real router: frames in, ObjectTracks out; bad frames; two replicas sharing demos."""
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from bikvil_proto.common import Progress
+from bikvil_proto.perception import FrameBatch, ObjectTracks
+from bikvil_shared import topics
+from bikvil_tracking.frames import encode_frames
+from bikvil_tracking.service import TrackingService
+from bikvil_tracking.settings import TrackingSettings
+from bikvil_tracking.sharing import owner, share_key
+from scene import two_box_demo
+
+
+class Collector:
+    def __init__(self, bus):
+        self.tracks: list[ObjectTracks] = []
+        self.progress: list[Progress] = []
+        self.cv = threading.Condition()
+        bus.subscribe(f"{topics.ROOT}/demo/*/*/objects", self._on, ObjectTracks)
+        bus.subscribe(f"{topics.ROOT}/progress/tracking/**", self._on, Progress)
+
+    def _on(self, key, msg):
+        with self.cv:
+            (self.tracks if isinstance(msg, ObjectTracks) else self.progress).append(msg)
+            self.cv.notify_all()
+
+    def wait(self, pred, timeout=60.0):
+        end = time.time() + timeout
+        with self.cv:
+            while not pred():
+                left = end - time.time()
+                if left <= 0:
+                    return False
+                self.cv.wait(left)
+            return True
+
+
+def publish(bus, f, batch=3):
+    for first in range(0, f.T, batch):
+        bus.put(topics.demo_frames(f.task, f.demo), encode_frames(f, first, min(batch, f.T - first)))
+
+
+def test_frames_in_object_tracks_out_and_bad_frames_refused(make_bus, tmp_path):
+    svc_bus, client = make_bus("tracking"), make_bus("client")
+    svc = TrackingService(svc_bus, TrackingSettings(), root=tmp_path).start()
+    got = Collector(client)
+    time.sleep(0.5)
+    try:
+        bad = encode_frames(two_box_demo(T=3, W=64, H=48, demo="bad")[0], 0, 3)
+        bad.depth[1] = b"garbage"
+        client.put(topics.demo_frames("t", "bad"), bad)
+        assert got.wait(lambda: any(p.stage == "failed" for p in got.progress), 20)
+        fail = next(p for p in got.progress if p.stage == "failed")
+        assert fail.job == "t/bad" and "frame 1: depth is not a decodable" in fail.message
+        f, _ = two_box_demo(T=7, W=96, H=72, demo="good")
+        publish(client, f)
+        assert got.wait(lambda: got.tracks, 60), "no ObjectTracks"
+        tr = got.tracks[0]
+        assert (tr.task, tr.demo) == ("t", "good") and tr.header.source == svc_bus.instance
+        assert tr.points["cup"].shape == [7, 300, 3] and tr.valid["plate"].to_numpy().mean() > 0.9
+        assert np.isfinite(tr.points["cup"].to_numpy()).all()
+        assert got.wait(lambda: any(p.job == "t/good" and p.stage == "done" for p in got.progress), 10)
+        assert any(p.stage == "flow" for p in got.progress)
+        assert (tmp_path / "tracking" / "canonical" / "t" / "cup.npz").is_file()
+    finally:
+        svc.stop()
+
+
+def test_two_replicas_share_demos_without_doing_one_twice(bus_env, make_bus):
+    names = ["trk-a", "trk-b"]
+    # pick demos so that each replica owns two (the test then proves the split, not luck)
+    demos, per = [], {n: 0 for n in names}
+    for i in range(40):
+        task = f"share{i}"
+        o = owner(share_key(task, "d0"), names)
+        if per[o] < 2:
+            per[o] += 1
+            demos.append((task, o))
+        if len(demos) == 4:
+            break
+    client = make_bus("client")
+    got = Collector(client)
+    procs = [subprocess.Popen([sys.executable, "-m", "bikvil_tracking"], env=dict(bus_env, BIKVIL_INSTANCE=n),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for n in names]
+    try:
+        end = time.time() + 30
+        while len(client.alive("tracking")) < 2 and time.time() < end:
+            time.sleep(0.2)
+        assert {i for _, i in client.alive("tracking")} == set(names)
+        time.sleep(1.0)  # subscriptions propagate
+        for task, _ in demos:
+            f, _ = two_box_demo(T=4, W=64, H=48, task=task, demo="d0")
+            publish(client, f, batch=2)
+        assert got.wait(lambda: len(got.tracks) >= 4, 120), f"only {len(got.tracks)} of 4 demos tracked"
+        time.sleep(2.0)  # a duplicate would arrive by now
+        by_demo = {}
+        for t in got.tracks:
+            by_demo.setdefault(t.task, []).append(t.header.source)
+        assert sorted(by_demo) == sorted(t for t, _ in demos)
+        assert all(len(v) == 1 for v in by_demo.values()), by_demo
+        assert {t: v[0] for t, v in by_demo.items()} == dict(demos)
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
