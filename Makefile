@@ -43,7 +43,7 @@ BASE_IMAGE ?= bikvil/base:bookworm
 IMAGE_TAG ?= 0.1.0
 .PHONY: base-image
 
-wheelhouse: setup
+wheelhouse:  # uses .venv and .venv-handpose (make setup) for the pins
 	deploy/wheelhouse.sh
 
 base-image:

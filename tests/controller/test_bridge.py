@@ -18,7 +18,7 @@ ROBOT = "armar6b"
 @pytest.fixture
 def controller(bus_env):
     p = subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT, "--plant", "bridge",
-                          "--heartbeat-timeout", "0.08"], env=bus_env)
+                          "--heartbeat-timeout", "0.5"], env=bus_env)  # lenient: test_service checks the 100 ms halt
     yield p
     p.terminate()
     p.wait(10)

@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+import time
 
 import msgspec
 import pytest
@@ -27,7 +28,9 @@ def app():
 
 @pytest.fixture
 def service(bus_env):
-    p = subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT], env=bus_env)
+    # a lenient watchdog: this test is about the CLI (test_service checks the 100 ms halt)
+    p = subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT, "--heartbeat-timeout", "0.5"],
+                         env=bus_env)
     yield p
     p.terminate()
     p.wait(10)
@@ -46,20 +49,22 @@ def test_control_commands(app, service, bus_env, tmp_path):
         return run.invoke(app, ["control", *args, "--robot", ROBOT], env=env)
 
     r = call("status")
-    for _ in range(20):  # the service may still be starting
+    for _ in range(40):  # the service may still be starting
         if r.exit_code == 0:
             break
+        time.sleep(0.5)
         r = call("status")
-    assert r.exit_code == 0 and json.loads(r.output)["state"] == "idle"
+    assert r.exit_code == 0 and json.loads(r.stdout)["state"] == "idle"
     r = call("start")
     assert r.exit_code == 1 and "refused (wrong_state)" in r.output
     r = call("load", "--file", str(tmp_path / "bad.json"))
     assert r.exit_code != 0 and "bad.json" in r.output and "Traceback" not in r.output
     assert call("load", "--file", str(mfile)).exit_code == 0
-    assert call("scene", "--file", str(sfile)).exit_code == 0
+    r = call("scene", "--file", str(sfile))
+    assert r.exit_code == 0, (r.output, r.stderr, repr(r.exception))
     r = call("start", "--timeout", "60")
-    assert r.exit_code == 0 and "done" in r.output, r.output
-    assert json.loads(call("status").output)["state"] == "done"
+    assert r.exit_code == 0 and r.output.strip().splitlines()[-1].startswith("done:"), r.output
+    assert json.loads(call("status").stdout)["state"] == "done"
     r = call("estop")
     assert r.exit_code == 0 and "emergency stop" in r.output
 

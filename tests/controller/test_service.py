@@ -17,10 +17,16 @@ from bikvil_shared import topics
 ROBOT = "armar6t"
 
 
+def _service(bus_env, robot, timeout):
+    return subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", robot,
+                             "--heartbeat-timeout", str(timeout)], env=bus_env)
+
+
 @pytest.fixture
 def service(bus_env):
-    p = subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT, "--heartbeat-timeout", "0.08"],
-                         env=bus_env)
+    """A controller with a lenient watchdog (0.5 s), so scheduling gaps on a loaded CI machine do not halt it;
+    the 100 ms halt is tested with the default 0.08 s timeout in test_watchdog_halts_within_100ms."""
+    p = _service(bus_env, ROBOT, 0.5)
     yield p
     p.terminate()
     p.wait(10)
@@ -75,13 +81,18 @@ class Operator:
         self._t.join(1)
 
 
-@pytest.fixture
-def operator(service, make_bus):
-    op = Operator(make_bus("operator"))
+def _operator(make_bus, robot=ROBOT):
+    op = Operator(make_bus("operator"), robot)
     end = time.time() + 20
     while not op.states and time.time() < end:
         time.sleep(0.05)
     assert op.states, "no controller state received"
+    return op
+
+
+@pytest.fixture
+def operator(service, make_bus):
+    op = _operator(make_bus)
     yield op
     op.close()
 
@@ -160,7 +171,18 @@ def test_estop_halts(operator):
     assert isinstance(operator.cmd("start"), ErrorReply)
 
 
-def test_watchdog_halts_within_100ms(operator):
+def test_watchdog_halts_within_100ms(bus_env, make_bus):
+    p = _service(bus_env, ROBOT + "w", 0.08)
+    try:
+        operator = _operator(make_bus, ROBOT + "w")
+        _watchdog(operator)
+        operator.close()
+    finally:
+        p.terminate()
+        p.wait(10)
+
+
+def _watchdog(operator):
     _start(operator)
     operator.beating.clear()
     st = operator.wait_state(lambda s: s.halted_at > 0, timeout=5)

@@ -55,7 +55,8 @@ def _kettle(rng, n):
     return np.concatenate([body, spout])
 
 
-SHAPES = {"plate": lambda r: _disc(r, 300, 0.12), "spoon": lambda r: _spoon(r, 300), "tray": lambda r: _box(r, 300, 0.4, 0.3, 0.02),
+SHAPES = {"plate": lambda r: _disc(r, 300, 0.12), "spoon": lambda r: _spoon(r, 300),
+          "tray": lambda r: _box(r, 300, 0.4, 0.3, 0.02),
           "tablemat": lambda r: _box(r, 200, 0.45, 0.35, 0.004), "cup": lambda r: _cylinder(r, 300, 0.04, 0.1),
           "kettle": lambda r: _kettle(r, 300), "banana": lambda r: _box(r, 200, 0.18, 0.04, 0.035)}
 

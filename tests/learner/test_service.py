@@ -112,6 +112,10 @@ def test_service_end_to_end(bus_env, make_bus, tmp_path):
         assert wait_for(lambda: any(s.demo == "bad" and s.stage == "failed" for s in statuses), 30)
         msg = next(s.message for s in statuses if s.demo == "bad")
         assert "spoon" in msg or "points" in msg, msg
+        # a message whose names disagree with its key is refused with a status naming both
+        bus.put(topics.demo_trajectory(TASK, "elsewhere"), demos[0].to_message())
+        assert wait_for(lambda: any(s.demo == "elsewhere" and s.stage == "failed" for s in statuses), 10)
+        assert "not place_spoon/elsewhere" in next(s.message for s in statuses if s.demo == "elsewhere")
         # the same content again under another name: stored once, no new revision
         dup = make_demos(1)[0]
         dup.demo = "copy"
@@ -121,14 +125,19 @@ def test_service_end_to_end(bus_env, make_bus, tmp_path):
 
         os.kill(proc.pid, signal.SIGKILL)                 # kill -9, then restart: demos come back from disk
         proc.wait(10)
+        stored = tmp_path / "data" / "learner" / TASK / "demos"
+        assert sorted(p.name for p in stored.glob("*.npz")) == ["demo00.npz", "demo01.npz", "demo02.npz"]
+        (stored / "demo02.npz").write_bytes(b"torn")  # a corrupt file: reported and skipped, never a crash
         n_before = len(updates)
         proc = _start(bus_env)
         assert wait_for(lambda: len(updates) > n_before, 40), "no republish after restart"
         with lock:
             up = updates[-1]
-        assert up.revision == 4 and up.model.n_demos == 3   # the bad demo was moved aside, the copy kept once
+        assert up.revision == 4 and up.model.n_demos == 2   # bad moved aside, the copy kept once, demo02 corrupt
         assert (tmp_path / "data" / "learner" / TASK / "rejected" / "bad.npz").exists()
-        for d in demos[3:]:                               # a burst: queued while learning, none lost
+        assert wait_for(lambda: any(s.demo == "demo02" and s.stage == "failed" and "skipped" in s.message
+                                    for s in statuses), 10)
+        for d in demos[2:]:                               # a burst: queued while learning, none lost
             bus.put(topics.demo_trajectory(TASK, d.demo), d.to_message())
         assert wait_for(lambda: updates[-1].model.n_demos == 6, 40)
         latest = bus.request(topics.task_model(TASK), None, TaskModelUpdate, timeout=5)

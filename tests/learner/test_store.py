@@ -21,6 +21,7 @@ def test_add_reload_and_dedupe(tmp_path):
     assert r.status == "duplicate" and r.duplicate_of == "demo00"
     changed = make_demos(1, seed=5)[0]                    # same name, new content: replaces
     assert st.add(changed).status == "replaced"
+    assert len(list((tmp_path / "place_spoon" / "history").glob("demo00-*.npz"))) == 1   # old version kept
     again = DemoStore(tmp_path)
     assert again.load() == ["place_spoon"]
     assert again.names("place_spoon") == ["demo00", "demo01", "demo02"]

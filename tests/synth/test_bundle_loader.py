@@ -272,3 +272,11 @@ def test_duplicate_zip_member(good):
 def test_truncated_zip(good):
     data = zip_dir(good)
     expect(data[: len(data) // 2], "not a readable zip")
+
+
+def test_frames_are_read_lazily(good):
+    (good / "rgb" / "000003.png").write_bytes(b"broken")
+    with open_bundle(good) as b:                          # only frame 0 is decoded up front
+        assert len(list(b.frames(0, 3))) == 3
+        with pytest.raises(BundleError, match=r"rgb/000003.png: not a readable PNG"):
+            list(b.frames(3, 4))

@@ -120,9 +120,10 @@ def test_expectations_are_well_formed_and_match_the_scripted_world(task):
     assert e["strategy"] in STRATEGIES
     assert e["dominant"] in (None, "left_hand", "right_hand")
     assert not (e["edges"] & e["not_edges"]), "an edge cannot be both required and forbidden"
+    assert not (e["truncated_in_paper"] & (e["edges"] | e["not_edges"]))
     sd = world.generate_one(task, 0, seed=1)
     nodes = _nodes(sd)
-    for s, m in e["edges"] | e["not_edges"] | e["optional_edges"]:
+    for s, m in e["edges"] | e["not_edges"] | e["optional_edges"] | e["truncated_in_paper"]:
         assert s in nodes and m in nodes, f"{task}: edge ({s}, {m}) names an unknown object"
         assert not s.startswith("virtual_"), "virtual objects are never slaves"
     for pair, types in e["constraints"].items():

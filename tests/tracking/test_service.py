@@ -114,3 +114,25 @@ def test_two_replicas_share_demos_without_doing_one_twice(bus_env, make_bus):
                 p.wait(15)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_rendezvous_owner_is_stable_and_moves_little():
+    demos = [share_key("task", f"d{i}") for i in range(200)]
+    two = {d: owner(d, ["a", "b"]) for d in demos}
+    assert two == {d: owner(d, ["b", "a", "a"]) for d in demos}       # order and duplicates do not matter
+    assert 60 < sum(v == "a" for v in two.values()) < 140             # roughly even
+    three = {d: owner(d, ["a", "b", "c"]) for d in demos}
+    assert all(three[d] in (two[d], "c") for d in demos)              # a new replica only takes demos
+    assert share_key("t", "d", "task") == "t"
+    with pytest.raises(ValueError, match="no live tracking instance"):
+        owner("x", [])
+
+
+def test_settings_from_environment_and_bad_values():
+    s = TrackingSettings.from_env({"BIKVIL_TRACKING_N_POINTS": "120", "BIKVIL_TRACKING_FB_MAX_PX": "2.5",
+                                   "BIKVIL_TRACKING_REACQUIRE": "off", "BIKVIL_TRACKING_SHARE_BY": "task"})
+    assert (s.don.n_points, s.flow.fb_max_px, s.flow.reacquire, s.share_by) == (120, 2.5, False, "task")
+    with pytest.raises(ValueError, match="BIKVIL_TRACKING_N_POINTS='many' is not a int"):
+        TrackingSettings.from_env({"BIKVIL_TRACKING_N_POINTS": "many"})
+    with pytest.raises(ValueError, match="SHARE_BY must be demo or task"):
+        TrackingSettings.from_env({"BIKVIL_TRACKING_SHARE_BY": "random"})

@@ -181,12 +181,20 @@ def register(app: typer.Typer) -> None:
         typer.echo(json.dumps(r.detail, indent=2))
 
 
-def _request(b, key: str, cmd: Command):
-    try:
-        return b.request(key, cmd, timeout=10)
-    except (TimeoutError, RuntimeError) as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(2) from None
+def _request(b, key: str, cmd: Command, timeout: float = 10.0):
+    """Send a command; a fresh session may not know the route to the controller yet, so an immediate
+    "no reply" (nobody reached, nothing executed) is retried until ``timeout``."""
+    end = time.time() + timeout
+    while True:
+        t0 = time.time()
+        try:
+            return b.request(key, cmd, timeout=max(0.5, end - t0))
+        except (TimeoutError, RuntimeError) as e:
+            if time.time() - t0 < 0.5 and time.time() < end:
+                time.sleep(0.1)
+                continue
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(2) from None
 
 
 def _reply(r) -> Ack:

@@ -5,12 +5,15 @@ For joint j at pixel (u_j, v_j):
 1. measured depth d_j = median of the valid depths in a (2r+1)² window around the pixel (missing when the
    window has none, or when an object mask covers the pixel: the object is in front of the joint);
 2. MediaPipe's world landmarks give each joint's depth relative to the hand, w_j (metres), so
-   c_j = d_j − w_j estimates one number for the whole hand; c = median_j c_j;
+   c_j = d_j − σ·w_j estimates one number for the whole hand; c = median_j c_j. σ = ±1: a single image
+   cannot tell a hand from its depth mirror image, and MediaPipe's relative depth does come out mirrored
+   (fingers towards instead of away from the camera), so the sign with more joints agreeing with the depth
+   readings is taken (``fit_depth_sign``);
 3. a joint is *visible* when |c_j − c| ≤ ``occlusion_tolerance_m``; otherwise its depth reading belongs to
    something in front of (or behind) it;
 4. re-basing (the paper's idea, with MediaPipe's relative depth in place of a hand mesh): the anchor a is the
    first visible joint in ``ANCHOR_PRIORITY``; visible joints keep z_j = d_j, the others get
-   z_j = d_a + (w_j − w_a); every z is pushed back by ``joint_depth_offset_m`` (skin surface → joint centre);
+   z_j = d_a + σ(w_j − w_a); every z is pushed back by ``joint_depth_offset_m`` (skin surface → joint centre);
 5. back-projection: X_j = ((u_j − cx) z_j / fx, (v_j − cy) z_j / fy, z_j).
 """
 from __future__ import annotations
@@ -54,14 +57,21 @@ def lift_hand(uv: np.ndarray, world: np.ndarray, depth: np.ndarray, fx: float, f
     """
     s = settings
     d = window_depth(depth, uv, s.depth_window_px, s.min_depth_m, s.max_depth_m, mask)
-    wz = world[:, 2]
-    cj = d - wz
-    ok = np.isfinite(cj)
+    ok = np.isfinite(d)
     visible = np.zeros(len(uv), bool)
     if ok.sum() < max(s.min_visible_joints, 1):
         return np.full((len(uv), 3), np.nan), visible
-    c = float(np.median(cj[ok]))
-    visible = ok & (np.abs(cj - c) <= s.occlusion_tolerance_m)
+    best = None
+    for sign in ((1.0, -1.0) if s.fit_depth_sign else (1.0,)):
+        wz = sign * world[:, 2]
+        cj = d - wz
+        c = float(np.median(cj[ok]))
+        resid = np.abs(cj - c)
+        vis = ok & (resid <= s.occlusion_tolerance_m)
+        key = (int(vis.sum()), -float(np.median(resid[ok])))
+        if best is None or key > best[0]:
+            best = (key, wz, vis)
+    _key, wz, visible = best
     if visible.sum() < max(s.min_visible_joints, 1):
         return np.full((len(uv), 3), np.nan), visible
     anchor = next(j for j in ANCHOR_PRIORITY if j < len(uv) and visible[j])

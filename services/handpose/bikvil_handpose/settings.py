@@ -42,6 +42,8 @@ class HandposeSettings:
     occlusion_tolerance_m: float = 0.03
     """A joint whose measured depth disagrees by more than this with the hand's depth (from MediaPipe's
     relative z) is taken as occluded and placed relative to a visible joint instead."""
+    fit_depth_sign: bool = True
+    """Take MediaPipe's relative depth or its mirror image, whichever more depth readings agree with."""
     joint_depth_offset_m: float = 0.008
     """Depth from the visible skin surface to the joint centre (about half a finger's thickness)."""
     min_depth_m: float = 0.1

@@ -4,7 +4,7 @@ Per demo and step, a hand and an object are in *contact* when the smallest dista
 and an object point is below ``contact_distance``. The grasp is *firm* when the distances d_q between the
 hand's reference joint (9) and its Q nearest object points hardly change:
 
-    c(t) = Σ_q w_q |d_q(t+1) − d_q(t)| / Σ_q w_q,   w_q = 1 / (d_q(t) + 1 cm),   firm: c(t) < change_rate.
+    c(t) = Σ_q w_q |d_q(t+1) − d_q(t)| / Σ_q w_q,   w_q = 1 / (d_q(t) + weight_offset),   firm: c(t) < change_rate.
 
 Only steps where the object really travels (mean point speed above the saliency velocity) count, so a
 hand resting beside a still object is no grasp. The hand grasps the object when the median over demos of
@@ -32,15 +32,17 @@ class Grasp:
 def grasp_steps(hand: np.ndarray, obj: np.ndarray, st: GraspSettings) -> np.ndarray:
     """Contact-and-firm steps (N, T) of a hand (N, T, 21, 3) on an object's points (N, T, P, 3)."""
     sq = ((hand ** 2).sum(-1)[..., :, None] + (obj ** 2).sum(-1)[..., None, :]
-          - 2.0 * np.einsum("ntjk,ntpk->ntjp", hand, obj))                     # (N, T, 21, P) squared
+          - 2.0 * np.matmul(hand, np.swapaxes(obj, -1, -2)))                  # (N, T, 21, P) squared
     contact = sq.min(axis=(2, 3)) < st.contact_distance ** 2
+    if not contact.any():
+        return contact
     ref = hand[:, :, st.reference_joint]                                       # (N, T, 3)
     d = np.linalg.norm(obj - ref[:, :, None, :], axis=-1)                      # (N, T, P)
     q = min(st.neighbours, obj.shape[2])
     near = np.argpartition(d, q - 1, axis=2)[:, :, :q]                         # (N, T, Q)
     d_now = np.take_along_axis(d, near, axis=2)[:, :-1]
     d_next = np.take_along_axis(d[:, 1:], near[:, :-1], axis=2)
-    w = 1.0 / (d_now + 0.01)
+    w = 1.0 / (d_now + st.weight_offset)
     change = (w * np.abs(d_next - d_now)).sum(axis=2) / w.sum(axis=2)         # (N, T-1)
     firm = np.concatenate([change, change[:, -1:]], axis=1) < st.change_rate
     return contact & firm

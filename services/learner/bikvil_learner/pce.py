@@ -43,12 +43,33 @@ class Found:
         return PRIORITY[self.type]
 
 
-def pca(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """PCA over axis -2 of x (..., N, 3): mean (..., 3), eigenvalues descending (..., 3), axes (..., 3, 3) columns."""
+def covariance(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (..., 3) and sample covariance (..., 3, 3) over axis -2 of x (..., N, 3)."""
     n = x.shape[-2]
     mean = x.mean(axis=-2)
     d = x - mean[..., None, :]
-    cov = np.einsum("...ni,...nj->...ij", d, d) / max(n - 1, 1)
+    return mean, np.matmul(np.swapaxes(d, -1, -2), d) / max(n - 1, 1)
+
+
+def eigvals3(A: np.ndarray) -> np.ndarray:
+    """Eigenvalues, descending (..., 3), of symmetric 3×3 matrices in closed form (trigonometric method)."""
+    q = np.trace(A, axis1=-2, axis2=-1) / 3.0
+    p1 = A[..., 0, 1] ** 2 + A[..., 0, 2] ** 2 + A[..., 1, 2] ** 2
+    p2 = (A[..., 0, 0] - q) ** 2 + (A[..., 1, 1] - q) ** 2 + (A[..., 2, 2] - q) ** 2 + 2.0 * p1
+    p = np.sqrt(p2 / 6.0)
+    safe = np.where(p > 1e-30, p, 1.0)
+    B = (A - q[..., None, None] * np.eye(3)) / safe[..., None, None]
+    r = np.clip(np.linalg.det(B) / 2.0, -1.0, 1.0)
+    phi = np.arccos(r) / 3.0
+    e1 = q + 2.0 * p * np.cos(phi)
+    e3 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    out = np.stack([e1, 3.0 * q - e1 - e3, e3], axis=-1)
+    return np.where((p > 1e-30)[..., None], out, q[..., None])
+
+
+def pca(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """PCA over axis -2 of x (..., N, 3): mean (..., 3), eigenvalues descending (..., 3), axes (..., 3, 3) columns."""
+    mean, cov = covariance(x)
     lam, vec = np.linalg.eigh(cov)
     return mean, np.clip(lam[..., ::-1], 0.0, None), vec[..., ::-1]
 
@@ -92,8 +113,8 @@ def estimate(local_end: np.ndarray, slave_canonical: np.ndarray, s_slave: float,
     """
     st = st or PCESettings()
     F, N, P, _ = local_end.shape
-    mean, lam, axes = pca(np.swapaxes(local_end, 1, 2))                 # (F, P, 3), (F, P, 3), (F, P, 3, 3)
-    sigma = np.sqrt(lam) / max(s_slave, 1e-9)
+    mean, cov = covariance(np.swapaxes(local_end, 1, 2))                # (F, P, 3), (F, P, 3, 3)
+    sigma = np.sqrt(np.clip(eigvals3(cov), 0.0, None)) / max(s_slave, 1e-9)
     masks = classify(sigma, N, st)
     dist = np.linalg.norm(mean, axis=-1) / max(s_master, 1e-9)          # (F, P)
     labels = clusters(slave_canonical, st.cluster_distance * s_slave)
@@ -107,20 +128,21 @@ def estimate(local_end: np.ndarray, slave_canonical: np.ndarray, s_slave: float,
                 continue
             score = np.where(ok, _residual(t, sigma, st) + st.origin_weight * dist, np.inf)
             f, p = np.unravel_index(int(np.argmin(score)), score.shape)
-            found.append(_pca_found(t, int(f), int(p), mean, axes, sigma, float(score[f, p])))
+            found.append(_pca_found(t, int(f), int(p), mean, cov, sigma, float(score[f, p])))
         taken |= (masks["p2p"] | masks["p2l"] | masks["p2P"]) & in_c[None, :]
         found += _manifolds(local_end, sigma, dist, in_c, taken, s_slave, st, fit_curve, fit_surface)
     return found
 
 
-def _pca_found(t, f, p, mean, axes, sigma, score) -> Found:
+def _pca_found(t, f, p, mean, cov, sigma, score) -> Found:
     m = mean[f, p]
+    axes = np.linalg.eigh(cov[f, p])[1][:, ::-1]                      # axes only for the selected candidate
     if t == "p2p":
         geo = {"target": m.tolist()}
     elif t == "p2l":
-        geo = {"point": m.tolist(), "direction": axes[f, p, :, 0].tolist()}
+        geo = {"point": m.tolist(), "direction": axes[:, 0].tolist()}
     else:
-        geo = {"point": m.tolist(), "normal": axes[f, p, :, 2].tolist()}
+        geo = {"point": m.tolist(), "normal": axes[:, 2].tolist()}
     return Found(type=t, keypoint=p, frame=f, geometry=geo, spread=sigma[f, p].tolist(), score=score)
 
 

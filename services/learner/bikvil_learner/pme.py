@@ -10,8 +10,8 @@ The method, implemented from the paper's description:
    Σ_j θ_j ‖μ_j − f(t_j)‖² + λ·J(f) (J the thin-plate bending energy), solved in closed form:
    f(t) = Σ_j s_j η(‖t − t_j‖) + a_0 + A t with η(r) = r³ (d = 1) or r² log r (d = 2), and
    [[E + λ W⁻¹, P], [Pᵀ, 0]] [s; a] = [μ; 0]. λ is picked by generalised cross-validation of this
-   linear smoother at the initial parameters (for curves keeping at least two residual degrees of
-   freedom, so a few noisy points are smoothed rather than interpolated; see ``PMESettings``).
+   linear smoother at the initial parameters (keeping at least two residual degrees of freedom, so a
+   few noisy points are smoothed rather than interpolated; see ``PMESettings``).
 4. **Projection step.** t_j ← argmin_t ‖μ_j − f(t)‖ (dense evaluation, then Gauss-Newton refinement).
 5. Repeat 3-4 until the weighted mean squared distance changes by less than ``tol`` (relative).
 
@@ -23,7 +23,7 @@ the data's parameter box.
 circle 2, independent of scale. Below 0.3 (≈ 54°) the curve is nearly straight: a line (p2l) would describe the
 points about as well. Above 2.0 the curve turns more than once around, which N ≤ 20 demo points cannot support:
 the fit follows noise. For a surface the score is the largest total turning along straight parameter lines across
-the data (12 directions × 5 offsets around the parameters' centroid, each clipped to the data's footprint), so a
+the data (8 directions × 5 offsets around the parameters' centroid, each clipped to the data's footprint), so a
 cylinder patch scores like its cross-section curve and a plane scores 0.
 """
 from __future__ import annotations
@@ -44,7 +44,12 @@ class PMESettings:
     """candidate smoothing weights λ (relative to the data's scale: the parameters are scaled to unit range)"""
     min_residual_dof: float = 2.0
     """a curve's λ keeps at least this many residual degrees of freedom n − tr H: with 8-20 noisy points plain GCV
-    often nearly interpolates them, an S-shaped curve through the noise that scores as strongly bent"""
+    often nearly interpolates them, an S-shaped curve (a wavy surface) through the noise that scores as bent"""
+    min_residual_dof_surface: float = 3.0
+    """the same for surfaces"""
+    reselect: bool = False
+    min_residual_share: float = 0.0
+    """... and at least this share of the points"""
     gcv_gamma: float = 1.0
     """γ of the (modified) GCV n·RSS / (n − γ·tr H)² that picks λ (1 = plain GCV)"""
     max_iter: int = 10               #: most alternations of smoothing and projection
@@ -52,7 +57,7 @@ class PMESettings:
     """stop when the mean squared distance (unit-scaled data) changes by less than tol·max(msd, 0.01)"""
     curve_samples: int = 101         #: polyline samples M of a fitted curve
     surface_grid: int = 21           #: grid nu = nv of a fitted surface
-    surface_directions: int = 12     #: parameter-line directions tried for a surface's curvature score
+    surface_directions: int = 8      #: parameter-line directions tried for a surface's curvature score
     project_grid: int = 60           #: coarse evaluations per parameter axis before Gauss-Newton (curves)
     project_grid_2d: int = 20        #: the same for surfaces (per axis)
     extend: float = 0.0              #: extend the parameter range by this fraction on each side
@@ -220,13 +225,15 @@ def _normalise(t: np.ndarray) -> np.ndarray:
     return (t - lo) / (span if span > 1e-12 else 1.0)
 
 
-def _alternate(Y: np.ndarray, w: np.ndarray, t: np.ndarray, lam: float, st: PMESettings):
+def _alternate(Y: np.ndarray, w: np.ndarray, t: np.ndarray, lam: float, st: PMESettings, choose=None):
     """Alternate smoothing and projection from parameters t. Returns (f, box lo, box hi, t, objective, msd)."""
     d = t.shape[1]
     t = _normalise(t)
     n_grid = st.project_grid if d == 1 else st.project_grid_2d
     prev = np.inf
     for _ in range(st.max_iter):
+        if choose is not None:
+            lam = choose(t)
         f = _tps_fit(t, Y, w, lam)
         lo, hi = t.min(axis=0), t.max(axis=0)
         ext = st.extend * (hi - lo)
@@ -264,8 +271,11 @@ def _fit(X: np.ndarray, d: int, st: PMESettings) -> tuple[_TPS, np.ndarray, np.n
     if d == 2 and (sv.shape[0] < 2 or sv[1] < 1e-6 * sv[0]):
         raise ValueError("PME surface input points lie on one line: no surface to fit")
     t_iso = _normalise(_isomap(Y, d, st.n_neighbours))
-    lam = _gcv_lambda(t_iso, Y, w, st.lambdas, st.gcv_gamma, st.min_residual_dof if d == 1 else 0.5)
-    fits = [_alternate(Y, w, t_iso, lam, st)]
+    lam = _gcv_lambda(t_iso, Y, w, st.lambdas, st.gcv_gamma,
+                      max(st.min_residual_dof if d == 1 else st.min_residual_dof_surface,
+                          st.min_residual_share * Y.shape[0]))
+    choose = (lambda tt: _gcv_lambda(tt, Y, w, st.lambdas, st.gcv_gamma, max(st.min_residual_dof if d == 1 else st.min_residual_dof_surface, st.min_residual_share * Y.shape[0]))) if st.reselect else None
+    fits = [_alternate(Y, w, t_iso, lam, st, choose)]
     if d == 2:
         fits.append(_alternate(Y, w, Y @ Vt[:d].T, lam, st))
     f, lo, hi, t, _, msd = min(fits, key=lambda r: r[4])
@@ -274,7 +284,7 @@ def _fit(X: np.ndarray, d: int, st: PMESettings) -> tuple[_TPS, np.ndarray, np.n
     return f, lo, hi, t, msd * scale ** 2
 
 
-def _surface_turning(f: _TPS, t: np.ndarray, n_dir: int, n_samples: int = 81) -> float:
+def _surface_turning(f: _TPS, t: np.ndarray, n_dir: int, n_samples: int = 41) -> float:
     """Largest total turning (radians) of the surface along straight parameter lines near the centroid of the data's
     parameters t (n, 2): ``n_dir`` directions × 5 offsets (0, ±½, ±1 standard deviation), clipped to the hull of t."""
     from scipy.spatial import ConvexHull, QhullError

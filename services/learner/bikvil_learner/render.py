@@ -234,14 +234,15 @@ def draw_graph(model: TaskModel, out: str | Path, style: GraphStyle | None = Non
     roles = f" — dominant {coord.dominant}" if coord.dominant else ""
     ax.set_title(title or f"{model.task}: HMSR from {model.n_demos} demo{'s' if model.n_demos != 1 else ''}\n"
                  f"{strategy}{roles}", fontsize=st.font_size + 1)
-    handles = [Patch(fc=FILL["static"], ec="#333333", label="static / virtual"),
+    handles = [Patch(fc=FILL["static"], ec="#333333", label="static object"),
+               Patch(fc=FILL["static"], ec="#b03030", ls=(0, (4, 2)), lw=1.4, label="virtual (initial state)"),
                Patch(fc=FILL["moving"], ec="#333333", label="moving object"),
                Patch(fc=FILL["hand"], ec="#333333", label="hand"),
                Line2D([], [], color=EDGE_COLOURS["constraint"], lw=1.6, label="constraints (slave → master)"),
                Line2D([], [], color=EDGE_COLOURS["grasp"], lw=2.2, label="grasp")]
     if coord.strategy == "tightly_coupled_symmetric":
         handles.append(Line2D([], [], color=EDGE_COLOURS["symmetric"], lw=2.0, ls="--", label="symmetric"))
-    ax.legend(handles=handles, loc="lower center", ncol=3, fontsize=st.font_size - 2, frameon=False,
+    ax.legend(handles=handles, loc="lower center", ncol=4, fontsize=st.font_size - 2, frameon=False,
               bbox_to_anchor=(0.5, -0.02))
     return _save(fig, out)
 

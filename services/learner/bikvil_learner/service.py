@@ -20,6 +20,7 @@ import queue
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 from bikvil_proto import Progress
@@ -112,6 +113,13 @@ class LearnerService:
             self._queue.put(("relearn", task))
         for path, msg in self.core.store.problems:
             log.error("stored file skipped: %s: %s", path, msg)
+            p = Path(path)
+            if p.suffix == ".npz" and p.parent.name == "demos":
+                try:
+                    task, demo = topics.check_name("task", p.parent.parent.name), topics.check_name("demo", p.stem)
+                except ValueError:
+                    continue
+                self._status(task, demo, "", "failed", f"stored demo file skipped: {msg}")
         self.bus.subscribe(topics.DEMO_TRAJECTORY_ALL, self._on_trajectory, DemoTrajectory)
         self.bus.queryable(topics.TASK_MODEL_ALL, self._on_query)
         self._worker.start()

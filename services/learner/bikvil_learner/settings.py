@@ -38,6 +38,7 @@ class GraspSettings:
     neighbours: int = 50              #: Q object points nearest to the hand reference point (paper 50, reference 30)
     reference_joint: int = 9          #: the hand's reference point (middle-finger MCP)
     change_rate: float = 0.005        #: firm grasp: weighted mean distance change below this (m per step)
+    weight_offset: float = 0.01       #: weights of that mean: 1 / (distance + this), m (nearer points count more)
     fraction: float = 0.70            #: grasp when the median over demos of the grasp-step fraction exceeds this
 
 
@@ -73,7 +74,7 @@ class PCESettings:
     min_demos_p2c: int = 8
     min_demos_p2S: int = 10
     cluster_distance: float = 0.4     #: slave points are clustered (average linkage) at this × s_slave
-    origin_weight: float = 0.5        #: selection score = spread / threshold + this × ‖keypoint − origin‖ / s_master
+    origin_weight: float = 0.5        #: score = spread/threshold + this × ‖keypoint − origin‖/s_master
     prune_redundant: bool = True      #: drop pairs a static real master makes redundant (truncation.prune_redundant)
 
 

@@ -6,6 +6,7 @@ Layout under ``BIKVIL_DATA_DIR/learner/``::
     <task>/model.msgpack           the latest TaskModelUpdate (so revisions keep counting after a restart)
     <task>/rejected/<demo>.npz     a demo the learner could not use together with the others (kept, not lost),
     <task>/rejected/<demo>.txt     ... and why
+    <task>/history/<demo>-<hash>.npz  an earlier version of a demo that was sent again with new content
 
 Writes are atomic (temporary file in the same folder, fsync, rename, fsync of the folder), so a crash leaves
 either the old or the new file, never half of one. Demos are deduplicated by a content hash of their arrays
@@ -144,7 +145,8 @@ class DemoStore:
 
     # -- writing ---------------------------------------------------------------------------------------------
     def add(self, d: Demo) -> Added:
-        """Store ``d`` durably (validated first: TrajectoryError when invalid). Same content → duplicate."""
+        """Store ``d`` durably (validated first: TrajectoryError when invalid). Same content → duplicate; a known
+        demo name with new content replaces the demo (the earlier version moves to ``history/``)."""
         trajectory.validate(d, f"demo {d.task}/{d.demo}")
         sha = content_hash(d)
         t = self._tasks.setdefault(d.task, _Task())
@@ -152,6 +154,12 @@ class DemoStore:
             if h == sha:
                 return Added("duplicate", sha, duplicate_of=name)
         status = "replaced" if d.demo in t.demos else "new"
+        if status == "replaced":    # keep the earlier version: accepted data is never lost
+            old = self.demo_path(d.task, d.demo)
+            keep = self.root / d.task / "history" / f"{d.demo}-{t.hashes[d.demo][:12]}.npz"
+            keep.parent.mkdir(parents=True, exist_ok=True)
+            if old.exists():
+                os.replace(old, keep)
         atomic_write(self.demo_path(d.task, d.demo), trajectory.to_bytes(d, f"demo {d.task}/{d.demo}"))
         t.demos[d.demo] = d
         t.hashes[d.demo] = sha

@@ -6,7 +6,12 @@
   grasps are separate) — the learner must find them;
 - ``optional_edges``: pairs our synthetic data may legitimately add although the paper's figure does not
   draw them (e.g. a p2P to the virtual plate, since our plates always stay on the table);
-- ``not_edges``: pairs that must be absent (the paper says they are truncated, or they would break the DAG);
+- ``not_edges``: pairs that must be absent: the reverse of a master-slave pair the paper shows (the DAG's
+  direction), a static object as a slave, and truncations the paper reports that our data reproduces (no
+  constraint of any kind holds for them in our demos);
+- ``truncated_in_paper``: pairs the paper reports truncated but where our noise-free synthetic data keeps a
+  salient constraint — typically a p2P to the table plane, since every object ends lying on the table (e.g.
+  spoon → banana in Pl_sp,ba). A learner may keep them; tests should not require their absence;
 - ``grasps``: set of (hand, object);
 - ``strategy``: uncoordinated_unimanual | uncoordinated_bimanual | loosely_coupled | tightly_coupled_symmetric;
 - ``dominant``: the dominant hand (the one whose group holds the slave object) or None;
@@ -35,8 +40,9 @@ def v(name: str) -> str:
 
 
 def _spec(edges, grasps, strategy, dominant, constraints, not_edges=(), optional=(), not_constraints=None,
-          static=(), source=""):
+          static=(), source="", truncated=()):
     return {"edges": set(edges), "optional_edges": set(optional), "not_edges": set(not_edges),
+            "truncated_in_paper": set(truncated),
             "grasps": set(grasps), "strategy": strategy, "dominant": dominant,
             "constraints": {k: set(t) for k, t in constraints.items()},
             "not_constraints": {k: set(t) for k, t in (not_constraints or {}).items()},
@@ -97,9 +103,11 @@ def _place_spoon(style: int, n: int) -> dict:
         return _spec(c, _SP_GRASPS, "loosely_coupled", "left_hand", c, _SP_NOT, optional={(P, VP), (S, VP)},
                      not_constraints=nc, source=src)
     # Pl^5(6): unimanual; the plate is static and the only master of the spoon: spoon -> plate p2p, 2×p2P.
+    # The figure draws no spoon -> virtual spoon pair; our spoons start and end flat on the table, so a p2P to
+    # the virtual spoon's plane holds in our data.
     c = {(S, P): {"p2p", "p2P"}}
     return _spec(c, {("left_hand", "spoon")}, "uncoordinated_unimanual", "left_hand", c,
-                 {(P, S), (S, VS), (P, VP)}, static={P}, source=src)
+                 {(P, S), (P, VP)}, static={P}, source=src, truncated={(S, VS)})
 
 
 def _pour(liquid: str) -> dict:
@@ -112,7 +120,7 @@ def _pour(liquid: str) -> dict:
     c_name, p_name = ("cup", "kettle") if liquid == "water" else ("glass", "beer_bottle")
     c = {(p_name, c_name): {"p2p", "p2c"}, (c_name, v(c_name)): {"pose"}}
     return _spec(c, {("left_hand", c_name), ("right_hand", p_name)}, "loosely_coupled", "right_hand", c,
-                 not_edges={(c_name, p_name), (p_name, v(p_name))},
+                 not_edges={(c_name, p_name)}, truncated={(p_name, v(p_name))},
                  source=f"Fig. 1 (Po_{'w' if liquid == 'water' else 'b'}), §IV-B.3, §VI-B")
 
 
@@ -132,7 +140,8 @@ _TABLE_II = {
         {("pan", "potmat"): {"p2p", "p2c", "p2P"}, ("cutboard", "pan"): {"p2p", "p2P"}},
         {("left_hand", "cutboard"), ("right_hand", "pan")}, "loosely_coupled", "left_hand",
         {("pan", "potmat"): {"p2p", "p2c", "p2P"}, ("cutboard", "pan"): {"p2p", "p2P"}},
-        {("pan", v("pan")), ("cutboard", v("cutboard")), ("pan", "cutboard")}, static={"potmat"},
+        {("pan", v("pan")), ("cutboard", v("cutboard")), ("pan", "cutboard"), ("potmat", "pan")},
+        static={"potmat"},
         source="Table II, Pl_cb,pa with 8 demos; §VI-B"),
     # Pl_sp,pt(6): plate -> tablemat 4×p2p; spoon -> tablemat p2p, p2P; spoon -> plate p2p, p2P; loosely
     # coupled (constraints between the grasped objects, and a shared master, the tablemat).
@@ -140,17 +149,21 @@ _TABLE_II = {
         {("plate", "tablemat"): {"p2p"}, ("spoon", "tablemat"): {"p2p", "p2P"}, ("spoon", "plate"): {"p2p", "p2P"}},
         {("left_hand", "spoon"), ("right_hand", "plate")}, "loosely_coupled", "left_hand",
         {("plate", "tablemat"): {"p2p"}, ("spoon", "tablemat"): {"p2p", "p2P"}, ("spoon", "plate"): {"p2p", "p2P"}},
-        {("plate", v("plate")), ("spoon", v("spoon")), ("plate", "spoon")}, static={"tablemat"},
-        source="Table II, Pl_sp,pt with 6 demos; §VI-B"),
+        {("plate", "spoon"), ("tablemat", "plate"), ("tablemat", "spoon")}, static={"tablemat"},
+        source="Table II, Pl_sp,pt with 6 demos; §VI-B",
+        truncated={("plate", v("plate")), ("spoon", v("spoon"))}),
     # Pl_sp,ba(6): banana -> tablemat p2p, 2×p2P; spoon -> plate p2p, 2×p2P; "The master-slave pairs between
     # the hand groups are truncated as K-VIL finds no salient geometric constraint" -> uncoordinated bimanual.
     "place_spoon_banana": lambda: _spec(
         {("banana", "tablemat"): {"p2p", "p2P"}, ("spoon", "plate"): {"p2p", "p2P"}},
         {("left_hand", "spoon"), ("right_hand", "banana")}, "uncoordinated_bimanual", None,
         {("banana", "tablemat"): {"p2p", "p2P"}, ("spoon", "plate"): {"p2p", "p2P"}},
-        {("spoon", "banana"), ("banana", "spoon"), ("banana", v("banana")), ("spoon", v("spoon")),
-         ("spoon", "tablemat"), ("banana", "plate")}, static={"tablemat", "plate"},
-        source="Table II, Pl_sp,ba with 6 demos; §VI-B"),
+        {("tablemat", "banana"), ("plate", "spoon"), ("tablemat", "plate"),
+         ("plate", "tablemat")}, static={"tablemat", "plate"},
+        source="Table II, Pl_sp,ba with 6 demos; §VI-B",
+        # between the hand groups and to the virtual banana our data keeps table-plane p2P constraints
+        truncated={("spoon", "banana"), ("banana", "spoon"), ("banana", v("banana")), ("spoon", "tablemat"),
+                   ("banana", "plate"), ("spoon", v("spoon"))}),
     # C_ta: listed among the evaluated tasks (§VI) but no HMSR is given in the paper. Our script: the right
     # hand wipes the (static, untracked) table with a sponge that stays on the table plane, so the only
     # possible master is the virtual sponge; no constraint type is stated by the paper.

@@ -6,7 +6,8 @@ p = (1-a-b) v0 + a v1 + b v2, which gives
 
 - colour: the same interpolation of vertex colours, times a procedural texture (3-D value noise of the point's
   position in the mesh's own frame, so it moves with the object) and Lambert shading
-  c = albedo · (ambient + diffuse · max(0, n·l)) with a fixed light direction l;
+  c = albedo · (ambient + diffuse · max(0, n·l)) with a fixed light direction l and n the barycentric
+  interpolation of area-weighted vertex normals (smooth shading);
 - optical flow: the same barycentric point on the next frame's mesh, projected with K, minus (u, v).
 """
 from __future__ import annotations
@@ -44,7 +45,8 @@ class Geom:
     """A mesh to render, with vertices already in the CAMERA frame.
 
     ``tex`` (V, 3): where each vertex sits in the mesh's own frame (drives the texture so it sticks to the
-    surface); ``mask_id``: value in the object-id mask (0 = not an object); ``hand_id``: 1 left, 2 right, 0 none.
+    surface); ``mask_id``: value in the object-id mask (0 = not an object); ``hand_id``: 1 left, 2 right, 0 none;
+    ``seed`` shifts the texture so two meshes never share a pattern.
     """
 
     name: str
@@ -104,6 +106,16 @@ def value_noise(p: np.ndarray, cell: float) -> np.ndarray:
     return out
 
 
+def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Unit vertex normals (V, 3): the area-weighted sum of the adjacent face normals (smooth shading)."""
+    if len(F) == 0:
+        return np.zeros_like(V)
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    vn = np.stack([sum(np.bincount(F[:, k], weights=fn[:, c], minlength=len(V)) for k in range(3))
+                   for c in range(3)], -1)
+    return (vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)).astype(np.float32)
+
+
 class FrameMeshes:
     """All meshes of one frame concatenated, so every per-pixel lookup is a single gather."""
 
@@ -122,6 +134,7 @@ class FrameMeshes:
         # texture coordinates, shifted per mesh so two meshes never share a pattern
         self.tex = np.concatenate([g.tex + 1.37 * g.seed for g in geoms]).astype(np.float32)
         self.amp = np.array([g.texture_amplitude for g in geoms], np.float32)
+        self.normals = vertex_normals(self.V, self.F)
         self.mask_ids = np.array([g.mask_id for g in geoms] + [0], np.uint8)
         self.hand_ids = np.array([g.hand_id for g in geoms] + [0], np.uint8)
 
@@ -197,7 +210,7 @@ def shade_flow(hits: Hits, m: FrameMeshes, nxt: FrameMeshes | None, K: np.ndarra
     without a next frame), both of the size of ``hits``."""
     H, W = hits.depth.shape
     u0, v0 = hits.origin
-    attrs = [m.colors, m.tex] + ([m.aligned_vertices(nxt)] if nxt is not None else [])
+    attrs = [m.colors, m.tex, m.normals] + ([m.aligned_vertices(nxt)] if nxt is not None else [])
     idx, vals = interpolate(hits, m.F, np.concatenate(attrs, 1))
     img = np.empty((H * W, 3), np.float32)
     img[:] = s.background
@@ -205,13 +218,16 @@ def shade_flow(hits: Hits, m: FrameMeshes, nxt: FrameMeshes | None, K: np.ndarra
     noise = 0.6 * value_noise(tex, s.texture_cell_m) + 0.4 * value_noise(tex, s.texture_cell_m * 2.9)
     amp = m.amp[hits.geom.ravel()[idx]]
     albedo *= (1 + amp * (2 * noise - 1))[:, None]
-    lam = np.clip(hits.normal.reshape(-1, 3)[idx] @ light_cam.astype(np.float32), 0, None)
+    face_n = hits.normal.reshape(-1, 3)[idx]
+    n = vals[:, 6:9] / np.maximum(np.linalg.norm(vals[:, 6:9], axis=1, keepdims=True), 1e-9)
+    n *= np.where(np.sum(n * face_n, 1) < 0, -1.0, 1.0)[:, None]    # smooth normal on the camera's side
+    lam = np.clip(n @ light_cam.astype(np.float32), 0, None)
     img[idx] = albedo * (s.ambient + s.diffuse * lam)[:, None]
     rgb = (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8).reshape(H, W, 3)
     if nxt is None:
         return rgb, None
     fl = np.full((H * W, 2), np.nan, np.float32)
-    p = vals[:, 6:9]
+    p = vals[:, 9:12]
     with np.errstate(invalid="ignore", divide="ignore"):
         fl[idx, 0] = K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2] - (idx % W + u0)
         fl[idx, 1] = K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2] - (idx // W + v0)

@@ -28,7 +28,7 @@ def generate_one(task: str, i: int, seed: int = 0) -> SynthDemo:
         raise ValueError(f"unknown task {task!r}; known tasks: {', '.join(TASKS)}")
     rng = np.random.default_rng([int(seed), zlib.crc32(task.encode()), int(i)])
     style = task.rsplit("_", 1)[1] if task.startswith("place_spoon_") else "default"
-    s = Script(task=task, style=style, demo=demo_name(i), rng=rng, duration=30.0)
+    s = Script(task=task, style=style, demo=demo_name(i), rng=rng, duration=30.0, index=int(i))
     s = SCRIPTS[task](s)
     return s.build()
 

@@ -5,6 +5,8 @@
 2. Per frame, pixels whose 3-D point lies more than ``min_height_m`` above the plane are clustered in 3-D
    (DBSCAN, radius ``cluster_eps_m``, at least 1.6 grid spacings) on a strided grid; every above-plane pixel takes the label of its
    nearest clustered grid point.
+   What a cluster encloses in the image is filled (flat middles of plates and trays).
+   Clusters touching the image border are taken for the demonstrator's arms and skipped.
 3. Identity: in frame 0 the N largest clusters become the N objects of the bundle's list, ordered left to right
    in the image (the bundle lists objects left to right); afterwards each object takes the cluster whose 3-D
    centroid is nearest to its previous centroid (Hungarian assignment), so identities survive motion.
@@ -14,6 +16,7 @@ with the cluster centroids; it is loaded on first use and says clearly what is m
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
@@ -60,6 +63,14 @@ def fit_plane(pts: np.ndarray, s: MaskSettings, rng: np.random.Generator) -> tup
     return n, float(-n @ cen)
 
 
+def _filled(mask: np.ndarray) -> np.ndarray:
+    """The mask with everything inside its outer contours filled."""
+    cs, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    out = np.zeros(mask.shape, np.uint8)
+    cv2.drawContours(out, cs, -1, 1, thickness=-1)
+    return out.astype(bool) | mask
+
+
 class DepthSegmenter:
     """Labels objects frame by frame (call :meth:`segment` in time order)."""
 
@@ -98,6 +109,10 @@ class DepthSegmenter:
         labels_img[av[hit], au[hit]] = lab[keep][nn[hit]] + 1
         ids, counts = np.unique(labels_img[labels_img > 0], return_counts=True)
         clusters = [labels_img == i for i, c in zip(ids, counts) if c >= s.min_cluster_pixels]
+        if s.fill_holes:
+            clusters = [_filled(c) for c in clusters]
+        if s.skip_border_clusters:
+            clusters = [c for c in clusters if not (c[0].any() or c[-1].any() or c[:, 0].any() or c[:, -1].any())]
         return labels_img, clusters
 
     def segment(self, depth: np.ndarray) -> np.ndarray:

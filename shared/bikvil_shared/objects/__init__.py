@@ -97,7 +97,7 @@ SPECS: dict[str, CategorySpec] = {s.name: s for s in [
                   "rim": _and(_patch("body"), _u(3 / 6 - 0.03, 4 / 6 + 0.03)), "handle": _patch("handle"),
                   "bottom": _and(_patch("body"), _u(0, 1 / 6))}),
     CategorySpec("spoon", {"length": (0.15, 0.19), "head_length": (0.021, 0.028), "head_width": (0.014, 0.019),
-                           "handle_width": (0.005, 0.0075), "rise": (0.008, 0.02)},
+                           "handle_width": (0.005, 0.0075), "rise": (0.008, 0.014)},
                  ((0.78, 0.78, 0.8), (0.65, 0.66, 0.7), (0.85, 0.75, 0.5)), kitchen.spoon,
                  {"head": _patch("head"), "handle": _patch("handle"),
                   "handle_end": _and(_patch("handle"), _u(0.75, 1)), "tip": _and(_patch("head"), lambda pn, u, v, X, A: X[:, 0] > A["head_centre"][0] + 0.012)}),

@@ -120,10 +120,21 @@ class Script:
     grasps: list[Grasp] = field(default_factory=list)
     truth: dict = field(default_factory=dict)
     hand_shape: H.HandShape = H.HandShape()
+    index: int = 0                          #: the demo's number in its set (drives :meth:`spread`)
 
     def __post_init__(self) -> None:
         self.T = int(round(self.duration * self.settings.fps))
         self.hand_shape = H.HandShape(scale=float(self.rng.uniform(0.93, 1.07)))
+
+    def spread(self, k: int = 1) -> float:
+        """A fraction in [0, 1) well spread over the demos of a set: frac(index · α_k), α_k irrational.
+
+        Random draws of 6 demos often bunch up; these low-discrepancy sequences make the variations the
+        paper's constraints depend on (e.g. a yaw about a p2p point) cover their range for any demo count.
+        Different k give independent sequences (α = φ⁻¹, √2 − 1, √3 − 1, √5 − 2), so their differences spread too.
+        """
+        alpha = (0.6180339887498949, 0.4142135623730951, 0.7320508075688772, 0.2360679774997898)[(k - 1) % 4]
+        return float((self.index * alpha) % 1.0)
 
     def frame(self, seconds: float) -> int:
         """Frame index of a time in seconds."""

@@ -8,9 +8,13 @@ from bikvil_shared.geometry import rotation_about
 
 from .base import Script, jitter, pose, yaw_of
 from .grips import perpendicular_fingers, top_grasp
+from .place_spoon import SPOON_PITCH, SPOON_TURN
 
 #: placement precision of a p2p target (m, standard deviation of the landing point)
 PLACE_SPREAD = 0.0015
+#: how steeply the cutboard is tipped over the pan (rad) and how far it turns in its own plane (± rad)
+BOARD_LEAN = 0.4
+BOARD_TWIST = 0.6
 
 
 def _place_on(s: Script, hand: str, name: str, f_g: int, f_end: int, anchor: str, target: np.ndarray,
@@ -43,9 +47,9 @@ def _spoon(s: Script, x, y) -> None:
 def _spoon_to(s: Script, target: np.ndarray, f_g: int, f_end: int, radius: float, rim: float) -> None:
     sp = s.objects["spoon"]
     S0 = s.pose_at("spoon", f_g)
-    _place_on(s, "left_hand", "spoon", f_g, f_end, "head_centre", target, yaw_of(S0) + s.rng.uniform(-0.8, 0.8),
+    _place_on(s, "left_hand", "spoon", f_g, f_end, "head_centre", target, yaw_of(S0) + SPOON_TURN * (2 * s.spread(2) - 1),
               sp.anchors["handle"], perpendicular_fingers(S0, [1, 0, 0]), 0.55, 0.1,
-              pitch=np.arctan2(rim + 0.004, radius))
+              pitch=SPOON_PITCH)
     s.truth["spoon_head_final"] = np.asarray(target).tolist()
 
 
@@ -57,6 +61,7 @@ def spoon_plate(s: Script) -> Script:
     pl = s.add("plate", "plate", pose([s.rng.uniform(0.12, 0.2), s.rng.uniform(0.04, 0.06), 0],
                                       s.rng.uniform(-np.pi, np.pi)))
     _spoon(s, (-0.3, -0.2), (0.08, 0.12))
+    s.start["plate"] = pose(s.start["plate"][:3, 3], yaw_of(s.start["spoon"]) + 2 * np.pi * s.spread(1))
     mat_c = _centre(s, "tablemat")
     to_hand = np.array([0.86, -0.51, 0.0])
     P0 = s.start["plate"]
@@ -85,6 +90,9 @@ def spoon_banana(s: Script) -> Script:
     ba = s.add("banana", "banana", pose([s.rng.uniform(0.22, 0.3), s.rng.uniform(0.06, 0.1), 0],
                                         s.rng.uniform(-np.pi, np.pi)))
     _spoon(s, (-0.3, -0.22), (0.08, 0.12))
+    # spread the static plate's and tablemat's yaws against the placed objects' (their points: any way round)
+    s.start["plate"] = pose(s.start["plate"][:3, 3], yaw_of(s.start["spoon"]) + 2 * np.pi * s.spread(1))
+    s.start["tablemat"] = pose(s.start["tablemat"][:3, 3], yaw_of(s.start["banana"]) + 2 * np.pi * s.spread(3))
     jl, jr = jitter(s.rng, 0.2), jitter(s.rng, 0.2)
     f_lg, f_le = s.frame(1.0 * jl), s.frame(3.2 * jl)
     f_rg, f_re = s.frame(1.2 * jr), s.frame(3.0 * jr)
@@ -95,7 +103,7 @@ def spoon_banana(s: Script) -> Script:
     B0 = s.start["banana"]
     grip = ba.anchors["centre"]
     target = mat_c + np.append(s.rng.normal(0, PLACE_SPREAD, 2), 0) + [0, 0, ba.anchors["centre"][2]]
-    _place_on(s, "right_hand", "banana", f_rg, f_re, "centre", target, s.rng.uniform(-np.pi, np.pi), grip,
+    _place_on(s, "right_hand", "banana", f_rg, f_re, "centre", target, yaw_of(B0) + s.rng.uniform(-0.6, 0.6), grip,
               perpendicular_fingers(B0, [1, 0, 0]), 0.7, 0.1)
     s.truth.update(plate_centre_final=plate_c.tolist(), mat_centre=mat_c.tolist(),
                    banana_centre_final=target.tolist())
@@ -114,7 +122,7 @@ def cutboard_pan(s: Script) -> Script:
     f_g, f_p = s.frame(1.0 * j), s.frame(2.8 * j)
     pm_c = _centre(s, "potmat")
     P0 = s.start["pan"]
-    yaw_end = s.rng.uniform(-1.3, 0.2)
+    yaw_end = -1.3 + 1.5 * s.spread(1) + s.rng.uniform(-0.1, 0.1)  # the handle ends anywhere on an arc
     target = pm_c + np.append(s.rng.normal(0, PLACE_SPREAD, 2), 0)
     _place_on(s, "right_hand", "pan", f_g, f_p, "centre", target + [0, 0, pan.anchors["centre"][2]], yaw_end,
               pan.anchors["handle"], perpendicular_fingers(P0, [1, 0, 0]), 0.85, 0.06)
@@ -122,13 +130,16 @@ def cutboard_pan(s: Script) -> Script:
     s.grasps[-1].f1 = f_ce + s.frame(0.3)
     # the board's front edge rests on the pan rim opposite the handle, tipped down into the pan
     Pe = pose(target, yaw_end)
-    lean = s.rng.uniform(0.3, 0.5)
-    along = s.rng.uniform(-0.03, 0.03)
-    edge_w = Pe[:3, :3] @ np.array([-0.55 * pan.params["radius"], along, pan.params["height"] + 0.015]) + Pe[:3, 3]
+    lean = BOARD_LEAN + s.rng.uniform(-0.02, 0.02)
+    along = s.rng.uniform(-0.02, 0.02)
+    # the board turns in its own (tipped) plane about the edge point, differently in every demo: its far
+    # points spread over a plane in the pan's frame (the paper's p2P), the edge stays put (p2p)
+    twist = BOARD_TWIST * (2 * s.spread(2) - 1) + s.rng.uniform(-0.05, 0.05)
     yaw_cb = yaw_end
+    edge_w = Pe[:3, :3] @ np.array([-0.55 * pan.params["radius"], along, pan.params["height"] + 0.015]) + Pe[:3, 3]
     top_grasp(s, "left_hand", "cutboard", f_cg, 10 ** 6, cb.anchors["grasp"],
               s.start["cutboard"][:3, :3] @ np.array([1.0, 0, 0]), 0.6)
-    Rcb = rotation_about([0, 0, 1], yaw_cb) @ rotation_about([0, 1, 0], lean)
+    Rcb = rotation_about([0, 0, 1], yaw_cb) @ rotation_about([0, 1, 0], lean) @ rotation_about([0, 0, 1], twist)
     end = pose(edge_w - Rcb @ cb.anchors["edge"], R=Rcb)
     C0 = s.pose_at("cutboard", f_cg)
     mid = end.copy()

@@ -21,6 +21,13 @@ from .grips import perpendicular_fingers, top_grasp
 PLATE_OFFSET_IN_SPOON = np.array([0.0, -0.17, 0.0])
 #: the spoon head lands this far from the plate centre at most (styles 1, 2, 4, 5), metres
 CENTRE_TOLERANCE = 0.003
+#: how far the wrist turns the spoon about its head between pick-up and placement (± rad), spread over the
+#: demos, so the handle's points spread over the plate's plane (the paper's p2P constraints of the spoon)
+SPOON_TURN = np.pi / 2
+#: the placed spoon's handle rises by this angle (rad), resting towards the rim
+SPOON_PITCH = 0.12
+#: standard deviation of where the plate lands next to the spoon (m)
+PLATE_SPREAD = 0.002
 
 
 def _spoon_start(s: Script) -> np.ndarray:
@@ -43,8 +50,8 @@ def _place_spoon_on(s: Script, spoon, plate_pose: np.ndarray, plate, f_grasp: in
     top_grasp(s, "left_hand", "spoon", f_grasp, f_end + s.frame(0.25), spoon.anchors["handle"], fingers, 0.55)
     centre = plate_pose[:3, :3] @ plate.anchors["centre"] + plate_pose[:3, 3]
     target = centre + plate_pose[:3, :3] @ np.asarray(offset, float)
-    pitch = np.arctan2(plate.params["rim"] + 0.004, plate.params["radius"])
-    yaw = yaw_of(S0) + s.rng.uniform(-0.25, 0.25)
+    pitch = SPOON_PITCH
+    yaw = yaw_of(S0) + SPOON_TURN * (2 * s.spread(2) - 1) + s.rng.uniform(-0.15, 0.15)
     end = _spoon_pose_for_head(spoon, target, yaw, pitch)
     mid = 0.5 * (S0 + end)
     mid[:3, 3] += [0, 0, s.rng.uniform(0.08, 0.13)]
@@ -75,28 +82,28 @@ def script(s: Script, style: int) -> Script:
     plate = s.add("plate", "plate", pose([0, 0, 0]))
     R = plate.params["radius"]
     S0 = s.start["spoon"]
-    fin = S0[:3, :3] @ PLATE_OFFSET_IN_SPOON + head
+    fin = S0[:3, :3] @ PLATE_OFFSET_IN_SPOON + head + np.append(s.rng.normal(0, PLATE_SPREAD, 2), 0.0)
     fin[2] = 0.0
     if style == 4:
-        fin = _plate_away_from(s, head, [-0.05, 0.02, 0.0], [0.16, 0.26, 0.0], R)
+        fin = _plate_away_from(s, head, [-0.08, 0.0, 0.0], [0.2, 0.3, 0.0], R)
     if style == 5:
         start = _plate_away_from(s, head, [-0.02, 0.06, 0.0], [0.16, 0.24, 0.0], R)
-        s.start["plate"] = pose(start, s.rng.uniform(-np.pi, np.pi))
+        s.start["plate"] = pose(start, yaw + 2 * np.pi * s.spread(1))
         f_spoon = s.frame(1.2 * j)
         f_end = s.frame(3.4 * j)
         offset = np.append(s.rng.normal(0, CENTRE_TOLERANCE / 3, 2), 0.0)
         _place_spoon_on(s, spoon, s.start["plate"], plate, f_spoon, f_end, offset)
         return s.finish(4.6 * j)
-    start = fin + np.array([s.rng.uniform(0.07, 0.16), s.rng.uniform(-0.06, 0.08), 0.0])
+    start = fin + np.array([s.rng.uniform(0.06, 0.22), s.rng.uniform(-0.08, 0.1), 0.0])
     start[1] = max(start[1], 0.06)  # keep clear of the resting hands
-    yaw0 = s.rng.uniform(-np.pi, np.pi)
+    yaw0 = yaw + 2 * np.pi * s.spread(1) + s.rng.uniform(-0.2, 0.2)  # the plate's points: any way round
     if style == 2:
         start[2] = s.rng.uniform(0.05, 0.18)
         tilt = rotation_about([*s.rng.normal(size=2), 0.0], s.rng.uniform(0.03, 0.15))
         s.start["plate"] = pose(start, R=tilt @ rotation_about([0, 0, 1], yaw0))
     else:
         s.start["plate"] = pose(start, yaw0)
-    end = pose(fin, yaw0 + s.rng.uniform(-0.5, 0.5))
+    end = pose(fin, yaw0 + s.rng.uniform(-0.3, 0.3))
     # right hand takes the plate rim on the side facing it (from the first frame in style 2)
     f_g = 0 if style == 2 else s.frame(1.1 * j)
     P0 = s.start["plate"]

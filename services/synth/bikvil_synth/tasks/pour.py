@@ -17,6 +17,8 @@ from .base import Script, jitter, pose
 from .grips import handle_grasp, side_grasp
 
 Z = np.array([0.0, 0.0, 1.0])
+#: the kettle pours from a direction this far (± rad) around the straight line from its start to the cup
+APPROACH_SPREAD = 0.6
 
 
 def _unit(v):
@@ -91,7 +93,7 @@ def script(s: Script, liquid: str) -> Script:
         K0 = s.start["kettle"]
         grip = pourer.anchors["handle"]
         handle_grasp(s, "right_hand", "kettle", f_g, 10 ** 6, grip, [1.0, 0, 0])
-        d = _unit((C[:3, 3] - K0[:3, 3]) * [1, 1, 0])
+        d = rotation_about(Z, s.rng.uniform(-APPROACH_SPREAD, APPROACH_SPREAD)) @ _unit((C[:3, 3] - K0[:3, 3]) * [1, 1, 0])
         psi = np.arctan2(d[1], d[0])
         theta = s.rng.uniform(0.7, 0.95)
         knots = _pour_knots(s, cup, pourer, C, pourer.anchors["spout_tip"], -d,

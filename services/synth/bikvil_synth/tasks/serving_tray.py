@@ -9,9 +9,9 @@ import numpy as np
 from .base import Script, jitter, pose
 from .grips import top_grasp
 
-#: the tray lands this close to the tablemat centre (m) and this close to its yaw (rad)
+#: the tray lands this close to the tablemat centre (m); it turns by at most YAW_TURN (rad) on the way
 CENTRE_SPREAD = 0.002
-YAW_SPREAD = 0.03
+YAW_TURN = 0.15
 
 
 def script(s: Script) -> Script:
@@ -21,7 +21,7 @@ def script(s: Script) -> Script:
     tray_xy = np.array([s.rng.uniform(-0.1, 0.1), s.rng.uniform(0.04, 0.08)])
     tray_yaw = s.rng.uniform(-0.3, 0.3)
     mat_xy = tray_xy + np.array([s.rng.uniform(-0.12, 0.12), s.rng.uniform(0.36, 0.42)])
-    mat_yaw = s.rng.uniform(-0.3, 0.3)
+    mat_yaw = tray_yaw + 2 * np.pi * s.spread(1)  # the mat lies any way round; the tray keeps facing the person
     mat = s.add("tablemat", "tablemat", pose([*mat_xy, 0.0], mat_yaw))
     tray = s.add("serving_tray", "serving_tray", pose([*tray_xy, 0.0], tray_yaw))
     f_g = s.frame(1.1 * j)
@@ -35,8 +35,9 @@ def script(s: Script) -> Script:
               -fwd, 0.6)
     centre = mat.anchors["centre"][2]
     end_xy = mat_xy + s.rng.normal(0, CENTRE_SPREAD / 2, 2)
-    end = pose([*end_xy, centre], mat_yaw + s.rng.normal(0, YAW_SPREAD / 2))
-    lift = pose([*(tray_xy + 0.3 * (end_xy - tray_xy)), s.rng.uniform(0.1, 0.16)], 0.5 * (tray_yaw + mat_yaw))
+    end_yaw = tray_yaw + s.rng.uniform(-YAW_TURN, YAW_TURN)
+    end = pose([*end_xy, centre], end_yaw)
+    lift = pose([*(tray_xy + 0.3 * (end_xy - tray_xy)), s.rng.uniform(0.1, 0.16)], 0.5 * (tray_yaw + end_yaw))
     above = end.copy()
     above[2, 3] += 0.06
     s.move("serving_tray", f0, f1, end, via=[lift, above])
