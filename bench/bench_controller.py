@@ -5,6 +5,7 @@ Cycle time: median / p95 of one ``BiKAC.step`` (frames by Kabsch, VMPs, every ke
 both hands transport, per QP solver, on the learned place_spoon_banana (two hands, all its constraints).
 Success: each task learned once from 6 synthetic demos, then reproduced on N unseen scenes (other object
 instances and poses) in the kinematic plant, judged by tests/controller/reproduce.Judge.
+``--video out.mp4`` also renders one MuJoCo reproduction of ``--video-task`` (needs MUJOCO_GL=egl or osmesa).
 Prints ``name: value unit`` lines.
 """
 from __future__ import annotations
@@ -48,16 +49,42 @@ def cycle_times(robot: Robot, solver: str, task: str = "place_spoon_banana") -> 
     return out
 
 
+def video(robot: Robot, task: str, path: str) -> None:
+    from bikvil_controller.mujoco_plant import MujocoPlant
+    from bikvil_controller.render import RenderUnavailable, VideoRecorder
+
+    plant = MujocoPlant(robot)
+    scene, insts, _ = rp.new_scene(task, 0)
+    plant.set_world(rp.make_world(scene, insts))
+    try:
+        rec = VideoRecorder(plant, path)
+    except RenderUnavailable as e:
+        print(f"video: unavailable ({e})")
+        return
+    t0 = time.perf_counter()
+    ok, d, c = rp.reproduce(task, 0, robot, plant=plant, on_step=lambda c, r, p: rec.capture())
+    rec.close()
+    print(f"video_frames_{task}: {rec.frames} frames")
+    print(f"video_wall_{task}: {time.perf_counter() - t0:.1f} s")
+    print(f"video_success_{task}: {int(ok)}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=50, help="new scenes per task")
     ap.add_argument("--tasks", default=",".join(rp.TASKS))
     ap.add_argument("--solvers", default="daqp,proxqp,osqp")
+    ap.add_argument("--video", default="", help="render one MuJoCo reproduction to this mp4")
+    ap.add_argument("--video-task", default="place_spoon_banana")
     a = ap.parse_args()
+    if a.video:
+        os.environ.setdefault("MUJOCO_GL", "egl")
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     robot = Robot()
-    for solver in a.solvers.split(","):
+    if a.video:
+        video(robot, a.video_task, a.video)
+    for solver in a.solvers.split(",") if a.solvers else []:
         ts = cycle_times(robot, solver)
         print(f"cycle_median_{solver}: {1e3 * statistics.median(ts):.3f} ms")
         print(f"cycle_p95_{solver}: {1e3 * float(np.percentile(ts, 95)):.3f} ms")

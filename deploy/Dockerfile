@@ -25,40 +25,39 @@ COPY deploy/entrypoint.sh deploy/healthcheck.py deploy/router_mesh.py /opt/bikvi
 WORKDIR /data
 ENTRYPOINT ["/opt/bikvil/entrypoint.sh"]
 
-# ---- wheels: the third-party wheelhouse (one cached layer shared by every build stage) ---------------------
-FROM runtime AS wheels
+# ---- venv: an empty virtual environment, the start of every dependency stage -----------------------------
+FROM runtime AS venv
 ENV PIP_NO_INDEX=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
 RUN python3 -m venv /opt/venv
-COPY wheelhouse/deps/ /wheels/deps/
 
 # ---- one dependency stage per service: its pinned third-party closure, into the venv --------------------------
-FROM wheels AS deps-router
-COPY wheelhouse/req/router.txt /wheels/req.txt
-RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+FROM venv AS deps-router
+COPY wheelhouse/img/router/ /wheels/
+RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
 
-FROM wheels AS deps-ingest
-COPY wheelhouse/req/ingest.txt /wheels/req.txt
-RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+FROM venv AS deps-ingest
+COPY wheelhouse/img/ingest/ /wheels/
+RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
 
-FROM wheels AS deps-tracking
-COPY wheelhouse/req/tracking.txt /wheels/req.txt
-RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+FROM venv AS deps-tracking
+COPY wheelhouse/img/tracking/ /wheels/
+RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
 
-FROM wheels AS deps-handpose
-COPY wheelhouse/req/handpose.txt /wheels/req.txt
-RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+FROM venv AS deps-handpose
+COPY wheelhouse/img/handpose/ /wheels/
+RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
 
-FROM wheels AS deps-learner
-COPY wheelhouse/req/learner.txt /wheels/req.txt
-RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+FROM venv AS deps-learner
+COPY wheelhouse/img/learner/ /wheels/
+RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
 
-FROM wheels AS deps-controller
-COPY wheelhouse/req/controller.txt /wheels/req.txt
-RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+FROM venv AS deps-controller
+COPY wheelhouse/img/controller/ /wheels/
+RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
 
-FROM wheels AS deps-recorder
-COPY wheelhouse/req/recorder.txt /wheels/req.txt
-RUN pip install --no-index --find-links /wheels/deps -r /wheels/req.txt
+FROM venv AS deps-recorder
+COPY wheelhouse/img/recorder/ /wheels/
+RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
 
 # ---- final images: runtime + that service's dependencies (cached) + the bikvil code (small last layer) ----------
 FROM runtime AS router

@@ -4,6 +4,8 @@
 #   wheelhouse/bikvil/      the bikvil packages built as wheels (the "code" layer of the images)
 #   wheelhouse/deps/        every third-party wheel the images need (the "dependency" layer)
 #   wheelhouse/req/<s>.txt  the pinned third-party closure of image <s> (installed before the code)
+#   wheelhouse/img/<s>/     hard links of exactly the wheels of image <s> + req.txt (its build context part, so a
+#                           new dependency of one service rebuilds only that service's dependency layer)
 #   wheelhouse/constraints-{main,handpose}.txt  the pins used (the host's tested .venv / .venv-handpose)
 #
 # The wheels are resolved by the host's Python, which must be the image's Python (3.11 on bookworm,
@@ -53,16 +55,20 @@ fetch "$WH/constraints-handpose.txt" bikvil-handpose
 rm -f "$WH"/deps/bikvil_*.whl
 
 # 4. the pinned closure of each image, resolved offline from the wheelhouse alone
-closure() {  # service constraints
+closure() {  # service constraints → req/<s>.txt and img/<s>/ (hard links of exactly its wheels + req.txt)
     "$PY" -m pip install -q --dry-run --ignore-installed --no-index -f "$WH/deps" -f "$WH/bikvil" -c "$2" \
         --report "$WH/req/$1.json" "bikvil-$1"
-    "$PY" - "$WH/req/$1.json" > "$WH/req/$1.txt" <<'PYEOF'
-import json, sys
+    rm -rf "$WH/img/$1"; mkdir -p "$WH/img/$1"
+    "$PY" - "$WH/req/$1.json" "$WH/img/$1" > "$WH/req/$1.txt" <<'PYEOF'
+import json, os, sys, urllib.parse, urllib.request
 for item in json.load(open(sys.argv[1]))["install"]:
     m = item["metadata"]
     if not m["name"].lower().startswith("bikvil"):
         print(f'{m["name"]}=={m["version"]}')
+        src = urllib.request.url2pathname(urllib.parse.urlparse(item["download_info"]["url"]).path)
+        os.link(src, os.path.join(sys.argv[2], os.path.basename(src)))
 PYEOF
+    cp "$WH/req/$1.txt" "$WH/img/$1/req.txt"
     rm -f "$WH/req/$1.json"
 }
 for s in $MAIN_SERVICES; do closure "$s" "$WH/constraints-main.txt"; done

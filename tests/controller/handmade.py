@@ -34,7 +34,8 @@ def frame_on(master: str, pts: np.ndarray, index: int = 0, k: int = 12) -> Local
 def simple_vmp(start, goal, dim: int = 3, bump: float = 0.0) -> VMP:
     c = [float(x) for x in np.linspace(1.2, -0.2, 20)]
     w = np.zeros((20, dim))
-    w[8:12, 2] = bump  # a lift in the middle of the motion
+    if dim > 2:
+        w[8:12, 2] = bump  # a lift in the middle of the motion
     return VMP(centres=c, width=0.1, weights=NDArray.from_numpy(w), start=[float(v) for v in start],
                goal=[float(v) for v in goal],
                duration=2.0)

@@ -101,8 +101,9 @@ class Judge:
         raise ValueError(task)
 
 
-def reproduce(task: str, k: int, robot, plant=None, settings=None):
-    """Run scene k of ``task``; returns (success, detail, controller)."""
+def reproduce(task: str, k: int, robot, plant=None, settings=None, on_step=None):
+    """Run scene k of ``task``; returns (success, detail, controller). ``on_step(c, res, plant)`` each cycle."""
+    extra = on_step
     from bikvil_controller.bikac import BiKACSettings
     from bikvil_controller.plants import KinematicPlant
     from bikvil_controller.runner import run_offline
@@ -120,6 +121,8 @@ def reproduce(task: str, k: int, robot, plant=None, settings=None):
         judge.step(c.world)
         q, _ = p.read()
         limits["ok"] &= robot.within_limits(q, tol)
+        if extra is not None:
+            extra(c, res, p)
 
     c = run_offline(robot, model, world, plant, st, on_step=on_step, max_time=40.0)
     ok = judge.success(c.world) and not c.failed and limits["ok"]

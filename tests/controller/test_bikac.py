@@ -97,6 +97,14 @@ def test_plan_errors_are_clear(robot):
     model, world = hm.unimanual("p2l", {"point": [0, 0, 0.1]})
     with pytest.raises(PlanError, match="direction"):
         BiKAC(robot, model, world)
+    model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
+    model.edges[1].constraints[0].vmp = hm.simple_vmp([0, 0], [0, 0], dim=2)
+    with pytest.raises(PlanError, match=r"vmp.weights shape \[20, 2\]"):
+        BiKAC(robot, model, world)
+    model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
+    model.edges.pop(0)  # no grasp edge
+    with pytest.raises(ValueError, match="no grasp edge"):
+        BiKAC(robot, model, world)
 
 
 def test_vmp_hits_new_start_and_goal():

@@ -43,13 +43,14 @@ def test_pour_water(robot):
     assert detail["poured"], detail
 
 
-def test_place_spoon_in_mujoco(robot):
+@pytest.mark.parametrize("task", ["place_spoon_5", "place_serving_tray", "place_spoon_banana"])
+def test_placing_in_mujoco(robot, task):
     from bikvil_controller.mujoco_plant import MujocoPlant
 
     plant = MujocoPlant(robot)
-    ok, detail, c = rp.reproduce("place_spoon_5", 0, robot, plant=plant)
+    ok, detail, c = rp.reproduce(task, 0, robot, plant=plant)
     assert detail["limits_ok"] and not detail["failed"], detail
-    for name in c.world.objects:  # judge the physical outcome: the spoon was released and fell
+    for name in c.world.objects:  # judge the physical outcome: released objects fell onto their targets
         c.world.set_pose(name, plant.object_pose(name))
-    judge = rp.Judge("place_spoon_5")
+    judge = rp.Judge(task)
     assert judge.success(c.world), judge.detail

@@ -65,6 +65,19 @@ def test_lift_rebases_occluded_joints_on_a_visible_one(use_mask):
     assert err[vis].max() < 1e-4
 
 
+def test_chain_check_drops_a_reading_off_the_hand_and_depth_sign_is_fitted():
+    s = HandposeSettings(fit_depth_sign=True)
+    J = _hand(seed=3)
+    uv, depth, _ = _scene(J, s.joint_depth_offset_m)
+    c, r = int(round(uv[8, 0])), int(round(uv[8, 1]))
+    depth[r - 4:r + 5, c - 4:c + 5] = J[8, 2] - 0.12  # something unmasked 12 cm in front of the index tip
+    mirrored = J - J.mean(0)
+    mirrored[:, 2] *= -1  # MediaPipe's depth ambiguity: the mirror image of the hand
+    X, vis = lift_hand(uv, mirrored, depth, CAM.fx, CAM.fy, CAM.cx, CAM.cy, s)
+    assert not vis[8] and vis.sum() == 20
+    assert np.linalg.norm(X[8] - J[8]) < 1e-3  # re-based on its parent (7) with the fitted sign
+
+
 def test_lift_without_depth_gives_nan():
     s = HandposeSettings()
     J = _hand()

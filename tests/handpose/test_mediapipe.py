@@ -36,8 +36,14 @@ def test_hand_keypoints_on_rendered_demo(fixture_demo):
     seen = np.isfinite(err["left_hand"]).all(axis=1)
     med = float(np.nanmedian(err["left_hand"]))
     print(f"\nhandpose fixture: left hand in {seen.sum()}/{len(seen)} frames, median 3-D error {med * 1000:.1f} mm")
-    assert seen.sum() >= 10
+    assert seen.sum() >= 13
     assert med < 0.015
+    # re-detection in enlarged crops finds the hand in frames the full-image detector missed
+    plain = estimate_demo(rgb, depth, intrinsics(fb.camera, "fixture"), HandposeSettings(roi_redetect=False),
+                          masks=masks, hands=fb.hands)
+    n_plain = int(np.isfinite(plain.hands["left_hand"]).all(axis=(1, 2)).sum())
+    print(f"handpose fixture without crop re-detection: {n_plain}/{len(seen)} frames")
+    assert n_plain < seen.sum()
     # handedness: every frame called left is the left hand (far from the right hand's truth)
     assert np.median(err["left_hand"][seen], axis=1).max() < 0.06
     if "right_hand" in err:  # MediaPipe rarely finds the rendered right hand here; if it does, it is right

@@ -125,3 +125,12 @@ def test_few_noisy_points_on_a_line_are_not_a_bent_curve(seed):
     rng = np.random.default_rng(seed)
     X = np.c_[np.linspace(0, 0.2, 8), np.zeros(8), np.zeros(8)] + rng.normal(0, 0.01, (8, 3))
     assert pme.fit_curve(X).curvature < 0.3
+
+
+@pytest.mark.parametrize("n", [10, 12])
+def test_few_noisy_points_on_a_plane_are_not_a_bent_surface(n):
+    # 10-12 demo points on a 20 cm plane with 5 mm noise: no wavy surface scored as bent (a p2S where p2P holds)
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        X = np.c_[rng.uniform(-0.1, 0.1, (n, 2)), rng.normal(0, 0.005, n)]
+        assert pme.fit_surface(X).curvature < 0.3

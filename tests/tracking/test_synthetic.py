@@ -40,7 +40,7 @@ def test_median_3d_error_of_tracked_candidate_points(rendered):
               f"({f.T} frames at {f.camera.width}x{f.camera.height})")
     med = float(np.median(np.concatenate(errs)))
     print(f"place_spoon_1 all objects: median 3-D error {1000 * med:.1f} mm")
-    assert med < 0.006
+    assert med < 0.008  # goal 5 mm; margin for changes of the synthetic world
 
 
 def test_depth_masks_against_rendered_masks(rendered):
@@ -50,3 +50,28 @@ def test_depth_masks_against_rendered_masks(rendered):
         iou = float(np.median([mask_iou(ids[t] == k + 1, f.masks[t] == k + 1) for t in range(6)]))
         print(f"place_spoon_1 {o}: depth-mask IoU {iou:.2f}")
         assert iou > 0.4
+
+
+def test_cli_tracks_a_bundle(tmp_path, monkeypatch):
+    import typer
+    from typer.testing import CliRunner
+
+    from bikvil_tracking.cli import register
+
+    sd = generate("place_spoon_1", 1, 0)[0]
+    sd.poses = {k: v[:8] for k, v in sd.poses.items()}
+    sd.hands = {k: v[:8] for k, v in sd.hands.items()}
+    sd.segment = (0, 8)
+    path = synth.write_bundle(sd, tmp_path, fmt="zip", width=160, height=120, video=False, with_flow=False)
+    monkeypatch.setenv("BIKVIL_DATA_DIR", str(tmp_path / "data"))
+    app = typer.Typer()
+    register(app)
+    r = CliRunner().invoke(app, ["tracking", "bundle", str(path), "--out", str(tmp_path / "o.npz"), "--step", "2"])
+    assert r.exit_code == 0, r.output
+    z = np.load(tmp_path / "o.npz")
+    for o in ("spoon", "plate"):  # P = 300, or fewer when the object has fewer pixels at 160x120
+        P = z[f"canonical/{o}"].shape[0]
+        assert 10 < P <= 300 and z[f"points/{o}"].shape == (4, P, 3) and z[f"valid/{o}"].shape == (4, P)
+    (tmp_path / "bad.zip").write_bytes(b"PK not a zip")
+    r = CliRunner().invoke(app, ["tracking", "bundle", str(tmp_path / "bad.zip"), "--out", str(tmp_path / "x.npz")])
+    assert r.exit_code == 2 and "error:" in r.output

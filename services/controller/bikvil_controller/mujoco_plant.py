@@ -4,7 +4,8 @@
   nothing (contype 2, conaffinity 0: the controller owns the arm motion; contacts are objects ↔ table/objects);
 - objects: free bodies whose collision shape is the convex hull of their mesh (or keypoints), on a table;
 - grasps: one weld equality per (hand, object), switched on at run time with the relative pose at that
-  moment, off at release (the object then falls onto the table under gravity).
+  moment, off at release (the object then falls onto the table under gravity); a held object collides with
+  the table only (convex hulls would turn a plate into a solid disc).
 """
 from __future__ import annotations
 
@@ -18,6 +19,9 @@ from .robot import NQ, SIDES, URDF_JOINT_NAMES, Robot, sanitise_urdf, urdf_path
 from .world import World
 
 _HAND_BODY = {"left": "hand_fixed_r0", "right": "hand_fixed_r1"}
+#: collision bit of a held object: it touches the table but not the other objects (their convex hulls would
+#: make a plate a solid disc that a spoon lowered onto its floor knocks over)
+_HELD = 4
 
 
 @dataclass
@@ -106,7 +110,7 @@ class MujocoPlant:
             top = float(min(lows))
             tb = spec.worldbody.add_body(name="table", pos=[s.table_x, 0, top - s.table_thickness / 2])
             tb.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[*s.table_half, s.table_thickness / 2],
-                        friction=[1.0, 0.01, 0.001], rgba=[0.55, 0.42, 0.3, 1])
+                        friction=[1.0, 0.01, 0.001], rgba=[0.55, 0.42, 0.3, 1], contype=1, conaffinity=1 | _HELD)
             for name, o in world.objects.items():
                 verts = o.mesh_vertices if getattr(o, "mesh_vertices", None) is not None else o.points
                 spec.add_mesh(name=f"mesh_{name}", uservert=np.asarray(verts, float).ravel().tolist())
@@ -162,6 +166,8 @@ class MujocoPlant:
             self.model.eq_data[eq, 6:10] = _quat(R1.T @ R2)
             self.model.eq_data[eq, 10] = 1.0
         self.data.eq_active[eq] = 1 if on else 0
+        g = self.model.body(f"obj_{obj}").geomadr[0]
+        self.model.geom_contype[g], self.model.geom_conaffinity[g] = (_HELD, 0) if on else (1, 1)
 
     def _nearest_object(self, side: str) -> str | None:
         if not self.objects:

@@ -85,6 +85,14 @@ class Runner:
         """Answer one command (Ack or ErrorReply); see :data:`ALLOWED`."""
         if cmd is None:
             return refuse("bad_request", "empty command: send a controller.command.v1 message with an op")
+        if cmd.op == "load" and cmd.model is None and cmd.task:
+            with self.lock:
+                if "load" not in ALLOWED[self.state]:
+                    return self._wrong_state("load")
+            fetched = self._fetch(cmd.task)   # a bus query: outside the lock (the control loop keeps running)
+            if isinstance(fetched, ErrorReply):
+                return fetched
+            cmd = Command(op="load", model=fetched, task=cmd.task, operator=cmd.operator)
         with self.lock:
             op = cmd.op
             if op == "status":
@@ -96,21 +104,25 @@ class Runner:
                 self.message = f"emergency stop by {cmd.operator or 'operator'} (was {prev})"
                 return Ack(message=self.message, detail=self.status_detail())
             if op not in ALLOWED[self.state]:
-                allowed = sorted(ALLOWED[self.state] | {"status", "estop"})
-                return refuse("wrong_state", f"cannot {op} in state {self.state!r}; allowed: {', '.join(allowed)}")
+                return self._wrong_state(op)
             return getattr(self, f"_cmd_{op}")(cmd)
+
+    def _wrong_state(self, op: str) -> ErrorReply:
+        allowed = sorted(ALLOWED[self.state] | {"status", "estop"})
+        return refuse("wrong_state", f"cannot {op} in state {self.state!r}; allowed: {', '.join(allowed)}")
+
+    def _fetch(self, task: str) -> TaskModel | ErrorReply:
+        if self.fetch_model is None:
+            return refuse("unavailable", "loading by task name needs the bus (no model source configured)")
+        try:
+            return self.fetch_model(task)
+        except (TimeoutError, RuntimeError, ValueError) as e:
+            return refuse("not_found", f"could not fetch the model of task {task!r}: {e}")
 
     def _cmd_load(self, cmd: Command) -> Ack | ErrorReply:
         model = cmd.model
         if model is None:
-            if not cmd.task:
-                return refuse("bad_request", "load needs a model or a task name (Command.model / Command.task)")
-            if self.fetch_model is None:
-                return refuse("unavailable", "loading by task name needs the bus (no model source configured)")
-            try:
-                model = self.fetch_model(cmd.task)
-            except (TimeoutError, RuntimeError, ValueError) as e:
-                return refuse("not_found", f"could not fetch the model of task {cmd.task!r}: {e}")
+            return refuse("bad_request", "load needs a model or a task name (Command.model / Command.task)")
         if not any(e.kind == "grasp" for e in model.edges):
             return refuse("bad_model", f"task model {model.task!r} has no grasp edge: no hand has anything to move")
         self.model, self.scene, self.controller = model, None, None

@@ -79,6 +79,21 @@ class HandPlan:
     primary: bool = True        # False: the second hand on an object another hand moves (symmetric grasp)
 
 
+def _check_vmp(c: Constraint) -> None:
+    """A VMP fits its constraint: (K, D) weights for K centres, D = 3 (keypoint) or 3/6 (pose)."""
+    v = c.vmp
+    if v is None:
+        return
+    dims = (3, 6) if c.type == "pose" else (3,)
+    w = v.weights.to_numpy()
+    if w.ndim != 2 or w.shape[0] != len(v.centres) or w.shape[1] not in dims:
+        raise ValueError(f"vmp.weights shape {list(w.shape)} must be ({len(v.centres)}, {' or '.join(map(str, dims))})")
+    if len(v.start) != w.shape[1] or len(v.goal) != w.shape[1]:
+        raise ValueError(f"vmp.start/goal must have {w.shape[1]} numbers, got {len(v.start)}/{len(v.goal)}")
+    if not v.width > 0 or not v.duration > 0:
+        raise ValueError(f"vmp.width and vmp.duration must be > 0, got {v.width} and {v.duration}")
+
+
 def compile_plan(model: TaskModel, objects: dict[str, int], categories: dict[str, str],
                  grasp_keypoints: tuple[int, ...] = (9,)) -> dict[str, HandPlan]:
     """Hand plans for ``model`` in a scene with ``objects`` (name → number of points) and their categories.
@@ -154,6 +169,7 @@ def compile_plan(model: TaskModel, objects: dict[str, int], categories: dict[str
             try:
                 lc = LocalConstraint(c)
                 coords = fr.local_coords.to_numpy().astype(float)
+                _check_vmp(c)
             except (ConstraintError, ValueError) as err:
                 raise PlanError(f"{where}: {err}") from None
             if coords.shape != (len(fr.neighbours), 3):

@@ -57,19 +57,63 @@ class HandDetector:
                                                min_detection_confidence=s.min_detection_confidence,
                                                min_tracking_confidence=s.min_tracking_confidence)
 
+        self._roi = None
+        self._recent: list[tuple[int, np.ndarray, float]] = []  # (frame, centre, size) of recent detections
+        self._frame = 0
+
     def detect(self, rgb: np.ndarray, where: str = "frame") -> list[Detection]:
-        """Hands in one RGB image (H, W, 3) uint8."""
+        """Hands in one RGB image (H, W, 3) uint8 (the next frame of the video)."""
         if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise HandposeError(f"{where}: expected an RGB image (H, W, 3) uint8, got "
                                 f"{getattr(rgb, 'dtype', type(rgb).__name__)} {getattr(rgb, 'shape', '')}")
-        h, w = rgb.shape[:2]
-        res = self._hands.process(np.ascontiguousarray(rgb))
+        out = self._parse(self._hands.process(np.ascontiguousarray(rgb)), rgb.shape[1], rgb.shape[0], 0.0, 0.0, 1.0)
+        if self.settings.roi_redetect and len(out) < self.settings.max_num_hands:
+            out += self._redetect(rgb, out)
+        self._recent = [r for r in self._recent if self._frame - r[0] < self.settings.roi_max_gap_frames]
+        for d in out:
+            self._recent.append((self._frame, d.centre, float(np.ptp(d.uv, axis=0).max())))
+        self._frame += 1
+        return out
+
+    def _redetect(self, rgb: np.ndarray, found: list[Detection]) -> list[Detection]:
+        """Look again, enlarged, where a hand was seen lately but not in this frame (small hands are missed by
+        the full-image palm detector)."""
+        import cv2
+        import mediapipe as mp
+
+        s, (h, w) = self.settings, rgb.shape[:2]
+        extra: list[Detection] = []
+        latest: dict[int, tuple[np.ndarray, float]] = {}
+        for _f, c, size in sorted(self._recent, key=lambda r: r[0]):  # one box per place, the latest
+            k = next((i for i, (c2, _s) in latest.items() if np.linalg.norm(c - c2) < size), len(latest))
+            latest[k] = (c, size)
+        for c, size in latest.values():
+            if any(np.linalg.norm(d.centre - c) < size for d in found + extra):
+                continue
+            half = max(size * s.roi_margin / 2, 24.0)
+            x0, y0 = int(max(c[0] - half, 0)), int(max(c[1] - half, 0))
+            x1, y1 = int(min(c[0] + half, w)), int(min(c[1] + half, h))
+            if x1 - x0 < 16 or y1 - y0 < 16:
+                continue
+            f = float(np.clip(s.roi_min_side_px / max(x1 - x0, y1 - y0), 1.0, 4.0))
+            crop = cv2.resize(np.ascontiguousarray(rgb[y0:y1, x0:x1]), None, fx=f, fy=f,
+                              interpolation=cv2.INTER_LINEAR)
+            if self._roi is None:
+                self._roi = mp.solutions.hands.Hands(static_image_mode=True, max_num_hands=1,
+                                                     model_complexity=s.model_complexity,
+                                                     min_detection_confidence=s.min_detection_confidence)
+            extra += self._parse(self._roi.process(crop), crop.shape[1], crop.shape[0], x0, y0, f)
+        return extra
+
+    def _parse(self, res, w: int, h: int, x0: float, y0: float, f: float) -> list[Detection]:
+        """Detections of a MediaPipe result on an image of w×h that is the full frame's region from (x0, y0)
+        scaled by f: u_full = x0 + (u + ½) / f − ½."""
         out: list[Detection] = []
         if not res.multi_hand_landmarks:
             return out
         worlds = res.multi_hand_world_landmarks or [None] * len(res.multi_hand_landmarks)
         for lm, wl, hd in zip(res.multi_hand_landmarks, worlds, res.multi_handedness):
-            uv = np.array([[p.x * w - 0.5, p.y * h - 0.5] for p in lm.landmark], dtype=np.float64)
+            uv = np.array([[x0 + p.x * w / f - 0.5, y0 + p.y * h / f - 0.5] for p in lm.landmark], dtype=np.float64)
             if wl is not None:
                 world = np.array([[p.x, p.y, p.z] for p in wl.landmark], dtype=np.float64)
             else:  # no world landmarks: relative z only (in units of image width)
@@ -81,6 +125,8 @@ class HandDetector:
 
     def close(self) -> None:
         self._hands.close()
+        if self._roi is not None:
+            self._roi.close()
 
     def __enter__(self) -> "HandDetector":
         return self

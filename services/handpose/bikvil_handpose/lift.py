@@ -1,20 +1,20 @@
 """Lifting 2-D hand landmarks to 3-D with depth and intrinsics, robust to occlusion (pure).
 
-For joint j at pixel (u_j, v_j):
+For joint j at pixel (u_j, v_j), with parent p(j) in the kinematic tree (wrist → finger bases → tips):
 
-1. measured depth d_j = median of the valid depths in a (2r+1)² window around the pixel (missing when the
-   window has none, or when an object mask covers the pixel: the object is in front of the joint);
-2. MediaPipe's world landmarks give each joint's depth relative to the hand, w_j (metres), so
-   c_j = d_j − σ·w_j estimates one number for the whole hand; c = median_j c_j. σ = ±1: a single image
-   cannot tell a hand from its depth mirror image, and MediaPipe's relative depth does come out mirrored
-   (fingers towards instead of away from the camera), so the sign with more joints agreeing with the depth
-   readings is taken (``fit_depth_sign``);
-3. a joint is *visible* when |c_j − c| ≤ ``occlusion_tolerance_m``; otherwise its depth reading belongs to
-   something in front of (or behind) it;
-4. re-basing (the paper's idea, with MediaPipe's relative depth in place of a hand mesh): the anchor a is the
-   first visible joint in ``ANCHOR_PRIORITY``; visible joints keep z_j = d_j, the others get
-   z_j = d_a + σ(w_j − w_a); every z is pushed back by ``joint_depth_offset_m`` (skin surface → joint centre);
-5. back-projection: X_j = ((u_j − cx) z_j / fx, (v_j − cy) z_j / fy, z_j).
+1. measured depth d_j = median of the valid depths in a (2r+1)² window around the pixel; missing when the
+   window has none or an object mask covers the pixel (the paper's object-hand mask overlay: the object is in
+   front of the joint);
+2. plausibility: readings farther than ``hand_depth_band_m`` from the median depth of the palm joints are
+   occluders or background; walking the tree from the wrist, a reading that differs from its nearest plausible
+   ancestor a by more than the bone lengths between them (|d_j − d_a| > Σ L + ``chain_tolerance_m``, L from
+   MediaPipe's metric world landmarks) is dropped too. The rest are the *visible* joints;
+3. re-basing (the paper's idea, with MediaPipe's relative depth w_j in place of a hand mesh): an occluded joint
+   takes its nearest visible ancestor b (else the first visible joint in ``ANCHOR_PRIORITY``) and
+   z_j = d_b + σ(w_j − w_b). σ = ±1: one image cannot tell a hand from its depth mirror image and MediaPipe's
+   relative depth does come out mirrored, so the sign that best fits the visible readings is used
+   (``fit_depth_sign``). Every z is pushed back by ``joint_depth_offset_m`` (skin surface → joint centre);
+4. back-projection: X_j = ((u_j − cx) z_j / fx, (v_j − cy) z_j / fy, z_j).
 """
 from __future__ import annotations
 
@@ -48,6 +48,40 @@ def backproject(uv: np.ndarray, z: np.ndarray, fx: float, fy: float, cx: float, 
     return np.stack([(uv[:, 0] - cx) * z / fx, (uv[:, 1] - cy) * z / fy, z], axis=1)
 
 
+#: parent of each joint in the MANO/MediaPipe tree (-1: the wrist is the root)
+PARENT = (-1, 0, 1, 2, 3, 0, 5, 6, 7, 0, 9, 10, 11, 0, 13, 14, 15, 0, 17, 18, 19)
+PALM = (0, 1, 5, 9, 13, 17)
+
+
+def plausible(d: np.ndarray, world: np.ndarray, band: float, chain_tol: float) -> np.ndarray:
+    """(21,) bool: depth readings that fit a hand (step 2 of the module docstring)."""
+    ok = np.isfinite(d)
+    if not ok.any():
+        return ok
+    palm = [j for j in PALM if ok[j]]
+    ref = float(np.median(d[palm] if palm else d[ok]))
+    ok &= np.abs(np.where(ok, d, ref) - ref) <= band
+    bone = np.array([0.0] + [float(np.linalg.norm(world[j] - world[PARENT[j]])) for j in range(1, 21)])
+    for j in range(1, 21):  # parents come before children in this order
+        if not ok[j]:
+            continue
+        a, length = PARENT[j], bone[j]
+        while a >= 0 and not ok[a]:
+            length += bone[a]
+            a = PARENT[a]
+        if a >= 0 and abs(d[j] - d[a]) > length + chain_tol:
+            ok[j] = False
+    return ok
+
+
+def _depth_sign(d: np.ndarray, wz: np.ndarray, visible: np.ndarray, anchor: int) -> float:
+    """+1 or −1: which of MediaPipe's relative depth or its mirror fits the visible readings better."""
+    rel_d, rel_w = d[visible] - d[anchor], wz[visible] - wz[anchor]
+    if rel_d.size < 3:
+        return 1.0
+    return 1.0 if np.median(np.abs(rel_d - rel_w)) <= np.median(np.abs(rel_d + rel_w)) else -1.0
+
+
 def lift_hand(uv: np.ndarray, world: np.ndarray, depth: np.ndarray, fx: float, fy: float, cx: float, cy: float,
               settings: HandposeSettings, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(21, 3) joints in metres (camera frame) and (21,) bool visible; all-NaN joints when no joint is usable.
@@ -57,23 +91,19 @@ def lift_hand(uv: np.ndarray, world: np.ndarray, depth: np.ndarray, fx: float, f
     """
     s = settings
     d = window_depth(depth, uv, s.depth_window_px, s.min_depth_m, s.max_depth_m, mask)
-    ok = np.isfinite(d)
-    visible = np.zeros(len(uv), bool)
-    if ok.sum() < max(s.min_visible_joints, 1):
-        return np.full((len(uv), 3), np.nan), visible
-    best = None
-    for sign in ((1.0, -1.0) if s.fit_depth_sign else (1.0,)):
-        wz = sign * world[:, 2]
-        cj = d - wz
-        c = float(np.median(cj[ok]))
-        resid = np.abs(cj - c)
-        vis = ok & (resid <= s.occlusion_tolerance_m)
-        key = (int(vis.sum()), -float(np.median(resid[ok])))
-        if best is None or key > best[0]:
-            best = (key, wz, vis)
-    _key, wz, visible = best
+    visible = plausible(d, world, s.hand_depth_band_m, s.chain_tolerance_m)
     if visible.sum() < max(s.min_visible_joints, 1):
         return np.full((len(uv), 3), np.nan), visible
-    anchor = next(j for j in ANCHOR_PRIORITY if j < len(uv) and visible[j])
-    z = np.where(visible, d, d[anchor] + (wz - wz[anchor])) + s.joint_depth_offset_m
+    anchor = next(j for j in ANCHOR_PRIORITY if visible[j])
+    wz = world[:, 2] * (_depth_sign(d, world[:, 2], visible, anchor) if s.fit_depth_sign else 1.0)
+    z = d.copy()
+    for j in range(21):
+        if visible[j]:
+            continue
+        b = PARENT[j]
+        while b >= 0 and not visible[b]:
+            b = PARENT[b]
+        b = anchor if b < 0 else b
+        z[j] = d[b] + (wz[j] - wz[b])
+    z = z + s.joint_depth_offset_m
     return backproject(uv, z, fx, fy, cx, cy), visible

@@ -21,6 +21,14 @@ class HandposeSettings:
     """MediaPipe palm-detection confidence to accept a new hand."""
     min_tracking_confidence: float = 0.5
     """MediaPipe landmark-tracking confidence below which it re-detects."""
+    roi_redetect: bool = True
+    """Where a hand was seen in the last ``roi_max_gap_frames`` frames but not now, look again in an enlarged crop."""
+    roi_max_gap_frames: int = 10
+    """How long after its last sighting a hand is looked for again in a crop."""
+    roi_margin: float = 4.0
+    """Crop side as a multiple of the hand's last extent in pixels."""
+    roi_min_side_px: int = 192
+    """Crops are enlarged to at least this side (MediaPipe's palm detector input), at most 4×."""
     mirrored_input: bool = False
     """True if frames are selfie-mirrored (MediaPipe's assumption); bikvil cameras are not, so labels are swapped."""
     side_prior: str = "egocentric"
@@ -39,10 +47,12 @@ class HandposeSettings:
     """Frames a track may miss detections and still be continued."""
     depth_window_px: int = 2
     """Half side of the window around a landmark whose median depth is taken ((2r+1)² pixels)."""
-    occlusion_tolerance_m: float = 0.03
-    """A joint whose measured depth disagrees by more than this with the hand's depth (from MediaPipe's
-    relative z) is taken as occluded and placed relative to a visible joint instead."""
-    fit_depth_sign: bool = True
+    hand_depth_band_m: float = 0.15
+    """Depth readings farther than this from the palm's median depth belong to an occluder or the background."""
+    chain_tolerance_m: float = 0.03
+    """A reading may differ from its nearest visible ancestor joint's by the bone lengths between them plus
+    this much; beyond, the joint is taken as occluded and placed relative to a visible joint instead."""
+    fit_depth_sign: bool = False
     """Take MediaPipe's relative depth or its mirror image, whichever more depth readings agree with."""
     joint_depth_offset_m: float = 0.008
     """Depth from the visible skin surface to the joint centre (about half a finger's thickness)."""

@@ -63,7 +63,7 @@ def create_app(svc: IngestService) -> FastAPI:
     @app.get("/healthz", summary="Liveness and counts")
     def healthz():
         return {"ok": True, "demos": len(svc.store.demos), "tasks": len(svc.store.tasks()),
-                "bus": svc.bus is not None, "queued": svc._jobs.unfinished_tasks}
+                "bus": svc.bus is not None, "queued": svc.queued()}
 
     @app.post("/v1/demos", status_code=201, summary="Upload a demo bundle zip or a trajectory .npz",
               openapi_extra={"requestBody": {"content": {"multipart/form-data": {"schema": {

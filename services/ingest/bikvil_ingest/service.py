@@ -11,8 +11,6 @@ import queue
 import threading
 import time
 
-import msgspec
-
 from bikvil_proto import Progress, decode, encode
 from bikvil_proto.codec import DecodeError
 from bikvil_proto.demo import DemoStatus
@@ -28,8 +26,6 @@ from .store import DemoRecord, DemoStore
 from .validate import check_token, check_upload
 
 log = logging.getLogger("bikvil.ingest")
-
-_DEMO_KEY = ("demo", "task", "demo_id", "kind")
 
 
 class IngestService:
@@ -73,8 +69,9 @@ class IngestService:
         if self._worker.is_alive():
             self._worker.join(timeout=10)
 
-    def idle(self) -> bool:
-        return self._jobs.unfinished_tasks == 0
+    def queued(self) -> int:
+        """Jobs (frame sending, assembling) not finished yet."""
+        return self._jobs.unfinished_tasks
 
     # -- uploads ----------------------------------------------------------------------------------
     def upload(self, task: str | None, filename: str, data: bytes, token: str | None) -> tuple[DemoRecord, bool]:
@@ -314,7 +311,3 @@ class IngestService:
         except Exception:
             log.exception("status of %s not published", rec.id)
 
-
-def to_json(msg) -> dict:
-    """A message as JSON-ready builtins (bytes as base64)."""
-    return msgspec.to_builtins(msg)

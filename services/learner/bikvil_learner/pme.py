@@ -47,9 +47,6 @@ class PMESettings:
     often nearly interpolates them, an S-shaped curve (a wavy surface) through the noise that scores as bent"""
     min_residual_dof_surface: float = 3.0
     """the same for surfaces"""
-    reselect: bool = False
-    min_residual_share: float = 0.0
-    """... and at least this share of the points"""
     gcv_gamma: float = 1.0
     """γ of the (modified) GCV n·RSS / (n − γ·tr H)² that picks λ (1 = plain GCV)"""
     max_iter: int = 10               #: most alternations of smoothing and projection
@@ -225,15 +222,13 @@ def _normalise(t: np.ndarray) -> np.ndarray:
     return (t - lo) / (span if span > 1e-12 else 1.0)
 
 
-def _alternate(Y: np.ndarray, w: np.ndarray, t: np.ndarray, lam: float, st: PMESettings, choose=None):
+def _alternate(Y: np.ndarray, w: np.ndarray, t: np.ndarray, lam: float, st: PMESettings):
     """Alternate smoothing and projection from parameters t. Returns (f, box lo, box hi, t, objective, msd)."""
     d = t.shape[1]
     t = _normalise(t)
     n_grid = st.project_grid if d == 1 else st.project_grid_2d
     prev = np.inf
     for _ in range(st.max_iter):
-        if choose is not None:
-            lam = choose(t)
         f = _tps_fit(t, Y, w, lam)
         lo, hi = t.min(axis=0), t.max(axis=0)
         ext = st.extend * (hi - lo)
@@ -272,10 +267,8 @@ def _fit(X: np.ndarray, d: int, st: PMESettings) -> tuple[_TPS, np.ndarray, np.n
         raise ValueError("PME surface input points lie on one line: no surface to fit")
     t_iso = _normalise(_isomap(Y, d, st.n_neighbours))
     lam = _gcv_lambda(t_iso, Y, w, st.lambdas, st.gcv_gamma,
-                      max(st.min_residual_dof if d == 1 else st.min_residual_dof_surface,
-                          st.min_residual_share * Y.shape[0]))
-    choose = (lambda tt: _gcv_lambda(tt, Y, w, st.lambdas, st.gcv_gamma, max(st.min_residual_dof if d == 1 else st.min_residual_dof_surface, st.min_residual_share * Y.shape[0]))) if st.reselect else None
-    fits = [_alternate(Y, w, t_iso, lam, st, choose)]
+                      st.min_residual_dof if d == 1 else st.min_residual_dof_surface)
+    fits = [_alternate(Y, w, t_iso, lam, st)]
     if d == 2:
         fits.append(_alternate(Y, w, Y @ Vt[:d].T, lam, st))
     f, lo, hi, t, _, msd = min(fits, key=lambda r: r[4])

@@ -140,8 +140,8 @@ _TABLE_II = {
         {("pan", "potmat"): {"p2p", "p2c", "p2P"}, ("cutboard", "pan"): {"p2p", "p2P"}},
         {("left_hand", "cutboard"), ("right_hand", "pan")}, "loosely_coupled", "left_hand",
         {("pan", "potmat"): {"p2p", "p2c", "p2P"}, ("cutboard", "pan"): {"p2p", "p2P"}},
-        {("pan", v("pan")), ("cutboard", v("cutboard")), ("pan", "cutboard"), ("potmat", "pan")},
-        static={"potmat"},
+        {("pan", v("pan")), ("pan", "cutboard"), ("potmat", "pan")}, static={"potmat"},
+        truncated={("cutboard", v("cutboard"))},
         source="Table II, Pl_cb,pa with 8 demos; §VI-B"),
     # Pl_sp,pt(6): plate -> tablemat 4×p2p; spoon -> tablemat p2p, p2P; spoon -> plate p2p, p2P; loosely
     # coupled (constraints between the grasped objects, and a shared master, the tablemat).

@@ -1,4 +1,4 @@
-"""``bikvil don ...``: train and check Dense Object Net descriptor models."""
+"""``bikvil don ...``: train and check Dense Object Net descriptor models; ``bikvil tracking bundle``: track a bundle."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,6 +7,48 @@ import typer
 
 
 def register(app: typer.Typer) -> None:
+    trk = typer.Typer(no_args_is_help=True, help="Tracking: candidate points of a demo bundle in 3-D, without the bus.")
+    app.add_typer(trk, name="tracking")
+
+    @trk.command("bundle")
+    def bundle_cmd(bundle: Path = typer.Argument(..., help="demo bundle (zip or directory)"),
+                   out: Path = typer.Option(..., "--out", help="output .npz: points/<obj>, valid/<obj>, canonical/<obj>, time"),
+                   step: int = typer.Option(1, help="use every step-th frame of the task segment")):
+        """Track a demo bundle's objects and write their 3-D candidate point trajectories to an .npz."""
+        import numpy as np
+        from rich.progress import Progress
+
+        from bikvil_shared.bundle import BundleError
+
+        from .bundle_input import frames_from_bundle
+        from .don.model import DonModelError, ModelCache
+        from .frames import FrameError
+        from .masks import MaskError
+        from .pipeline import TrackingError, track_demo
+        from .settings import TrackingSettings
+
+        try:
+            s = TrackingSettings.from_env()
+            f = frames_from_bundle(bundle, step=step)
+            cache = ModelCache(s.don.checkpoint_dir or None)
+            models = {c: m for c in set(f.categories.values()) if (m := cache.get(c)) is not None}
+            with Progress() as bar:
+                job = bar.add_task(f"track {f.task}/{f.demo}", total=f.T)
+                res = track_demo(f, s, models, progress=lambda st, d, n: bar.update(job, completed=d * f.T / max(n, 1))
+                                 if st == "flow" else None)
+        except (BundleError, FrameError, MaskError, TrackingError, DonModelError, ValueError) as e:
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(2)
+        t = res.tracks
+        arrays = {"time": t.time.to_numpy()}
+        for o in t.points:
+            arrays[f"points/{o}"] = t.points[o].to_numpy()
+            arrays[f"valid/{o}"] = t.valid[o].to_numpy()
+            arrays[f"canonical/{o}"] = t.canonical[o].to_numpy()
+        np.savez_compressed(out, **arrays)
+        typer.echo(f"wrote {out}: {len(t.points)} objects, {f.T} frames, valid "
+                   + ", ".join(f"{o} {t.valid[o].to_numpy().mean():.2f}" for o in t.points))
+
     don = typer.Typer(no_args_is_help=True, help="Dense Object Nets: per-category descriptor models for tracking.")
     app.add_typer(don, name="don")
 

@@ -3,8 +3,8 @@
 1. Table plane (RANSAC on frame 0): plane n·X + d = 0 through three random points; keep the plane with the
    most points within ``plane_inlier_m``; refine by least squares (SVD) on its inliers; orient n towards the camera.
 2. Per frame, pixels whose 3-D point lies more than ``min_height_m`` above the plane are clustered in 3-D
-   (DBSCAN, radius ``cluster_eps_m``, at least 1.6 grid spacings) on a strided grid; every above-plane pixel takes the label of its
-   nearest clustered grid point.
+   (DBSCAN, radius ``cluster_eps_m`` but at least ``cluster_eps_spacing`` grid spacings on the table) on a
+   strided grid; every above-plane pixel takes the label of its nearest clustered grid point.
    What a cluster encloses in the image is filled (flat middles of plates and trays).
    Clusters touching the image border are taken for the demonstrator's arms and skipped.
 3. Identity: in frame 0 the N largest clusters become the N objects of the bundle's list, ordered left to right
@@ -89,16 +89,20 @@ class DepthSegmenter:
             self.plane = fit_plane(sub, s, self.rng)
         n, d = self.plane
         above = valid & ((X @ n + d) > s.min_height_m)
+        stride = s.stride if s.stride > 0 else max(1, depth.shape[1] // 320)
         grid = np.zeros_like(above)
-        grid[::s.stride, ::s.stride] = True
+        grid[::stride, ::stride] = True
         gv, gu = np.nonzero(above & grid)
         labels_img = np.zeros(depth.shape, np.int32)
         if len(gv) < s.cluster_min_points:
             return labels_img, []
         g = X[gv, gu]
         # the grid spacing in metres grows with depth and stride: keep a few grid neighbours inside eps
-        spacing = s.stride * float(np.median(g[:, 2])) / self.K[0, 0]
-        eps = max(s.cluster_eps_m, 1.6 * spacing)
+        # (a slanted table stretches it by 1 / cos of the angle between the viewing ray and the table normal)
+        ray = np.median(g, axis=0)
+        cos = max(abs(float(n @ ray)) / float(np.linalg.norm(ray)), 0.3)
+        spacing = stride * float(ray[2]) / self.K[0, 0] / cos
+        eps = max(s.cluster_eps_m, s.cluster_eps_spacing * spacing)
         lab = DBSCAN(eps=eps, min_samples=s.cluster_min_points).fit_predict(g)
         keep = lab >= 0
         if not keep.any():

@@ -19,9 +19,10 @@ class MaskSettings:
     fill_holes: bool = True              #: fill what a cluster encloses in the image (a plate's flat middle inside its rim)
     skip_border_clusters: bool = True    #: clusters touching the image border are the demonstrator's arms, not objects
     max_depth_m: float = 3.0             #: ignore depth beyond this (m)
-    stride: int = 3                      #: pixel stride for clustering (speed)
+    stride: int = 0                      #: pixel stride for clustering (speed); 0 = image width // 320, at least 1
     cluster_eps_m: float = 0.015         #: DBSCAN neighbourhood radius (m)
-    cluster_min_points: int = 5          #: DBSCAN core-point size (after striding)
+    cluster_eps_spacing: float = 2.2     #: DBSCAN radius at least this many grid spacings (stride on the table)
+    cluster_min_points: int = 4          #: DBSCAN core-point size (after striding)
     min_cluster_pixels: int = 60         #: smaller clusters are noise (full-resolution pixels)
     sam_checkpoint: str = ""             #: path of a Segment Anything checkpoint; empty = depth clustering
     sam_model_type: str = "vit_b"        #: SAM backbone of that checkpoint (vit_b, vit_l, vit_h)

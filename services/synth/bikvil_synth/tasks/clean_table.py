@@ -42,6 +42,6 @@ def script(s: Script) -> Script:
         s.move("sponge", f, f + stroke_f, pose(p, yaw))
         f += stroke_f
     top_grasp(s, "right_hand", "sponge", f_g, f + s.frame(0.25), sp.anchors["top_centre"],
-              np.array([-0.4, 1.0, 0.0]), 0.55)
+              np.array([-1.0, 0.3, 0.0]))  # fingers across the view: a hand seen side-on is found
     s.truth.update(strokes=n, wipe_centre=centre.tolist(), on_table=True)
     return s.finish((f + s.frame(1.3)) / s.settings.fps)

@@ -20,8 +20,14 @@ def _to_obj(P: np.ndarray, d_world: np.ndarray) -> np.ndarray:
     return P[:3, :3].T @ d_world
 
 
+#: finger closure of a hold from above on a flat or thin object (0 open, 1 fist): kept low, so that the
+#: fingers stay visible and a hand detector (MediaPipe) still finds the hand — 0.25 found about 80 % of held
+#: hands in place-spoon renders, 0.6 under 40 %
+FLAT_HOLD_CLOSURE = 0.25
+
+
 def top_grasp(s: Script, hand: str, obj: str, f0: int, f1: int, point: np.ndarray,
-              fingers_world: np.ndarray, closure: float = 0.6) -> Grasp:
+              fingers_world: np.ndarray, closure: float = FLAT_HOLD_CLOSURE) -> Grasp:
     """Palm down over ``point`` (object frame), fingers along ``fingers_world`` (horizontal part used)."""
     P = s.pose_at(obj, f0)
     d = np.asarray(fingers_world, float).copy()
@@ -30,8 +36,13 @@ def top_grasp(s: Script, hand: str, obj: str, f0: int, f1: int, point: np.ndarra
     return s.grasp(hand, obj, f0, f1, point, _to_obj(P, _unit(d)), _to_obj(P, np.array([0, 0, -1.0])), closure)
 
 
-def perpendicular_fingers(P: np.ndarray, axis_obj: np.ndarray, prefer_world=(0, 1, 0)) -> np.ndarray:
-    """A horizontal world direction across an object axis, the one closest to ``prefer_world``."""
+#: the way a hand's fingers naturally point when it reaches forward: inwards and away from the person
+NATURAL_FINGERS = {"left_hand": (0.6, 0.8, 0.0), "right_hand": (-0.6, 0.8, 0.0)}
+
+
+def perpendicular_fingers(P: np.ndarray, axis_obj: np.ndarray, hand: str) -> np.ndarray:
+    """A horizontal world direction across an object axis, the one closest to the hand's natural direction."""
+    prefer_world = NATURAL_FINGERS[hand]
     a = P[:3, :3] @ np.asarray(axis_obj, float)
     d = np.cross([0, 0, 1.0], a)
     d[2] = 0

@@ -7,14 +7,14 @@ import numpy as np
 from bikvil_shared.geometry import rotation_about
 
 from .base import Script, jitter, pose, yaw_of
-from .grips import perpendicular_fingers, top_grasp
+from .grips import FLAT_HOLD_CLOSURE, perpendicular_fingers, top_grasp
 from .place_spoon import SPOON_PITCH, SPOON_TURN
 
 #: placement precision of a p2p target (m, standard deviation of the landing point)
 PLACE_SPREAD = 0.0015
-#: how steeply the cutboard is tipped over the pan (rad) and how far it turns in its own plane (± rad)
+#: how steeply the cutboard is tipped over the pan (rad) and how far it turns in its own plane (± rad, spread)
 BOARD_LEAN = 0.4
-BOARD_TWIST = 0.6
+BOARD_TWIST = 1.4
 
 
 def _place_on(s: Script, hand: str, name: str, f_g: int, f_end: int, anchor: str, target: np.ndarray,
@@ -48,7 +48,7 @@ def _spoon_to(s: Script, target: np.ndarray, f_g: int, f_end: int, radius: float
     sp = s.objects["spoon"]
     S0 = s.pose_at("spoon", f_g)
     _place_on(s, "left_hand", "spoon", f_g, f_end, "head_centre", target, yaw_of(S0) + SPOON_TURN * (2 * s.spread(2) - 1),
-              sp.anchors["handle"], perpendicular_fingers(S0, [1, 0, 0]), 0.55, 0.1,
+              sp.anchors["handle"], perpendicular_fingers(S0, [1, 0, 0], "left_hand"), lift=0.1,
               pitch=SPOON_PITCH)
     s.truth["spoon_head_final"] = np.asarray(target).tolist()
 
@@ -71,7 +71,7 @@ def spoon_plate(s: Script) -> Script:
     target = mat_c + np.append(s.rng.normal(0, PLACE_SPREAD, 2), 0)
     f_sg, f_se = f_p + s.frame(0.1), f_p + s.frame(1.9 * j)
     _place_on(s, "right_hand", "plate", f_g, f_p, "centre", target + [0, 0, pl.anchors["centre"][2]],
-              yaw_of(P0) + s.rng.uniform(-0.5, 0.5), rim, -to_hand, 0.5, 0.05)
+              yaw_of(P0) + s.rng.uniform(-0.5, 0.5), rim, -to_hand, lift=0.05)
     # the plate hand keeps holding until the spoon is down (the two hand groups overlap in time)
     s.grasps[-1].f1 = f_se + s.frame(0.3)
     plate_c = target + [0, 0, pl.anchors["centre"][2]]
@@ -104,7 +104,7 @@ def spoon_banana(s: Script) -> Script:
     grip = ba.anchors["centre"]
     target = mat_c + np.append(s.rng.normal(0, PLACE_SPREAD, 2), 0) + [0, 0, ba.anchors["centre"][2]]
     _place_on(s, "right_hand", "banana", f_rg, f_re, "centre", target, yaw_of(B0) + s.rng.uniform(-0.6, 0.6), grip,
-              perpendicular_fingers(B0, [1, 0, 0]), 0.7, 0.1)
+              perpendicular_fingers(B0, [1, 0, 0], "right_hand"), 0.35, 0.1)
     s.truth.update(plate_centre_final=plate_c.tolist(), mat_centre=mat_c.tolist(),
                    banana_centre_final=target.tolist())
     return s.finish((max(f_le, f_re) + s.frame(1.4)) / s.settings.fps)
@@ -125,7 +125,7 @@ def cutboard_pan(s: Script) -> Script:
     yaw_end = -1.3 + 1.5 * s.spread(1) + s.rng.uniform(-0.1, 0.1)  # the handle ends anywhere on an arc
     target = pm_c + np.append(s.rng.normal(0, PLACE_SPREAD, 2), 0)
     _place_on(s, "right_hand", "pan", f_g, f_p, "centre", target + [0, 0, pan.anchors["centre"][2]], yaw_end,
-              pan.anchors["handle"], perpendicular_fingers(P0, [1, 0, 0]), 0.85, 0.06)
+              pan.anchors["handle"], perpendicular_fingers(P0, [1, 0, 0], "right_hand"), 0.6, 0.06)
     f_cg, f_ce = f_p - s.frame(0.6 * j), f_p + s.frame(1.6 * j)
     s.grasps[-1].f1 = f_ce + s.frame(0.3)
     # the board's front edge rests on the pan rim opposite the handle, tipped down into the pan
@@ -138,7 +138,7 @@ def cutboard_pan(s: Script) -> Script:
     yaw_cb = yaw_end
     edge_w = Pe[:3, :3] @ np.array([-0.55 * pan.params["radius"], along, pan.params["height"] + 0.015]) + Pe[:3, 3]
     top_grasp(s, "left_hand", "cutboard", f_cg, 10 ** 6, cb.anchors["grasp"],
-              s.start["cutboard"][:3, :3] @ np.array([1.0, 0, 0]), 0.6)
+              s.start["cutboard"][:3, :3] @ np.array([1.0, 0, 0]))
     Rcb = rotation_about([0, 0, 1], yaw_cb) @ rotation_about([0, 1, 0], lean) @ rotation_about([0, 0, 1], twist)
     end = pose(edge_w - Rcb @ cb.anchors["edge"], R=Rcb)
     C0 = s.pose_at("cutboard", f_cg)

@@ -46,8 +46,8 @@ def _place_spoon_on(s: Script, spoon, plate_pose: np.ndarray, plate, f_grasp: in
                     offset: np.ndarray) -> None:
     """Left hand: grasp the spoon at f_grasp, lift it and lay its head at plate centre + ``offset``."""
     S0 = s.pose_at("spoon", f_grasp)
-    fingers = perpendicular_fingers(S0, [1, 0, 0])
-    top_grasp(s, "left_hand", "spoon", f_grasp, f_end + s.frame(0.25), spoon.anchors["handle"], fingers, 0.55)
+    fingers = perpendicular_fingers(S0, [1, 0, 0], "left_hand")
+    top_grasp(s, "left_hand", "spoon", f_grasp, f_end + s.frame(0.25), spoon.anchors["handle"], fingers)
     centre = plate_pose[:3, :3] @ plate.anchors["centre"] + plate_pose[:3, 3]
     target = centre + plate_pose[:3, :3] @ np.asarray(offset, float)
     pitch = SPOON_PITCH
@@ -113,7 +113,7 @@ def script(s: Script, style: int) -> Script:
     f_move0, f_move1 = f_g + s.frame(0.3 * j), f_g + s.frame(1.6 * j)
     f_spoon = f_move1 + s.frame(0.2 * j)
     f_end = f_spoon + s.frame(1.8 * j)
-    top_grasp(s, "right_hand", "plate", f_g, f_end + s.frame(0.5 * j), rim, -to_hand, 0.5)
+    top_grasp(s, "right_hand", "plate", f_g, f_end + s.frame(0.5 * j), rim, -to_hand)
     mid = 0.5 * (P0 + end)
     mid[:3, :3] = end[:3, :3]
     mid[:3, 3] = 0.5 * (P0[:3, 3] + end[:3, 3]) + [0, 0, 0.03]

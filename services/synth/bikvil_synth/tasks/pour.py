@@ -17,6 +17,8 @@ from .base import Script, jitter, pose
 from .grips import handle_grasp, side_grasp
 
 Z = np.array([0.0, 0.0, 1.0])
+#: the held cup tilts by up to this angle (rad) in a random direction
+CUP_WOBBLE = 0.12
 #: the kettle pours from a direction this far (± rad) around the straight line from its start to the cup
 APPROACH_SPREAD = 0.6
 
@@ -32,8 +34,10 @@ def _cup_move(s: Script, name: str, height: float, radius: float, j: float, tilt
     f_g, f0, f1 = s.frame(1.0 * j), s.frame(1.2 * j), s.frame(2.5 * j)
     side_grasp(s, "left_hand", name, f_g, 10 ** 6, height, radius)
     P0 = s.pose_at(name, f0)
-    d = np.array([s.rng.uniform(0.06, 0.12), s.rng.uniform(0.0, 0.06), s.rng.uniform(0.05, 0.09)])
-    R = rotation_about(Z, s.rng.uniform(-0.2, 0.2)) @ P0[:3, :3]
+    d = np.array([s.rng.uniform(0.06, 0.12), s.rng.uniform(0.0, 0.06), s.rng.uniform(0.04, 0.12)])
+    # a hand-held cup is never quite upright: a small tilt about a random horizontal axis
+    wobble = rotation_about([*s.rng.normal(size=2), 0.0], s.rng.uniform(0.03, CUP_WOBBLE))
+    R = wobble @ rotation_about(Z, s.rng.uniform(-0.2, 0.2)) @ P0[:3, :3]
     if tilt_towards is not None:
         e = _unit(np.array([tilt_towards[0], tilt_towards[1], 0.0]))
         R = rotation_about(np.cross(Z, e), tilt) @ R

@@ -30,9 +30,9 @@ def script(s: Script) -> Script:
     P0 = s.start["serving_tray"]
     fwd = P0[:3, :3] @ np.array([1.0, 0, 0])
     top_grasp(s, "left_hand", "serving_tray", f_g + int(s.rng.integers(0, 2)), f_rel, tray.anchors["handle_left"],
-              fwd, 0.6)
+              fwd)
     top_grasp(s, "right_hand", "serving_tray", f_g + int(s.rng.integers(0, 2)), f_rel, tray.anchors["handle_right"],
-              -fwd, 0.6)
+              -fwd)
     centre = mat.anchors["centre"][2]
     end_xy = mat_xy + s.rng.normal(0, CENTRE_SPREAD / 2, 2)
     end_yaw = tray_yaw + s.rng.uniform(-YAW_TURN, YAW_TURN)

@@ -5,6 +5,10 @@ the canonical maps; non-matches are object pixels of b far from p_a's canonical 
 
     L = mean ‖d_a(p_a) − d_b(p_b)‖²  +  Σ max(0, M − ‖d_a(p_a) − d_b(n)‖)² / (#non-matches with non-zero hinge)
 
+With ``canon_weight`` > 0 the first three descriptor channels are also anchored to the pixel's canonical point
+(scaled by the category's extent): ``+ w · mean ‖d_:3(p) − X_canon(p) / extent‖₁`` — the same correspondences,
+used directly, which makes the tiny CPU budget go much further.
+
 After training, each canonical candidate point gets the mean descriptor of its pixels over the training views.
 """
 from __future__ import annotations
@@ -38,6 +42,7 @@ class TrainSettings:
     lr: float = 2e-3                 #: Adam learning rate
     held_out: float = 0.2            #: fraction of views per instance held out for evaluation
     accuracy_radius_m: float = 0.01  #: a match is correct when its canonical point is within this (m)
+    canon_weight: float = 1.0        #: weight of the canonical-coordinate anchor of the first 3 channels (0 = pure DON)
     seed: int = 0                    #: seed of the split, the pair sampling and the initial weights
     threads: int = 0                 #: torch CPU threads while training (0 = torch's default)
 
@@ -67,7 +72,7 @@ def _gather(desc: torch.Tensor, pix: np.ndarray) -> torch.Tensor:
 
 
 def pair_loss(da: torch.Tensor, db: torch.Tensor, a: View, b: View, s: TrainSettings,
-              rng: np.random.Generator) -> torch.Tensor | None:
+              rng: np.random.Generator, extent: float = 1.0) -> torch.Tensor | None:
     pa, pb = sample_matches(a, b, s.matches_per_pair, s.match_radius_m, rng)
     if len(pa) == 0:
         return None
@@ -78,7 +83,12 @@ def pair_loss(da: torch.Tensor, db: torch.Tensor, a: View, b: View, s: TrainSett
     dist = torch.sqrt(((fa[:, None, :] - fn) ** 2).sum(-1) + 1e-12)
     hinge = F.relu(s.margin - dist) ** 2 * torch.from_numpy(far.astype(np.float32))
     hard = int((hinge > 0).sum())
-    return match + hinge.sum() / max(hard, 1)
+    loss = match + hinge.sum() / max(hard, 1)
+    if s.canon_weight > 0:
+        ta = torch.from_numpy(a.xyz[pa[:, 0], pa[:, 1]] / extent)
+        tb = torch.from_numpy(b.xyz[pb[:, 0], pb[:, 1]] / extent)
+        loss = loss + s.canon_weight * 0.5 * ((fa[:, :3] - ta).abs().sum(-1).mean() + (fb[:, :3] - tb).abs().sum(-1).mean())
+    return loss
 
 
 def point_descriptors(model: DonModel, views: list[View]) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -168,6 +178,8 @@ def _train(views: list[View], category: str, s: TrainSettings, rng: np.random.Ge
     net = DescriptorNet(dim=s.dim, width=s.width)
     opt = torch.optim.Adam(net.parameters(), lr=s.lr)
     steps = max(1, math.ceil(len(train_v) / s.pairs_per_step))
+    allx = np.concatenate([v.xyz[v.mask] for v in train_v])
+    extent = float(np.max(np.ptp(allx, axis=0))) if len(allx) else 1.0
     t0 = time.time()
     loss_v = float("nan")
     for ep in range(s.epochs):
@@ -177,7 +189,7 @@ def _train(views: list[View], category: str, s: TrainSettings, rng: np.random.Ge
             pairs = _pairs(train_v, s.pairs_per_step, s.cross_instance, rng)
             imgs = np.stack([x.rgb for p in pairs for x in p])
             out = net(to_input(imgs))
-            losses = [pair_loss(out[2 * i], out[2 * i + 1], a, b, s, rng) for i, (a, b) in enumerate(pairs)]
+            losses = [pair_loss(out[2 * i], out[2 * i + 1], a, b, s, rng, extent) for i, (a, b) in enumerate(pairs)]
             losses = [x for x in losses if x is not None]
             if not losses:
                 continue
