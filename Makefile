@@ -27,7 +27,8 @@ run: setup
 	$(VENV)/bin/bikvil main-job
 
 test: setup
-	$(VENV)/bin/python -m pytest tests -q -x --timeout=900
+	$(VENV)/bin/python -m pytest tests -q --timeout=900 -p no:cacheprovider
+	$(HANDPOSE_VENV)/bin/python -m pytest tests/handpose -q --timeout=600 -p no:cacheprovider
 
 bench: setup
 	$(VENV)/bin/python bench/run.py

@@ -46,9 +46,22 @@ def main() -> int:
     s = HandposeSettings()
     n = len(rgb) * repeats
     t0 = time.perf_counter()
-    res = estimate_demo(rgb * repeats, depth * repeats, cam, s, masks=masks * repeats, hands=fb.hands)
+    warm = HandDetector(s)
+    t_init = time.perf_counter() - t0
+    warm.detect(rgb[0])  # the first inference sets MediaPipe's graph up
+    t0 = time.perf_counter()
+    res = estimate_demo(rgb * repeats, depth * repeats, cam, s, masks=masks * repeats, hands=fb.hands, detector=warm)
     t_all = time.perf_counter() - t0
+    warm.close()
+    plain_s = HandposeSettings(roi_redetect=False)
+    plain = HandDetector(plain_s)
+    plain.detect(rgb[0])
+    t0 = time.perf_counter()
+    estimate_demo(rgb * repeats, depth * repeats, cam, plain_s, masks=masks * repeats, hands=fb.hands, detector=plain)
+    t_plain = time.perf_counter() - t0
+    plain.close()
     det = HandDetector(s)
+    det.detect(rgb[0])
     t0 = time.perf_counter()
     dets = [det.detect(r) for r in rgb * repeats]
     t_det = time.perf_counter() - t0
@@ -65,6 +78,8 @@ def main() -> int:
     e = np.concatenate(errs) if errs else np.array([np.nan])
     seen = {h: int(np.isfinite(J).all(axis=(1, 2)).sum()) for h, J in res.hands.items()}
     print(f"handpose_fps_640x480: {n / t_all:.1f} frames/s (detect + track + lift, {n} frames)")
+    print(f"handpose_fps_640x480_without_crop_redetection: {n / t_plain:.1f} frames/s")
+    print(f"handpose_detector_start: {t_init * 1000:.0f} ms (once per demo)")
     print(f"handpose_detect_fps_640x480: {n / t_det:.1f} frames/s (MediaPipe Hands alone)")
     print(f"handpose_lift_time: {t_lift * 1000:.2f} ms per hand")
     print(f"handpose_frames_with_hand: {sum(seen.values())} of {n} ({seen})")

@@ -10,6 +10,7 @@ import io
 import os
 import posixpath
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -178,8 +179,8 @@ class ZipStore(Store):
         try:
             with self.zf.open(info) as f:
                 data = f.read(info.file_size + 1)
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError, NotImplementedError) as e:
-            # RuntimeError: encrypted member; NotImplementedError: unsupported compression method
+        except (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, RuntimeError, NotImplementedError) as e:
+            # RuntimeError: encrypted member; NotImplementedError: unsupported compression method; zlib: corrupt data
             raise BundleError(f"{self.label}: {name}: cannot be read from the zip ({e})") from None
         if len(data) > info.file_size:
             raise BundleError(f"{self.label}: {name}: holds more data than its declared size")

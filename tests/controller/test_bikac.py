@@ -13,6 +13,10 @@ from bikvil_controller.vmp import VMPEval
 from bikvil_proto.model import Constraint
 
 
+CURVE = [[-0.1, 0.0, 0.1], [0.0, 0.05, 0.13], [0.1, 0.0, 0.1]]
+SURFACE = [[u, v, 0.1] for u in (-0.1, 0.0, 0.1) for v in (-0.1, 0.0, 0.1)]  # a flat patch 0.1 m above
+
+
 @pytest.fixture(scope="module")
 def robot():
     return Robot()
@@ -42,6 +46,8 @@ def _keypoint_local(c, obj, kp, master):
     ("p2p", {"target": [0.0, 0.0, 0.1]}, lambda x: np.linalg.norm(x - [0, 0, 0.1])),
     ("p2l", {"point": [0.0, 0.0, 0.1], "direction": [1.0, 0.0, 0.0]}, lambda x: np.linalg.norm(x[1:] - [0, 0.1])),
     ("p2P", {"point": [0.0, 0.0, 0.12], "normal": [0.0, 0.0, 1.0]}, lambda x: abs(x[2] - 0.12)),
+    ("p2c", {"curve": CURVE}, lambda x: np.linalg.norm(x - closest_on_polyline(x, np.array(CURVE)))),
+    ("p2S", {"surface": SURFACE, "grid": [3, 3]}, lambda x: abs(x[2] - 0.1) + max(0, abs(x[0]) - 0.1)),
 ])
 def test_unimanual_constraints_converge(robot, ctype, geom, check):
     model, world = hm.unimanual(ctype, geom)

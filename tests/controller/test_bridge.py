@@ -17,8 +17,9 @@ ROBOT = "armar6b"
 
 @pytest.fixture
 def controller(bus_env):
+    # lenient timeouts for a loaded CI machine (test_service checks the 100 ms halt)
     p = subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT, "--plant", "bridge",
-                          "--heartbeat-timeout", "0.5"], env=bus_env)  # lenient: test_service checks the 100 ms halt
+                          "--heartbeat-timeout", "0.5", "--bridge-timeout", "1.0"], env=bus_env)
     yield p
     p.terminate()
     p.wait(10)
@@ -58,7 +59,8 @@ def test_bridge_plant_with_fake_bridge(controller, bus_env, make_bus):
         bridge.terminate()
         bridge.wait(10)
         st = op.wait_state(lambda s: s.state != "running", timeout=10)
-        assert st.state == "failed" and "old" in st.message and st.halted_at > 0
+        assert st.state == "failed" and ("old" in st.message or "no joint states" in st.message) \
+            and st.halted_at > 0
     finally:
         if bridge.poll() is None:
             bridge.terminate()

@@ -200,3 +200,11 @@ def test_state_rate(operator):
     assert rate >= 50, rate
     st = operator.states[-1][1]
     assert len(st.q) == 17 and st.joint_names[0] == "torso" and set(st.tcp) == {"left", "right"}
+
+
+def test_bad_arguments_are_refused(bus_env):
+    for args, what in ((["--robot", "no/slash"], "robot name"), (["--heartbeat-timeout", "0"], "must be > 0"),
+                       (["--plant", "rocket"], "invalid choice")):
+        r = subprocess.run([sys.executable, "-m", "bikvil_controller", *args], env=bus_env, capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 2 and what in r.stderr and "Traceback" not in r.stderr, r.stderr

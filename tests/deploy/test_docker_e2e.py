@@ -148,7 +148,7 @@ def test_place_spoon_end_to_end(stack, tmp_path):
         pytest.skip(f"pipeline parts not written yet: {', '.join(missing)}")
     import httpx
 
-    from bikvil_proto import TaskModelUpdate
+    from bikvil_proto.model import TaskModelUpdate
     from bikvil_shared import topics
     from bikvil_shared.bus import Bus
     from bikvil_shared.config import BusConfig

@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from conftest import free_port, start_router
@@ -92,7 +94,7 @@ def test_router_restart_services_reconnect(mode):
 
 
 # ---- kill -9 of tracking and of learner mid-job ---------------------------------------------------------------
-ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[2]
 PIPELINE = ["ingest", "tracking", "handpose", "learner"]
 TASK = "place_spoon_1"
 #: demos in the fault job (few, small: the point is that none is lost, not the model's quality)
@@ -103,16 +105,26 @@ def _adapter_missing() -> list[str]:
     return [s for s in PIPELINE if not (ROOT / "services" / s / f"bikvil_{s}" / "__main__.py").is_file()]
 
 
-def _synth_options() -> list[str] | None:
-    """Arguments of ``bikvil synth`` for small demos, or None when the command does not exist yet."""
-    r = subprocess.run([str(ROOT / ".venv" / "bin" / "bikvil"), "synth", "--help"], capture_output=True, text=True)
-    if r.returncode != 0:
-        return None
-    small = []
-    for opt, val in (("--width", "320"), ("--height", "240"), ("--frames", "20")):
-        if opt in r.stdout:
-            small += [opt, val]
-    return small
+SYNTH = ("import typer; from bikvil_synth import cli; app = typer.Typer(); app.callback()(lambda: None); "
+         "cli.register(app); app()")
+
+
+def synth(out, demos: int, trajectories_only: bool = False) -> list:
+    """``bikvil synth place_spoon_1``: bundle zips (default) or ground-truth trajectory .npz files."""
+    if importlib.util.find_spec("bikvil_synth.cli") is None:
+        pytest.skip("the synthetic demo maker (bikvil_synth.cli) does not exist yet")
+    # the synth plugin alone (the `bikvil` entry point loads every plugin; one half-written one breaks it)
+    cmd = [sys.executable, "-c", SYNTH, "synth", TASK, "--demos", str(demos), "--out", str(out)]
+    r = subprocess.run(cmd + (["--trajectories-only"] if trajectories_only else []), cwd=ROOT,
+                       capture_output=True, text=True)
+    assert r.returncode == 0, f"bikvil synth failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
+    if trajectories_only:
+        files = sorted(p for p in out.glob("demo_*.npz") if not p.name.endswith(".truth.npz"))
+    else:
+        files = [Path(shutil.make_archive(str(d), "zip", root_dir=d))
+                 for d in sorted(p for p in (out / "bundles").iterdir() if p.is_dir())]
+    assert len(files) == demos, f"bikvil synth wrote {files}"
+    return files
 
 
 class Procs:
@@ -150,78 +162,101 @@ class Procs:
             return ""
 
 
-@pytest.mark.timeout(900)
-def test_kill9_tracking_and_learner_mid_job_loses_no_demo(tmp_path):
-    missing = _adapter_missing()
-    if missing:
-        pytest.skip(f"service adapters not written yet: {', '.join(missing)}")
-    synth = _synth_options()
-    if synth is None:
-        pytest.skip("`bikvil synth` (the synthetic demo maker) does not exist yet")
-    import httpx
+class Job:
+    """Router + the given services as processes, an HTTP client of ingest and a watching Zenoh session."""
 
-    from bikvil_proto import Progress as Prog
-    from bikvil_proto import TaskModelUpdate
-    from bikvil_shared import topics
+    def __init__(self, tmp_path, services: list[str]):
+        missing = [x for x in _adapter_missing() if x in services]
+        if missing:
+            pytest.skip(f"service adapters not written yet: {', '.join(missing)}")
+        from bikvil_proto import Progress as Prog
+        from bikvil_proto.model import TaskModelUpdate
+        from bikvil_shared import topics
 
-    out = tmp_path / "bundles"
-    subprocess.run([str(ROOT / ".venv" / "bin" / "bikvil"), "synth", TASK, "--demos", str(FAULT_DEMOS),
-                    "--out", str(out), *synth], check=True, cwd=ROOT, capture_output=True)
-    bundles = sorted(out.glob("*.zip"))
-    assert len(bundles) == FAULT_DEMOS
+        port, http_port = free_port(), free_port()
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+        self.url = f"http://127.0.0.1:{http_port}"
+        self.router = start_router(port)
+        env = dict(os.environ, BIKVIL_ZENOH_CONNECT=self.endpoint, BIKVIL_ZENOH_MODE="peer",
+                   BIKVIL_DATA_DIR=str(tmp_path / "data"), BIKVIL_INGEST_PORT=str(http_port),
+                   BIKVIL_INGEST_HOST="127.0.0.1", BIKVIL_LOG_LEVEL="INFO")
+        (tmp_path / "logs").mkdir(exist_ok=True)
+        self.procs = Procs(env, tmp_path / "logs")
+        self.services = services
+        self.watch = Bus("fault-watch", BusConfig(mode="peer", connect=[self.endpoint]), announce=False)
+        self.progress: dict[str, list] = {s: [] for s in services}
+        for svc in services:
+            self.watch.subscribe(f"bikvil/progress/{svc}/**", lambda k, m, svc=svc: self.progress[svc].append(m),
+                                 Prog)
+        self.models: list = []
+        self.watch.subscribe(topics.task_model(TASK), lambda k, m: self.models.append(m), TaskModelUpdate)
+        for x in services:
+            self.procs.start(x)
+        assert wait_for(lambda: set(services) <= {a for a, _ in self.watch.alive()}, timeout=120, interval=0.5), \
+            f"services not up: {self.watch.alive()}\n" + "\n".join(self.procs.tail(x) for x in services)
+        assert wait_for(lambda: _http_ok(self.url), timeout=30, interval=0.3), self.procs.tail("ingest")
+        self.ids: list[str] = []
 
-    port, http_port = free_port(), free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    router = start_router(port)
-    env = dict(os.environ, BIKVIL_ZENOH_CONNECT=endpoint, BIKVIL_ZENOH_MODE="peer",
-               BIKVIL_DATA_DIR=str(tmp_path / "data"), BIKVIL_INGEST_PORT=str(http_port),
-               BIKVIL_INGEST_HOST="127.0.0.1", BIKVIL_LOG_LEVEL="INFO")
-    (tmp_path / "logs").mkdir()
-    procs = Procs(env, tmp_path / "logs")
-    watcher = None
+    def upload(self, files) -> None:
+        import httpx
+
+        for f in files:
+            with f.open("rb") as fh:
+                r = httpx.post(f"{self.url}/v1/demos", data={"task": TASK}, files={"file": (f.name, fh)},
+                               timeout=120)
+            assert r.status_code == 201, f"upload of {f.name}: {r.status_code} {r.text}"
+            self.ids.append(r.json()["id"])
+
+    def restart_mid_job(self, svc: str, timeout: float) -> None:
+        """kill -9 ``svc`` once it reports progress on a job, then start it again under the same name."""
+        assert wait_for(lambda: self.progress[svc], timeout=timeout, interval=0.05), \
+            f"{svc} never reported progress\n{self.procs.tail(svc)}\n{_stages(self.url, self.ids)}"
+        self.procs.kill9(svc)
+        self.procs.start(svc)
+
+    def assert_complete(self, n: int, timeout: float) -> None:
+        """A model of all ``n`` demos arrives and every uploaded demo is learned: none was lost."""
+        ok = wait_for(lambda: self.models and self.models[-1].model.n_demos >= n, timeout=timeout, interval=0.5)
+        assert ok, (f"no {n}-demo model after the restart (got {[m.model.n_demos for m in self.models]});\n"
+                    f"demos: {_stages(self.url, self.ids)}\n"
+                    + "\n".join(f"--- {x}\n{self.procs.tail(x)}" for x in self.services))
+        assert wait_for(lambda: all(_stage(self.url, i) == "learned" for i in self.ids), timeout=60, interval=0.5), \
+            _stages(self.url, self.ids)
+        learned = set(self.models[-1].model.demos)   # the model names its demos (ingest ids or names)
+        if learned:
+            lost = [i for i in self.ids if i not in learned and _demo(self.url, i).get("name") not in learned]
+            assert not lost, f"demos {lost} are missing from the model's demos {sorted(learned)}"
+
+    def close(self) -> None:
+        self.watch.close()
+        self.procs.stop()
+        _stop(self.router)
+
+
+@pytest.mark.timeout(600)
+def test_kill9_learner_mid_job_loses_no_demo(tmp_path):
+    """Trajectories straight to the learner; the learner dies while learning and is restarted."""
+    files = synth(tmp_path / "synth", 6, trajectories_only=True)
+    job = Job(tmp_path, ["ingest", "learner"])
     try:
-        for s in PIPELINE:
-            procs.start(s)
-        watcher = Bus("fault-watch", BusConfig(mode="peer", connect=[endpoint]), announce=False)
-        assert wait_for(lambda: set(PIPELINE) <= {s for s, _ in watcher.alive()}, timeout=90, interval=0.5), \
-            f"services not up: {watcher.alive()}\n" + "\n".join(procs.tail(s) for s in PIPELINE)
-        progress: dict[str, list] = {"tracking": [], "learner": []}
-        for svc in progress:
-            watcher.subscribe(f"bikvil/progress/{svc}/**", lambda k, m, svc=svc: progress[svc].append(m), Prog)
-        models: list[TaskModelUpdate] = []
-        watcher.subscribe(topics.task_model(TASK), lambda k, m: models.append(m), TaskModelUpdate)
-        url = f"http://127.0.0.1:{http_port}"
-        assert wait_for(lambda: _http_ok(url), timeout=30, interval=0.3), procs.tail("ingest")
-        ids = []
-        for b in bundles:
-            with b.open("rb") as f:
-                r = httpx.post(f"{url}/v1/demos", data={"task": TASK}, files={"file": (b.name, f)}, timeout=120)
-            assert r.status_code == 201, r.text
-            ids.append(r.json()["id"])
-
-        # 1. tracking dies while tracking a demo; it comes back under the same name
-        assert wait_for(lambda: progress["tracking"], timeout=300, interval=0.1), \
-            "tracking never reported progress\n" + procs.tail("tracking")
-        procs.kill9("tracking")
-        procs.start("tracking")
-        # 2. the learner dies while learning; it comes back too
-        assert wait_for(lambda: progress["learner"] or models, timeout=600, interval=0.1), \
-            "the learner never started\n" + procs.tail("learner") + "\n" + _stages(url, ids)
-        procs.kill9("learner")
-        procs.start("learner")
-
-        # the job completes: a model of every demo, and every demo learned
-        assert wait_for(lambda: models and models[-1].model.n_demos >= FAULT_DEMOS, timeout=600, interval=0.5), \
-            (f"no {FAULT_DEMOS}-demo model after the restarts (got {[m.model.n_demos for m in models]});\n"
-             f"demos: {_stages(url, ids)}\n--- tracking\n{procs.tail('tracking')}\n--- learner\n{procs.tail('learner')}")
-        assert wait_for(lambda: all(_stage(url, i) == "learned" for i in ids), timeout=60, interval=0.5), \
-            _stages(url, ids)
-        assert set(models[-1].model.demos) >= {_demo_name(url, i) for i in ids} or not models[-1].model.demos
+        job.upload(files)
+        job.restart_mid_job("learner", timeout=120)
+        job.assert_complete(len(files), timeout=300)
     finally:
-        if watcher is not None:
-            watcher.close()
-        procs.stop()
-        _stop(router)
+        job.close()
+
+
+@pytest.mark.timeout(900)
+def test_kill9_tracking_mid_job_loses_no_demo(tmp_path):
+    """Rendered bundles through perception; tracking dies while tracking a demo and is restarted."""
+    files = synth(tmp_path / "synth", FAULT_DEMOS)
+    job = Job(tmp_path, PIPELINE)
+    try:
+        job.upload(files)
+        job.restart_mid_job("tracking", timeout=300)
+        job.assert_complete(len(files), timeout=600)
+    finally:
+        job.close()
 
 
 def _http_ok(url: str) -> bool:

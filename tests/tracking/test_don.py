@@ -6,9 +6,9 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from bikvil_tracking.don.model import DonModel, DonModelError, ModelCache, load_model
+from bikvil_tracking.don.model import DonModelError, ModelCache, load_model
 from bikvil_tracking.don.net import DescriptorNet
-from bikvil_tracking.don.train import TrainSettings, evaluate, train
+from bikvil_tracking.don.train import TrainSettings, train
 from bikvil_tracking.don.views import ViewError, load_category, load_view
 from bikvil_tracking.pipeline import track_demo
 from bikvil_tracking.settings import TrackingSettings

@@ -1,5 +1,4 @@
 """Optical flow tracking: float coordinates, bilinear sampling, forward-backward check, occlusion."""
-import cv2
 import numpy as np
 import pytest
 

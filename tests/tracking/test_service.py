@@ -1,5 +1,4 @@
 """The tracking adapter on a real router: frames in, ObjectTracks out; bad frames; two replicas sharing demos."""
-import os
 import subprocess
 import sys
 import threading
@@ -9,7 +8,7 @@ import numpy as np
 import pytest
 
 from bikvil_proto.common import Progress
-from bikvil_proto.perception import FrameBatch, ObjectTracks
+from bikvil_proto.perception import ObjectTracks
 from bikvil_shared import topics
 from bikvil_tracking.frames import encode_frames
 from bikvil_tracking.service import TrackingService
@@ -89,10 +88,15 @@ def test_two_replicas_share_demos_without_doing_one_twice(bus_env, make_bus):
     got = Collector(client)
     procs = [subprocess.Popen([sys.executable, "-m", "bikvil_tracking"], env=dict(bus_env, BIKVIL_INSTANCE=n),
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for n in names]
+    # drain stderr so a chatty replica never blocks on a full pipe
+    logs = {n: [] for n in names}
+    for n, p in zip(names, procs):
+        threading.Thread(target=lambda p=p, n=n: logs[n].extend(p.stderr), daemon=True).start()
     try:
-        end = time.time() + 30
+        end = time.time() + 120  # importing torch, cv2 and sklearn takes a while on loaded machines
         while len(client.alive("tracking")) < 2 and time.time() < end:
-            time.sleep(0.2)
+            assert all(p.poll() is None for p in procs), {n: b"".join(v)[-2000:] for n, v in logs.items()}
+            time.sleep(0.5)
         assert {i for _, i in client.alive("tracking")} == set(names)
         time.sleep(1.0)  # subscriptions propagate
         for task, _ in demos:

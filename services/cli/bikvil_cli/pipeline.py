@@ -70,3 +70,9 @@ def wait_http(url: str, timeout: float) -> None:
             pass
         time.sleep(0.5)
     raise TimeoutError(f"ingest did not answer on {url} within {timeout:.0f} s")
+
+
+def register(app: typer.Typer) -> None:
+    from .mainjob import main_job
+
+    app.command("main-job")(main_job)

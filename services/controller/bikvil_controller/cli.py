@@ -136,7 +136,9 @@ def register(app: typer.Typer) -> None:
             try:
                 r = _reply(_request(b, topics.controller_cmd(robot), Command(op=op, operator="cli")))
                 typer.echo(r.message)
-                end = time.time() + timeout
+                t_ack = time.time()
+                end = t_ack + timeout
+                seen_running = False
                 with Progress() as bar:
                     job = bar.add_task("reproduction", total=1.0)
                     while time.time() < end:
@@ -144,9 +146,12 @@ def register(app: typer.Typer) -> None:
                         if not last:
                             continue
                         st = last[-1]
+                        seen_running |= st.state == "running"
                         bar.update(job, completed=st.progress,
                                    description=f"{st.state} {' '.join(f'{k}:{v}' for k, v in st.phase.items())}")
-                        if st.state not in ("running",):
+                        # a state from before the command may still arrive: trust "not running" once the
+                        # controller was seen running, or after a second
+                        if st.state != "running" and (seen_running or time.time() - t_ack > 1.0):
                             break
                 if last:
                     typer.echo(f"{last[-1].state}: {last[-1].message}")

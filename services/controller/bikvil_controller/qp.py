@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import daqp
 import numpy as np
 import qpsolvers
 
@@ -37,6 +38,7 @@ class TaskStack:
         self.nv = nv
         self.H = np.zeros((nv, nv))
         self.f = np.zeros(nv)
+        self._no_rows = np.zeros((0, nv))
 
     def add(self, A: np.ndarray, b: np.ndarray, weight: float) -> None:
         """Add w‖A v − b‖² to the cost (A: (m, nv), b: (m,))."""
@@ -56,7 +58,11 @@ class TaskStack:
             lb = np.where(active, lb, 0.0)
             ub = np.where(active, ub, 0.0)
         P = self.H + settings.damping * np.eye(self.nv)
-        v = qpsolvers.solve_qp(P, self.f, lb=lb, ub=ub, solver=settings.solver)
+        if settings.solver == "daqp":  # directly: box constraints as DAQP's simple bounds, no conversions
+            v, _, flag, _ = daqp.solve(P, self.f, self._no_rows, ub, lb)
+            v = v if flag > 0 else None
+        else:
+            v = qpsolvers.solve_qp(P, self.f, lb=lb, ub=ub, solver=settings.solver)
         if v is None:
             raise QPError(f"QP solver {settings.solver} found no solution")
         return np.clip(v, lb, ub)

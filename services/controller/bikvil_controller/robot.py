@@ -124,7 +124,6 @@ class Robot:
         self.upper = self.model.upperPositionLimit.copy()
         self.vmax = self.model.velocityLimit.copy() * self.settings.velocity_scale
         self.home = np.asarray(self.settings.home, dtype=float)
-        self.hand_closed = {s: False for s in SIDES}
         self._q = None
 
     @property

@@ -38,9 +38,11 @@ class ServiceSettings:
     state_rate: float = 60.0
     #: timeout of a task-model query, s
     model_timeout: float = 5.0
+    #: bridge plant: joint states older than this halt the arms, s
+    bridge_timeout: float = 0.2
 
 
-def make_plant(kind: str, robot: Robot, bus: Bus, robot_name: str) -> Plant:
+def make_plant(kind: str, robot: Robot, bus: Bus, robot_name: str, bridge_timeout: float = 0.2) -> Plant:
     if kind == "kinematic":
         return KinematicPlant(robot.lower, robot.upper, robot.home)
     if kind == "mujoco":
@@ -48,7 +50,7 @@ def make_plant(kind: str, robot: Robot, bus: Bus, robot_name: str) -> Plant:
         return MujocoPlant(robot)
     if kind == "bridge":
         from .bridge import BridgePlant
-        return BridgePlant(bus, robot_name, limits=(robot.lower, robot.upper))
+        return BridgePlant(bus, robot_name, state_timeout=bridge_timeout, limits=(robot.lower, robot.upper))
     raise ValueError(f"plant must be kinematic, mujoco or bridge, not {kind!r}")
 
 
@@ -58,7 +60,7 @@ class ControllerService:
         self.settings = s = settings or ServiceSettings()
         topics.check_name("robot", s.robot)
         self.robot = Robot()
-        self.plant = make_plant(s.plant, self.robot, bus, s.robot)
+        self.plant = make_plant(s.plant, self.robot, bus, s.robot, s.bridge_timeout)
         self.runner = Runner(s.robot, self.robot, self.plant, runner_settings, fetch_model=self._fetch_model)
         self._stop = threading.Event()
         self._state_pub = bus.publisher(topics.controller_state(s.robot), block=False)

@@ -27,8 +27,11 @@ _THUMB_GRASP = np.array([[0.60, 0.45, -0.66], [0.85, -0.15, -0.50], [0.80, -0.50
 _FLEX_OPEN = np.deg2rad([8.0, 10.0, 6.0])
 _FLEX_GRASP = np.deg2rad([55.0, 70.0, 40.0])
 
-#: where a grasped object sits, in the right-hand frame (between the palm, fingers and thumb), metres
+#: where a grasped object sits in the right-hand frame (between the palm, fingers and thumb) for a power grasp
+#: (closure 1), metres; a looser hold brings the object nearer the palm plane (see :func:`grasp_point`)
 GRASP_POINT = np.array([0.075, 0.0, -0.035])
+#: depth of the grasp point below the palm for an open hand (closure 0), metres
+GRASP_DEPTH_OPEN = 0.012
 SKIN = (0.87, 0.67, 0.54)
 
 
@@ -73,9 +76,10 @@ def joints_local(side: str, closure: float, shape: HandShape = HandShape()) -> n
     return J
 
 
-def grasp_point(side: str, shape: HandShape = HandShape()) -> np.ndarray:
-    """Where the grasped object sits in the hand frame of ``side``."""
-    g = GRASP_POINT * shape.scale
+def grasp_point(side: str, shape: HandShape = HandShape(), closure: float = 1.0) -> np.ndarray:
+    """Where the grasped object sits in the hand frame of ``side`` for a hold of the given ``closure``."""
+    c = float(np.clip(closure, 0.0, 1.0))
+    g = np.array([GRASP_POINT[0], 0.0, -(GRASP_DEPTH_OPEN + c * (-GRASP_POINT[2] - GRASP_DEPTH_OPEN))]) * shape.scale
     return g * np.array([1, -1, 1]) if side == "left_hand" else g.copy()
 
 
@@ -93,11 +97,12 @@ def place(side: str, wrist_pose: np.ndarray, closure: float, shape: HandShape = 
     return J @ wrist_pose[:3, :3].T + wrist_pose[:3, 3]
 
 
-def wrist_for_grasp(side: str, R_hand: np.ndarray, point: np.ndarray, shape: HandShape = HandShape()) -> np.ndarray:
+def wrist_for_grasp(side: str, R_hand: np.ndarray, point: np.ndarray, shape: HandShape = HandShape(),
+                    closure: float = 1.0) -> np.ndarray:
     """The wrist pose (4×4) that puts the hand's grasp point at ``point`` with orientation ``R_hand``."""
     T = np.eye(4)
     T[:3, :3] = R_hand
-    T[:3, 3] = np.asarray(point, float) - R_hand @ grasp_point(side, shape)
+    T[:3, 3] = np.asarray(point, float) - R_hand @ grasp_point(side, shape, closure)
     return T
 
 

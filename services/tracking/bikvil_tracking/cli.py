@@ -1,4 +1,4 @@
-"""``bikvil don ...``: train and check Dense Object Net descriptor models; ``bikvil tracking bundle``: track a bundle."""
+"""CLI: ``bikvil don train|eval`` (descriptor models), ``bikvil tracking bundle`` (track a bundle offline)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,7 +12,8 @@ def register(app: typer.Typer) -> None:
 
     @trk.command("bundle")
     def bundle_cmd(bundle: Path = typer.Argument(..., help="demo bundle (zip or directory)"),
-                   out: Path = typer.Option(..., "--out", help="output .npz: points/<obj>, valid/<obj>, canonical/<obj>, time"),
+                   out: Path = typer.Option(..., "--out",
+                                             help="output .npz: points/<obj>, valid/<obj>, canonical/<obj>, time"),
                    step: int = typer.Option(1, help="use every step-th frame of the task segment")):
         """Track a demo bundle's objects and write their 3-D candidate point trajectories to an .npz."""
         import numpy as np
@@ -54,7 +55,8 @@ def register(app: typer.Typer) -> None:
 
     @don.command("train")
     def train_cmd(category: str = typer.Argument(..., help="object category, e.g. cup"),
-                  data: Path = typer.Option(..., "--data", help="multi-view renders: DIR/<category>/<instance>/<view>.npz"),
+                  data: Path = typer.Option(..., "--data",
+                                            help="multi-view renders: DIR/<category>/<instance>/<view>.npz"),
                   epochs: int = typer.Option(30, help="passes over the training views"),
                   dim: int = typer.Option(8, help="descriptor dimension (3-16)"),
                   width: int = typer.Option(12, help="network width (channels of the first stage)"),

@@ -117,7 +117,8 @@ def _step(prev: np.ndarray, live: np.ndarray, fwd: np.ndarray, bwd: np.ndarray, 
 
 def track_points(rgb: np.ndarray, start: dict[str, np.ndarray], masks: dict[str, np.ndarray] | None,
                  s: FlowSettings, backend: FlowBackend | None = None,
-                 progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+                 progress: Callable[[int, int], None] | None = None,
+                 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Track each object's points from frame 0 through ``rgb`` (T, H, W, 3).
 
     ``start[obj]``: (P, 2) float pixel positions in frame 0 (NaN = not found); ``masks[obj]``: (T, H, W) bool or None

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-NEEDS = "RAFT needs torchvision: install torch==2.14.1 torchvision==0.29.1 together (torchvision does not import beside torch 2.13)"
+NEEDS = ("RAFT needs torchvision: install torch==2.14.1 torchvision==0.29.1 together "
+         "(torchvision does not import beside torch 2.13)")
 
 
 class RAFTUnavailable(RuntimeError):

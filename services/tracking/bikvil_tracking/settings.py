@@ -16,7 +16,7 @@ class MaskSettings:
     plane_iterations: int = 200          #: RANSAC hypotheses for the table plane
     plane_inlier_m: float = 0.003        #: a pixel is on the plane when closer than this (m)
     min_height_m: float = 0.004          #: object pixels lie at least this far above the plane (m)
-    fill_holes: bool = True              #: fill what a cluster encloses in the image (a plate's flat middle inside its rim)
+    fill_holes: bool = True              #: fill what a cluster encloses in the image (a plate's flat middle)
     skip_border_clusters: bool = True    #: clusters touching the image border are the demonstrator's arms, not objects
     max_depth_m: float = 3.0             #: ignore depth beyond this (m)
     stride: int = 0                      #: pixel stride for clustering (speed); 0 = image width // 320, at least 1

@@ -1,7 +1,8 @@
 """Canonical references of each task's objects, kept in ``BIKVIL_DATA_DIR/tracking/canonical/<task>/<object>.npz``.
 
-The first demo of a task that is tracked fixes an object's canonical points; writing is atomic and exclusive (a hard link of a complete file), so when
-two replicas sharing the data directory race, the first wins and the other re-matches against the winner's points.
+The first demo of a task that is tracked fixes an object's canonical points; writing is atomic and exclusive
+(a hard link of a complete file), so when two replicas sharing the data directory race, the first wins and the
+other re-matches against the winner's points.
 """
 from __future__ import annotations
 

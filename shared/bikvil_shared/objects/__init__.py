@@ -3,7 +3,9 @@
 ``make_instance(category, rng, name)`` draws shape parameters and a colour, builds the coloured mesh, and
 places P candidate points at fixed (patch, u, v) positions chosen once per category on its canonical
 instance, so point i is the same part on every instance (see :mod:`.surfaces`). Sizes are real-world metres;
-object frame z up with the bottom centre at the origin.
+object frame z up with the bottom centre at the origin. Axis conventions: round objects on the z axis; the cup
+handle, kettle spout and pan handle point along +x (kettle handle −x); spoon head, banana, cutboard, tray,
+tablemat and sponge lie with their long side along x (spoon head at +x, tray handles at ±x).
 
 >>> cup = make_instance("cup", np.random.default_rng(0), "cup")
 >>> cup.points.shape, sorted(cup.parts)[:2]

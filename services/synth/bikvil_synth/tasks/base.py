@@ -172,7 +172,7 @@ class Script:
     def grasp(self, hand: str, obj: str, f0: int, f1: int, point, fingers, palm_normal, closure=0.8) -> Grasp:
         """Hold ``obj`` with ``hand`` over [f0, f1): the grasp point and directions are in the object frame."""
         R = H.hand_frame(np.asarray(fingers, float), np.asarray(palm_normal, float))
-        g = Grasp(hand, obj, f0, f1, H.wrist_for_grasp(hand, R, point, self.hand_shape), closure)
+        g = Grasp(hand, obj, f0, f1, H.wrist_for_grasp(hand, R, point, self.hand_shape, closure), closure)
         self.grasps.append(g)
         return g
 

@@ -23,7 +23,7 @@ PLATE_OFFSET_IN_SPOON = np.array([0.0, -0.17, 0.0])
 CENTRE_TOLERANCE = 0.003
 #: how far the wrist turns the spoon about its head between pick-up and placement (± rad), spread over the
 #: demos, so the handle's points spread over the plate's plane (the paper's p2P constraints of the spoon)
-SPOON_TURN = np.pi / 2
+SPOON_TURN = 2 * np.pi / 3
 #: the placed spoon's handle rises by this angle (rad), resting towards the rim
 SPOON_PITCH = 0.12
 #: standard deviation of where the plate lands next to the spoon (m)
@@ -98,8 +98,8 @@ def script(s: Script, style: int) -> Script:
     start[1] = max(start[1], 0.06)  # keep clear of the resting hands
     yaw0 = yaw + 2 * np.pi * s.spread(1) + s.rng.uniform(-0.2, 0.2)  # the plate's points: any way round
     if style == 2:
-        start[2] = s.rng.uniform(0.05, 0.18)
-        tilt = rotation_about([*s.rng.normal(size=2), 0.0], s.rng.uniform(0.03, 0.15))
+        start[2] = 0.05 + 0.13 * s.spread(3) + s.rng.uniform(0.0, 0.01)  # heights spread over the demos
+        tilt = rotation_about([*s.rng.normal(size=2), 0.0], 0.03 + 0.12 * s.spread(4))
         s.start["plate"] = pose(start, R=tilt @ rotation_about([0, 0, 1], yaw0))
     else:
         s.start["plate"] = pose(start, yaw0)

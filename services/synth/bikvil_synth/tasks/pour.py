@@ -34,7 +34,8 @@ def _cup_move(s: Script, name: str, height: float, radius: float, j: float, tilt
     f_g, f0, f1 = s.frame(1.0 * j), s.frame(1.2 * j), s.frame(2.5 * j)
     side_grasp(s, "left_hand", name, f_g, 10 ** 6, height, radius)
     P0 = s.pose_at(name, f0)
-    d = np.array([s.rng.uniform(0.06, 0.12), s.rng.uniform(0.0, 0.06), s.rng.uniform(0.04, 0.12)])
+    # where the cup is held for pouring, spread over the demos in all three directions (its end pose is free)
+    d = np.array([0.06 + 0.06 * s.spread(1), 0.06 * s.spread(2), 0.04 + 0.08 * s.spread(3)]) + s.rng.normal(0, 0.005, 3)
     # a hand-held cup is never quite upright: a small tilt about a random horizontal axis
     wobble = rotation_about([*s.rng.normal(size=2), 0.0], s.rng.uniform(0.03, CUP_WOBBLE))
     R = wobble @ rotation_about(Z, s.rng.uniform(-0.2, 0.2)) @ P0[:3, :3]

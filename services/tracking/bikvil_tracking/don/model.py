@@ -49,7 +49,8 @@ class DonModel:
         tmp = path.with_suffix(".tmp")
         torch.save({"format": FORMAT, "category": self.category, "dim": self.net.dim, "width": self.net.width,
                     "state_dict": self.net.state_dict(),
-                    "point_descriptors": None if self.point_descriptors is None else torch.from_numpy(self.point_descriptors),
+                    "point_descriptors": (None if self.point_descriptors is None
+                                          else torch.from_numpy(self.point_descriptors)),
                     "canonical": None if self.canonical is None else torch.from_numpy(self.canonical),
                     "metrics": dict(self.metrics)}, tmp)
         tmp.replace(path)

@@ -7,7 +7,7 @@ the canonical maps; non-matches are object pixels of b far from p_a's canonical 
 
 With ``canon_weight`` > 0 the first three descriptor channels are also anchored to the pixel's canonical point
 (scaled by the category's extent): ``+ w · mean ‖d_:3(p) − X_canon(p) / extent‖₁`` — the same correspondences,
-used directly, which makes the tiny CPU budget go much further.
+used directly (off by default: it did not help on the synthetic cups).
 
 After training, each canonical candidate point gets the mean descriptor of its pixels over the training views.
 """
@@ -42,7 +42,7 @@ class TrainSettings:
     lr: float = 2e-3                 #: Adam learning rate
     held_out: float = 0.2            #: fraction of views per instance held out for evaluation
     accuracy_radius_m: float = 0.01  #: a match is correct when its canonical point is within this (m)
-    canon_weight: float = 1.0        #: weight of the canonical-coordinate anchor of the first 3 channels (0 = pure DON)
+    canon_weight: float = 0.0        #: weight of a canonical-coordinate anchor on the first 3 channels (0 = pure DON)
     seed: int = 0                    #: seed of the split, the pair sampling and the initial weights
     threads: int = 0                 #: torch CPU threads while training (0 = torch's default)
 
@@ -87,7 +87,8 @@ def pair_loss(da: torch.Tensor, db: torch.Tensor, a: View, b: View, s: TrainSett
     if s.canon_weight > 0:
         ta = torch.from_numpy(a.xyz[pa[:, 0], pa[:, 1]] / extent)
         tb = torch.from_numpy(b.xyz[pb[:, 0], pb[:, 1]] / extent)
-        loss = loss + s.canon_weight * 0.5 * ((fa[:, :3] - ta).abs().sum(-1).mean() + (fb[:, :3] - tb).abs().sum(-1).mean())
+        anchor = (fa[:, :3] - ta).abs().sum(-1).mean() + (fb[:, :3] - tb).abs().sum(-1).mean()
+        loss = loss + s.canon_weight * 0.5 * anchor
     return loss
 
 

@@ -1,0 +1,279 @@
+"""``bikvil main-job``: set up nothing more, run the whole system on the embedded default, end to end.
+
+1. the synthetic world renders ``--demos`` RGB-D demo bundles of ``--task``;
+2. ``bikvil up`` processes start (router, recorder, ingest, tracking, handpose, learner, controller);
+3. every bundle is uploaded over HTTP to ingest; perception turns it into trajectories;
+4. a separate Zenoh client receives the task model on ``bikvil/task/<task>/model``;
+5. the model is saved as JSON and drawn (HMSR graph, constraints);
+6. the controller is remote-operated (load, set_scene, start, heartbeat) to reproduce the task in a new
+   scene (other object instances), and the result is judged; optionally a MuJoCo video is rendered;
+7. the paths of the model, pictures, video and MCAP recording are printed.
+"""
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from bikvil_shared import topics
+
+from .local import LocalStack
+from .pipeline import JobResult, make_bundles, upload, wait_http
+
+#: every service the main job needs on the bus
+NEEDED = ("ingest", "tracking", "handpose", "learner", "controller", "recorder")
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def new_scene(task: str, seed: int, index: int = 1000):
+    """An unseen synthetic scene of ``task`` (other instances and poses): (Scene, {name: ObjectInstance})."""
+    from bikvil_proto import NDArray
+    from bikvil_proto.controller import Scene, SceneObject
+    from bikvil_synth.world import generate_one
+
+    sd = generate_one(task, index, seed)
+    objs = [SceneObject(name=o.name, category=o.category, pose=sd.poses[o.name][0].ravel().tolist(),
+                        points=NDArray.from_numpy(o.points.astype(np.float64))) for o in sd.objects]
+    return Scene(objects=objs), {o.name: o for o in sd.objects}
+
+
+def judge(task: str, poses: dict[str, list[float]], insts: dict) -> tuple[bool | None, dict]:
+    """Success of a reproduction from the final object poses (world frame); None when no criterion is known.
+
+    place_spoon*: spoon head within 2 cm of the plate centre (horizontally); place_serving_tray: tray within 3 cm of
+    the mat centre; place_spoon_banana additionally: banana within 5 cm of the mat centre.
+    """
+    def anchor(name: str, a: str) -> np.ndarray:
+        T = np.asarray(poses[name], dtype=float).reshape(4, 4)
+        return T[:3, :3] @ np.asarray(insts[name].anchors[a]) + T[:3, 3]
+
+    d: dict = {}
+    try:
+        if task.startswith("place_spoon"):
+            d["spoon_head_to_plate_centre_m"] = float(np.linalg.norm((anchor("spoon", "head_centre") -
+                                                                      anchor("plate", "centre"))[:2]))
+            ok = d["spoon_head_to_plate_centre_m"] < 0.02
+            if task == "place_spoon_banana":
+                d["banana_to_mat_centre_m"] = float(np.linalg.norm((anchor("banana", "centre") -
+                                                                    anchor("tablemat", "centre"))[:2]))
+                ok = ok and d["banana_to_mat_centre_m"] < 0.05
+            return ok, d
+        if task == "place_serving_tray":
+            d["tray_to_mat_centre_m"] = float(np.linalg.norm((anchor("serving_tray", "centre") -
+                                                              anchor("tablemat", "centre"))[:2]))
+            return d["tray_to_mat_centre_m"] < 0.03, d
+    except KeyError as e:
+        d["error"] = f"cannot judge: no {e} in the scene"
+        return False, d
+    return None, d
+
+
+class Operator:
+    """Remote operation of the controller over the bus, with a heartbeat thread while it runs."""
+
+    def __init__(self, bus, robot: str = "armar6"):
+        self.bus, self.robot = bus, robot
+        self.states: list = []
+        self._beat = threading.Event()
+        from bikvil_proto.controller import ControllerState
+
+        bus.subscribe(topics.controller_state(robot), lambda k, m: self.states.append(m), ControllerState)
+        self._hb = bus.publisher(topics.controller_heartbeat(robot), block=False)
+        threading.Thread(target=self._beats, daemon=True).start()
+
+    def _beats(self) -> None:
+        from bikvil_proto.controller import Heartbeat
+
+        while True:
+            self._beat.wait()
+            self._hb.put(Heartbeat(operator="main-job"))
+            time.sleep(0.02)
+
+    def cmd(self, op: str, **kw):
+        from bikvil_proto import ErrorReply
+        from bikvil_proto.controller import Command
+
+        rep = self.bus.request(topics.controller_cmd(self.robot), Command(op=op, operator="main-job", **kw),
+                               timeout=30)
+        if isinstance(rep, ErrorReply):
+            raise RuntimeError(f"controller refused {op}: {rep.message}")
+        return rep
+
+    def run(self, timeout: float) -> object:
+        self._beat.set()
+        time.sleep(0.2)
+        try:
+            self.cmd("start")
+            end = time.time() + timeout
+            while time.time() < end:
+                time.sleep(0.2)
+                st = self.states[-1] if self.states else None
+                if st is not None and st.state in ("done", "failed", "stopped", "estopped"):
+                    return st
+            raise TimeoutError(f"the controller did not finish within {timeout:.0f} s")
+        finally:
+            self._beat.clear()
+
+
+def render_video(task: str, model, seed: int, path: Path) -> Path | None:
+    """A MuJoCo reproduction of ``model`` in the same new scene, rendered to mp4 (None if rendering is unavailable)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from bikvil_controller.bikac import BiKACSettings
+    from bikvil_controller.mujoco_plant import MujocoPlant
+    from bikvil_controller.render import RenderUnavailable, VideoRecorder
+    from bikvil_controller.robot import Robot
+    from bikvil_controller.runner import run_offline
+    from bikvil_controller.scene import build_world
+
+    robot = Robot()
+    scene, insts = new_scene(task, seed)
+    world = build_world(scene)
+    for name, o in world.objects.items():
+        o.anchors = dict(insts[name].anchors)
+        o.mesh_vertices = insts[name].vertices
+    plant = MujocoPlant(robot)
+    plant.set_world(world)
+    try:
+        rec = VideoRecorder(plant, str(path))
+    except RenderUnavailable as e:
+        typer.echo(f"  video: unavailable here ({e})")
+        return None
+    run_offline(robot, model, world, plant, BiKACSettings(release=task != "pour_water"),
+                on_step=lambda c, r, p: rec.capture(), max_time=40.0)
+    rec.close()
+    return path
+
+
+def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int, video: bool,
+            timeout: float) -> JobResult:
+    from bikvil_proto.model import TaskModelUpdate
+    from bikvil_shared.bus import Bus
+    from bikvil_shared.config import BusConfig
+
+    res = JobResult(out=out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    res.bundles = make_bundles(task, demos, seed, out / "bundles", width, height)
+    res.timings["render_s"] = time.time() - t0
+
+    port, http_port = _free_port(), _free_port()
+    data = out / "data"
+    env = dict(os.environ, BIKVIL_DATA_DIR=str(data), BIKVIL_INGEST_PORT=str(http_port),
+               BIKVIL_HEARTBEAT_TIMEOUT=os.environ.get("BIKVIL_HEARTBEAT_TIMEOUT", "0.5"))
+    stack = LocalStack(port, env=env, log_dir=data / "logs").start()
+    typer.echo(f"services: {', '.join(stack.procs)} (logs in {stack.log_dir})")
+    missing = [s for s in NEEDED if s in stack.skipped]
+    if missing:
+        stack.stop()
+        raise RuntimeError(f"these services are not installed here: {', '.join(missing)} (run `make setup`)")
+    bus = None
+    try:
+        bus = Bus("main-job", BusConfig(mode="client", connect=[stack.endpoint]), announce=False)
+        updates: list[TaskModelUpdate] = []
+        bus.subscribe(topics.task_model(task), lambda k, m: updates.append(m), TaskModelUpdate)
+        url = f"http://127.0.0.1:{http_port}"
+        wait_http(url, 120)
+        end = time.time() + 120
+        while time.time() < end and not set(NEEDED) <= {s for s, _ in bus.alive()}:
+            time.sleep(0.5)
+        t1 = time.time()
+        ids = [upload(url, task, b)["id"] for b in res.bundles]
+        typer.echo(f"uploaded {len(ids)} bundles to {url}")
+        with typer.progressbar(length=demos, label="perception + learning") as bar:
+            seen = 0
+            end = time.time() + timeout
+            while time.time() < end:
+                n = updates[-1].model.n_demos if updates else 0
+                if n > seen:
+                    bar.update(n - seen)
+                    seen = n
+                if n >= demos:
+                    break
+                exited = stack.exited()
+                if exited:
+                    raise RuntimeError(f"service(s) exited: {exited}; see {stack.log_dir}")
+                time.sleep(1.0)
+        if not updates or updates[-1].model.n_demos < demos:
+            raise TimeoutError(f"the model did not cover {demos} demos within {timeout:.0f} s "
+                               f"(last: {updates[-1].model.n_demos if updates else 0}); see {stack.log_dir}")
+        res.timings["upload_to_model_s"] = time.time() - t1
+        model = updates[-1].model
+
+        from bikvil_learner.model import model_to_json
+        from bikvil_learner.render import draw_graph
+
+        res.model_json = out / "model.json"
+        res.model_json.write_text(json.dumps(model_to_json(model), indent=1))
+        res.pictures.append(draw_graph(model, out / "graph.svg"))
+        try:
+            from bikvil_learner.render_constraints import draw_constraints, masters
+            for m in masters(model)[:2]:
+                res.pictures.append(draw_constraints(model, m, out / f"constraints_{m}.png"))
+        except Exception as e:  # pictures are a convenience; the job goes on
+            res.notes.append(f"constraint pictures skipped: {e}")
+
+        t2 = time.time()
+        op = Operator(bus)
+        op.cmd("load", task=task)
+        scene, insts = new_scene(task, seed)
+        op.cmd("set_scene", scene=scene)
+        final = op.run(timeout=180)
+        res.timings["reproduction_s"] = time.time() - t2
+        res.success, detail = judge(task, final.objects, insts)
+        detail["controller_state"] = final.state
+        if final.state != "done":
+            res.success = False
+        res.notes.append(f"reproduction: {json.dumps(detail)}")
+        (out / "reproduction.json").write_text(json.dumps({"success": res.success, **detail}, indent=1))
+        if video:
+            t3 = time.time()
+            res.video = render_video(task, model, seed, out / "reproduction.mp4")
+            res.timings["video_s"] = time.time() - t3
+    finally:
+        if bus is not None:
+            bus.close()
+        stack.stop()
+    res.recordings = sorted((data / "recordings").glob("*.mcap"))
+    return res
+
+
+def main_job(task: str = typer.Option("place_spoon_1", help="synthetic task style"),
+             demos: int = typer.Option(6, help="number of demonstrations"),
+             seed: int = typer.Option(0, help="seed of the synthetic world"),
+             out: Path = typer.Option(Path("out/main-job"), help="output directory"),
+             width: int = typer.Option(320, help="render width (px)"),
+             height: int = typer.Option(240, help="render height (px)"),
+             video: bool = typer.Option(True, help="render the reproduction to an mp4 (MuJoCo, EGL)"),
+             timeout: float = typer.Option(1800, help="seconds to wait for the model")):
+    """Run the whole pipeline end to end on the embedded default and print where the results are."""
+    try:
+        res = run_job(task, demos, seed, out.resolve(), width, height, video, timeout)
+    except (RuntimeError, TimeoutError, ValueError) as e:
+        typer.echo(f"main job failed: {e}", err=True)
+        raise typer.Exit(1)
+    typer.echo("")
+    typer.echo(f"model:        {res.model_json}")
+    for p in res.pictures:
+        typer.echo(f"picture:      {p}")
+    typer.echo(f"video:        {res.video or '(not rendered)'}")
+    for r in res.recordings:
+        typer.echo(f"recording:    {r}")
+    typer.echo(f"bundles:      {res.out / 'bundles'} ({len(res.bundles)})")
+    for n in res.notes:
+        typer.echo(f"note:         {n}")
+    typer.echo("timings:      " + ", ".join(f"{k} {v:.1f}" for k, v in res.timings.items()))
+    typer.echo(f"success:      {res.success}")
+    if res.success is False:
+        raise typer.Exit(1)
