@@ -3,7 +3,7 @@
 Run: .venv/bin/python bench/bench_controller.py [--scenes 50] [--tasks place_spoon_5,...] [--solver daqp]
 Cycle time: median / p95 of one ``BiKAC.step`` (frames by Kabsch, VMPs, every keypoint task, QP solve) while
 both hands transport, per QP solver, on the learned place_spoon_banana (two hands, all its constraints).
-Success: each task learned once from 6 synthetic demos, then reproduced on N unseen scenes (other object
+Success: each task learned once from 6 synthetic demos (pour_water from 10: its p2c needs ≥ 8), then reproduced on N unseen scenes (other object
 instances and poses) in the kinematic plant, judged by tests/controller/reproduce.Judge.
 ``--video out.mp4`` also renders one MuJoCo reproduction of ``--video-task`` (needs MUJOCO_GL=egl or osmesa).
 Prints ``name: value unit`` lines.
@@ -100,6 +100,9 @@ def main() -> int:
         if task == "pour_water":
             over = sum(d.get("spout_over_cup", False) for d in details)
             print(f"spout_over_cup_{task}: {over}/{a.scenes}")
+            tilts = [d.get("max_tilt_over_cup_deg", 0.0) for d in details]
+            print(f"tilt_over_cup_min_{task}: {min(tilts):.1f} deg")
+            print(f"tilt_over_cup_median_{task}: {statistics.median(tilts):.1f} deg")
     return 0
 
 

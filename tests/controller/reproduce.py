@@ -14,6 +14,8 @@ from bikvil_controller.scene import build_world
 TASKS = ("place_spoon_5", "pour_water", "place_serving_tray", "place_spoon_banana")
 #: demos to learn from, and their seed; new scenes come from demo indices ≥ SCENE_OFFSET
 N_DEMOS, SEED, SCENE_OFFSET = 6, 0, 1000
+#: tasks learned from more demos: pouring needs the p2c on the kettle (≥ min_demos_p2c = 8 demos) that tilts it
+N_DEMOS_BY_TASK = {"pour_water": 10}
 #: the kettle counts as pouring when tilted more than this with its spout over the cup, degrees
 POUR_TILT_DEG = 30.0
 
@@ -24,7 +26,7 @@ def learned_model(task: str):
     from bikvil_synth.truth import to_demo
     from bikvil_synth.world import generate
 
-    return learn([to_demo(sd) for sd in generate(task, N_DEMOS, SEED)])
+    return learn([to_demo(sd) for sd in generate(task, N_DEMOS_BY_TASK.get(task, N_DEMOS), SEED)])
 
 
 def new_scene(task: str, k: int):

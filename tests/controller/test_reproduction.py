@@ -32,15 +32,18 @@ def test_new_scenes_use_other_instances():
     assert np.allclose(i0["spoon"].canonical, spoon_demo.canonical)  # ... with the same correspondence
 
 
-def test_pour_water(robot):
-    ok, detail, c = rp.reproduce("pour_water", 0, robot)
+@pytest.mark.parametrize("k", [0, 1])
+def test_pour_water(robot, k):
+    """Learned from 10 demos (paper Fig. 1: p2p on the spout + p2c on the kettle in the cup frame, pose of the
+    cup to the virtual cup): the p2c keypoints tilt the kettle while its spout is over the cup."""
+    ok, detail, c = rp.reproduce("pour_water", k, robot)
     assert detail["limits_ok"] and not detail["failed"], detail
-    assert detail["spout_over_cup"], detail
     kettle = [t for t in c.plans["right"].tasks + c.plans["left"].tasks if t.name.startswith("kettle->")]
-    if len({t.keypoint for t in kettle}) < 2:
-        pytest.xfail(f"the learned model constrains only kettle keypoint(s) {[t.name for t in kettle]}: one point "
-                     f"does not define the kettle's tilt (the paper's p2c on the spout path is missing); {detail}")
-    assert detail["poured"], detail
+    types = {t.constraint.type for t in kettle}
+    assert {"p2p", "p2c"} <= types and len({t.keypoint for t in kettle}) >= 2, [t.name for t in kettle]
+    assert detail["spout_over_cup"], detail
+    assert detail["poured"] and detail["max_tilt_over_cup_deg"] > rp.POUR_TILT_DEG, detail
+    assert ok, detail
 
 
 @pytest.mark.parametrize("task", ["place_spoon_5", "place_serving_tray", "place_spoon_banana"])

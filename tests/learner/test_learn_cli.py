@@ -106,3 +106,20 @@ def test_show_bad_inputs(app, demo_dir, tmp_path):
     assert r.exit_code == 2 and "masters: " in _err(r)
     r = run(app, "show", out, "--out", tmp_path / "g.txt")
     assert r.exit_code == 2 and ".svg, .png or .pdf" in _err(r)
+
+
+def test_real_bikvil_command(demo_dir, tmp_path):
+    """The installed ``bikvil`` command line carries learn and show (one process, as a user runs it)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "m.json"
+    r = subprocess.run([sys.executable, "-m", "bikvil_cli", "learn", str(demo_dir), "--out", str(out), "--quiet"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-m", "bikvil_cli", "show", str(out), "--out", str(tmp_path / "g.png")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and (tmp_path / "g.png").exists(), r.stderr
+    r = subprocess.run([sys.executable, "-m", "bikvil_cli", "learn", str(tmp_path / "none")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [f"error: {tmp_path / 'none'}: no such directory"]

@@ -90,12 +90,15 @@ def project(X: np.ndarray, cam: CameraInfo) -> np.ndarray:
 
 
 def two_box_demo(T: int = 12, W: int = 160, H: int = 120, seed: int = 0, task: str = "t", demo: str = "d0",
-                 with_masks: bool = True):
+                 with_masks: bool = True, shift: tuple[float, float] = (0.0, 0.0)):
     """A left box sliding right and turning, a right box standing still. Returns (DemoFrames, boxes)."""
     s = np.linspace(0, 1, T)
     left = Box("cup", (0.08, 0.06), 0.05, np.stack([-0.10 + 0.06 * s, 0.01 * s, 0.3 * s], 1),
                texture(seed + 1, 32, 1.0))
     right = Box("plate", (0.09, 0.09), 0.02, np.tile([0.11, 0.02, 0.1], (T, 1)), texture(seed + 2, 32, 1.0))
+    for b in (left, right):
+        b.path[:, 0] += shift[0]
+        b.path[:, 1] += shift[1]
     cam = camera(W, H)
     rgb, depth, masks = render([left, right], cam, T)
     f = DemoFrames(task=task, demo=demo, fps=15.0, camera=cam, objects=["cup", "plate"],

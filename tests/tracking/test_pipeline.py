@@ -47,9 +47,20 @@ def test_tiny_mask_is_refused_with_the_object_named():
         track_demo(dataclasses.replace(f, masks=m), TrackingSettings())
 
 
-def test_second_demo_without_a_model_is_refused():
-    f, _ = two_box_demo(T=3)
+def test_second_demo_without_a_model_geometric_fallback_or_refusal():
+    f, boxes = two_box_demo(T=3)
     first = track_demo(f, TrackingSettings())
     assert set(first.new_refs) == {"cup", "plate"} and first.new_refs["cup"].descriptors is None
+    strict = TrackingSettings()
+    strict.don.geometric_fallback = False
     with pytest.raises(TrackingError, match="need a DON model of category 'cup'.*bikvil don train cup"):
-        track_demo(dataclasses.replace(f, demo="d1"), TrackingSettings(), refs=first.new_refs)
+        track_demo(dataclasses.replace(f, demo="d1"), strict, refs=first.new_refs)
+    # the fallback: the same boxes shifted by 2 cm in a second demo; points must land on the same box spots
+    g, boxes2 = two_box_demo(T=3, demo="d1", shift=(0.02, -0.01))
+    second = track_demo(g, TrackingSettings(), refs=first.new_refs)
+    for o, b1, b2 in zip(f.objects, boxes, boxes2):
+        a = second.tracks.points[o].to_numpy()[0] - np.r_[b2.path[0, :2], 0]   # box-centred positions
+        c = first.tracks.points[o].to_numpy()[0] - np.r_[b1.path[0, :2], 0]
+        err = np.linalg.norm((a - c)[:, :2], axis=1)
+        print(f"geometric fallback {o}: median correspondence error {1000 * np.median(err):.1f} mm")
+        assert np.median(err) < 0.005

@@ -94,10 +94,12 @@ def test_two_replicas_share_demos_without_doing_one_twice(bus_env, make_bus):
         threading.Thread(target=lambda p=p, n=n: logs[n].extend(p.stderr), daemon=True).start()
     try:
         end = time.time() + 120  # importing torch, cv2 and sklearn takes a while on loaded machines
-        while len(client.alive("tracking")) < 2 and time.time() < end:
+        live: set[str] = set()
+        while not set(names) <= live and time.time() < end:
             assert all(p.poll() is None for p in procs), {n: b"".join(v)[-2000:] for n, v in logs.items()}
             time.sleep(0.5)
-        assert {i for _, i in client.alive("tracking")} == set(names)
+            live = {i for _, i in client.alive("tracking")}
+        assert set(names) <= live, live
         time.sleep(1.0)  # subscriptions propagate
         for task, _ in demos:
             f, _ = two_box_demo(T=4, W=64, H=48, task=task, demo="d0")

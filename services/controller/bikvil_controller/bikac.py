@@ -39,8 +39,9 @@ class BiKACSettings:
 
     #: spring stiffness over damping, 1/s (admittance limit: task velocity = k_p · error)
     k_p: float = 4.0
-    #: weight ratio between consecutive priorities (priority 0 weight 1; small ≈ a strict hierarchy)
-    priority_decay: float = 0.01
+    #: weight ratio between consecutive priorities (priority 0 weight 1; small ≈ a strict hierarchy; 0.01 would
+    #: leave a p2c (priority 2) at 1e-4, no stronger than the QP damping, and it could no longer turn the object)
+    priority_decay: float = 0.1
     #: weight of following the VMP target (all directions)
     w_track: float = 1.0
     #: weight of the constraint residual, ramped in as (1 − s)² towards the end of transport
@@ -49,13 +50,14 @@ class BiKACSettings:
     w_reach: float = 1.0
     #: weight that holds a TCP's pose when its hand has nothing to do
     w_hold: float = 0.5
-    #: weight of the pull towards the home posture (null-space preference)
+    #: weight of the pull towards the home posture (null-space preference; scaled like w_keep_orientation)
     w_posture: float = 1e-3
     #: weight of the second hand of a symmetric grasp staying at its grasp on the object
     w_follow: float = 2.0
     #: weight of keeping the held object's grasp-time orientation where the constraints leave it free
+    #: (× priority_decay^p of the hand's lowest priority p, so it stays below every keypoint task)
     w_keep_orientation: float = 0.02
-    #: weight of a small angular-velocity penalty at the TCPs (keeps free rotations still)
+    #: weight of a small angular-velocity penalty at the TCPs (keeps free rotations still; scaled likewise)
     w_spin: float = 1e-3
     #: maximum TCP speed commanded by reach tasks, m/s
     reach_speed: float = 0.25
@@ -178,6 +180,13 @@ class BiKAC:
         err = np.r_[H[:3, 3] - T[:3, 3], pin.log3(H[:3, :3] @ T[:3, :3].T)]
         stack.add(J, self.s.k_p * err, self.s.w_hold)
 
+    def _free_weight(self, side: str) -> float:
+        """Scale of the regularisers (spin, grasp-time orientation) of a transporting hand: the weight of its
+        lowest-priority keypoint task, so a p2c/p2S on a second keypoint can still turn the held object."""
+        if self.phase[side] != "transport" or not self.plans[side].tasks:
+            return 1.0
+        return self.s.priority_decay ** max(t.priority for t in self.plans[side].tasks)
+
     # -- keypoint tasks --------------------------------------------------------------------------
     def _keypoint_tasks(self, stack: TaskStack, side: str, J: np.ndarray, T: np.ndarray,
                         points: dict[str, np.ndarray], errors: dict[str, float]) -> None:
@@ -248,13 +257,15 @@ class BiKAC:
         points = {n: o.world_points() for n, o in self.world.objects.items()}
         self._cycle_frames = {}
         stack = TaskStack(rb.model.nv)
-        stack.add(np.eye(rb.model.nv), st.k_p * (rb.home - q), st.w_posture)
+        w_free = min(self._free_weight(sd) for sd in SIDES)
+        stack.add(np.eye(rb.model.nv), st.k_p * (rb.home - q), st.w_posture * w_free)
         errors: dict[str, float] = {}
         events: list[str] = []
         for side in SIDES:
             J = rb.tcp_jacobian(side)
             T = Ts[side]
-            stack.add(J[3:], np.zeros(3), st.w_spin)
+            w_free = self._free_weight(side)
+            stack.add(J[3:], np.zeros(3), st.w_spin * w_free)
             ph, age = self.phase[side], self.t - self.phase_start[side]
             if ph in ("approach", "grasp", "retreat", "release") and age > st.phase_timeout and not self.failed:
                 self.failed = f"{side} hand: phase {ph} did not finish within {st.phase_timeout} s"
@@ -290,7 +301,7 @@ class BiKAC:
                         self._hold(stack, side, J, T)
                     else:  # a weak preference for the grasp-time orientation where constraints leave it free
                         Rh = self.hold_pose[side][:3, :3]
-                        stack.add(J[3:], st.k_p * pin.log3(Rh @ T[:3, :3].T), st.w_keep_orientation)
+                        stack.add(J[3:], st.k_p * pin.log3(Rh @ T[:3, :3].T), st.w_keep_orientation * w_free)
             elif ph == "release":
                 self._hold(stack, side, J, T)
                 if self.closed[side]:

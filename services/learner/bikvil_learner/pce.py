@@ -6,7 +6,7 @@ frame) are analysed by PCA: eigenvalues λ1 ≥ λ2 ≥ λ3, normalised spreads 
     p2p  ‖σ‖ < 0.1                                 target = mean
     p2l  σ1 > 0.2, σ2 < 0.02                        line through the mean along u1
     p2P  σ1, σ2 > 0.2, σ3 < 0.02, σ2/σ1 > 0.3       plane through the mean with normal u3
-    p2c  PME curve, curvature ∈ [0.3, 2], RMS/s small (needs ≥ 8 demos)
+    p2c  PME curve, curvature ∈ [0.3, 2], RMS/s < 0.08 (needs ≥ 8 demos; off-curve scatter below the p2p tolerance)
     p2S  PME surface, likewise (needs ≥ 10 demos; the reference never extracts it)
 
 Each type needs a minimum number of demos. The slave's canonical points are clustered (average linkage at
@@ -171,9 +171,10 @@ def _manifolds(local_end, sigma, dist, in_c, taken, s_slave, st, fit_curve, fit_
             except (ValueError, RuntimeError, FloatingPointError, np.linalg.LinAlgError):
                 continue
             res = m.rms / max(s_slave, 1e-9)
-            if not (st.curvature_min <= m.curvature <= st.curvature_max and res < st.manifold_residual):
+            limit = st.curve_residual if t == "p2c" else st.manifold_residual
+            if not (st.curvature_min <= m.curvature <= st.curvature_max and res < limit):
                 continue
-            score = res / st.manifold_residual + st.origin_weight * float(dist[f, p])
+            score = res / limit + st.origin_weight * float(dist[f, p])
             if best is None or score < best.score:
                 if t == "p2c":
                     geo = {"curve": np.asarray(m.samples).tolist()}

@@ -66,7 +66,8 @@ class PCESettings:
     plane_ratio: float = 0.30         #: ... and σ2/σ1 > this
     curvature_min: float = 0.3        #: p2c/p2S accepted when the PME curvature score lies in [min, max]
     curvature_max: float = 2.0
-    manifold_residual: float = 0.02   #: p2c/p2S: RMS distance of the demos to the manifold / s_slave below this
+    manifold_residual: float = 0.02   #: p2S: RMS distance of the demos to the surface / s_slave below this
+    curve_residual: float = 0.08      #: p2c: the same for the curve; below p2p_spread (a curve tolerates the scatter a point does)
     manifold_candidates: int = 2      #: PME fits tried per slave-point cluster (the flattest candidates)
     min_demos_p2p: int = 3            #: fewest demos to accept each constraint type (reference values; p2S ours)
     min_demos_p2l: int = 4

@@ -5,7 +5,8 @@ Per object:
 2. candidate points in frame 0 (:mod:`.don.points`):
    a. the category's DON model knows the canonical point set (synthetic training) → each canonical point's
       descriptor is matched inside the mask; canonical = the model's points;
-   b. an earlier demo of the task fixed the canonical points (``refs``) → its descriptors are matched;
+   b. an earlier demo of the task fixed the canonical points (``refs``) → its descriptors are matched (without a
+      DON model: its points are registered to this demo's depth by ICP, a weaker geometric fallback);
    c. otherwise (first demo): P points by farthest-point sampling inside the mask, lifted to 3-D = canonical;
       their descriptors (when a model exists) become the reference for later demos;
 3. tracked through the video by optical flow (:mod:`.flow`), lifted to 3-D (:mod:`.lift`).
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from bikvil_proto.common import Header, NDArray
 from bikvil_proto.perception import ObjectTracks
@@ -24,7 +26,7 @@ from .don.model import DonModel
 from .don.points import descriptors_at, match_in_mask, sample_candidates
 from .flow import FlowBackend, track_points
 from .frames import DemoFrames, check_frames
-from .lift import backproject, lift_tracks, window_depth
+from .lift import backproject, icp, lift_tracks, window_depth
 from .masks import segment_demo
 from .settings import TrackingSettings
 
@@ -61,6 +63,26 @@ def object_masks(f: DemoFrames, s: TrackingSettings) -> np.ndarray:
     return segment_demo(f.depth, f.K, f.objects, s.masks, f.rgb)
 
 
+def geometric_match(f: DemoFrames, mask0: np.ndarray, ref: CanonicalRef, s: TrackingSettings) -> np.ndarray:
+    """Fallback without descriptors: trimmed ICP of the first demo's canonical points onto this demo's masked depth
+    in frame 0 (started at the centroids, so it assumes a similar orientation of the object across demos); each
+    point takes the pixel of its nearest surface point, NaN when that is farther than ``fallback_max_m``."""
+    v, u = np.nonzero(mask0 & (f.depth[0] > s.lift.min_depth_m))
+    uv = np.full((len(ref.canonical), 2), np.nan, np.float32)
+    if len(v) < 3:
+        return uv
+    cloud = backproject(np.stack([u, v], 1).astype(np.float64), f.depth[0][v, u].astype(np.float64), f.K)
+    src = ref.canonical.astype(np.float64)
+    fin = np.isfinite(src).all(axis=1)
+    if fin.sum() < 3:
+        return uv
+    R, t = icp(src[fin], cloud, s.lift)
+    d, j = cKDTree(cloud).query(np.where(fin[:, None], src, 0.0) @ R.T + t)
+    ok = fin & (d <= s.don.fallback_max_m)
+    uv[ok, 0], uv[ok, 1] = u[j[ok]], v[j[ok]]
+    return uv
+
+
 def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | None, ref: CanonicalRef | None,
                  s: TrackingSettings) -> tuple[np.ndarray, np.ndarray, CanonicalRef | None]:
     """(P, 2) pixels in frame 0, canonical (P, 3), and a new CanonicalRef when this demo defines it."""
@@ -72,6 +94,8 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
         uv, _ = match_in_mask(model.descriptors(f.rgb[0]), mask0, model.point_descriptors, s.don.max_match_distance)
         return uv, model.canonical.astype(np.float32), None
     if ref is not None:
+        if (ref.descriptors is None or model is None) and s.don.geometric_fallback:
+            return geometric_match(f, mask0, ref, s), ref.canonical.astype(np.float32), None
         if ref.descriptors is None or model is None:
             raise TrackingError(f"{where}: correspondences to the first demo {ref.source} need a DON model of "
                                 f"category {cat!r} (train one: bikvil don train {cat} --data DIR)")

@@ -68,6 +68,8 @@ class DonSettings:
     checkpoint_dir: str = ""             #: where <category>.pt live; empty = BIKVIL_DATA_DIR/don
     min_mask_pixels: int = 30            #: an object mask smaller than this in frame 0 is an error
     max_match_distance: float = 1.0      #: a descriptor match farther than this (descriptor units) is invalid
+    geometric_fallback: bool = True      #: no DON model: later demos find the first demo's points by ICP on depth
+    fallback_max_m: float = 0.01         #: ... a point farther than this from the seen surface is not found (m)
 
 
 @dataclass

@@ -18,7 +18,7 @@ BOARD_TWIST = 1.4
 
 
 def _place_on(s: Script, hand: str, name: str, f_g: int, f_end: int, anchor: str, target: np.ndarray,
-              yaw: float, grip_point: np.ndarray, fingers_world: np.ndarray, closure: float = 0.6,
+              yaw: float, grip_point: np.ndarray, fingers_world: np.ndarray, closure: float = FLAT_HOLD_CLOSURE,
               lift: float = 0.1, pitch: float = 0.0) -> None:
     """Grasp ``name`` at f_g, carry it so that its ``anchor`` lands on ``target`` with ``yaw``, release."""
     inst = s.objects[name]

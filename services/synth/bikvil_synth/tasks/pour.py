@@ -35,7 +35,7 @@ def _cup_move(s: Script, name: str, height: float, radius: float, j: float, tilt
     side_grasp(s, "left_hand", name, f_g, 10 ** 6, height, radius)
     P0 = s.pose_at(name, f0)
     # where the cup is held for pouring, spread over the demos in all three directions (its end pose is free)
-    d = np.array([0.06 + 0.06 * s.spread(1), 0.06 * s.spread(2), 0.04 + 0.08 * s.spread(3)]) + s.rng.normal(0, 0.005, 3)
+    d = np.array([0.06 + 0.06 * s.spread(1), 0.06 * s.spread(2), 0.05 + 0.07 * s.spread(3)]) + s.rng.normal(0, 0.004, 3)
     # a hand-held cup is never quite upright: a small tilt about a random horizontal axis
     wobble = rotation_about([*s.rng.normal(size=2), 0.0], s.rng.uniform(0.03, CUP_WOBBLE))
     R = wobble @ rotation_about(Z, s.rng.uniform(-0.2, 0.2)) @ P0[:3, :3]
@@ -60,7 +60,7 @@ def _pour_knots(s: Script, container, pourer, C: np.ndarray, tip_obj: np.ndarray
         tip = rim + back * dist + Z * up
         P = pose(tip - R @ tip_obj, R=R)
         low = (pourer.vertices @ R.T + P[:3, 3])[:, 2].min()
-        if frac == 0.0 and low < 0.02:  # an upright tall pourer would reach into the table: hold it higher
+        if low < 0.02:  # a tall pourer held low would reach into the table: hold it higher
             P[2, 3] += 0.02 - low
         out.append(P)
     return out
