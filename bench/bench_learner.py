@@ -97,6 +97,8 @@ def main() -> None:
     print(f"objects: {len(d0.points)} count  # points each: {', '.join(str(v.shape[1]) for v in d0.points.values())}")
     print(f"hands: {len(d0.hands)} count")
     print(f"steps: {d0.T} steps  # raw; the learner resamples every demo to 30")
+    if hasattr(os, "getloadavg"):
+        print(f"load_average_1min: {os.getloadavg()[0]:.1f} processes  # other work on this machine slows the figures")
     learn(ds)                                     # warm-up (imports, caches)
     times = []
     for _ in range(a.repeat):

@@ -1,7 +1,8 @@
 """Tracking benchmarks: frames per second at 640×480 (DIS flow + checks + 3-D lifting), descriptor training time
 and held-out match accuracy on the synthetic multi-view renders. Prints ``name: value unit`` lines.
 
-    .venv/bin/python bench/bench_tracking.py [--frames 30] [--category cup] [--epochs 20]
+    .venv/bin/python bench/bench_tracking.py [--frames 30] [--category cup,spoon,plate,kettle] [--epochs 30]
+                                             [--size 160x120] [--threads 1] [--no-flow]
 """
 from __future__ import annotations
 
@@ -58,39 +59,56 @@ def bench_tracking(frames: int) -> None:
     print(f"tracking_points: {sum(p.shape[1] for p in res.tracks.points.values())} points")
 
 
-def bench_don(category: str, instances: int, views: int, epochs: int, size: tuple[int, int]) -> None:
+def bench_don(category: str, instances: int, views: int, epochs: int, size: tuple[int, int], threads: int) -> None:
+    """Train on ``instances`` × ``views`` renders (seed 0); report held-out views of those instances (the split of
+    TrainSettings.held_out) and 2 held-out instances × 4 views (render seed 1, never trained on)."""
     try:
         from bikvil_synth.multiview import ViewSettings, render_views
     except ImportError as e:
         print(f"# skipped DON bench: bikvil_synth.multiview unavailable ({e})")
         return
-    from bikvil_tracking.don.train import TrainSettings, train
+    from bikvil_tracking.don.train import TrainSettings, evaluate, train
     from bikvil_tracking.don.views import load_category
 
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d, tempfile.TemporaryDirectory() as d2:
         t0 = time.perf_counter()
-        render_views(category, instances, views, d, seed=0, settings=ViewSettings(width=size[0], height=size[1]))
-        print(f"don_render_views: {time.perf_counter() - t0:.1f} s")
+        vset = ViewSettings(width=size[0], height=size[1])
+        render_views(category, instances, views, d, seed=0, settings=vset)
+        render_views(category, 2, 4, d2, seed=1, settings=vset)
+        print(f"don_render_views_{category}: {time.perf_counter() - t0:.1f} s")
         vs = load_category(Path(d), category)
-        m = train(vs, category, TrainSettings(epochs=epochs))
-        print(f"don_train_time_{category}: {m.metrics['train_seconds']:.1f} s")
-        print(f"don_views: {len(vs)} views ({instances} instances, {size[0]}x{size[1]}, {epochs} epochs)")
-        print(f"don_match_accuracy_{category}: {m.metrics.get('test_match_accuracy', float('nan')):.3f} fraction")
-        print(f"don_match_median_error_{category}: {1000 * m.metrics.get('test_median_error_m', float('nan')):.1f} mm")
+        s = TrainSettings(epochs=epochs, threads=threads)
+        m = train(vs, category, s)
+        new = evaluate(m, load_category(Path(d2), category), s)
+        mt = m.metrics
+        print(f"don_train_time_{category}: {mt['train_seconds']:.1f} s")
+        print(f"don_views_{category}: {len(vs)} views ({instances} instances, {size[0]}x{size[1]}, {epochs} epochs "
+              f"x {s.steps_per_epoch} steps, crop {s.crop_size})")
+        print(f"don_loss_{category}: {mt['loss_history'][0]:.4f} -> {mt['final_loss']:.4f} (first -> last epoch)")
+        print(f"don_match_accuracy_{category}: {mt.get('test_match_accuracy', float('nan')):.3f} fraction "
+              f"(held-out views, within {1000 * s.accuracy_radius_m:.0f} mm)")
+        print(f"don_match_median_error_{category}: {1000 * mt.get('test_median_error_m', float('nan')):.1f} mm "
+              "(held-out views)")
+        print(f"don_match_accuracy_new_instances_{category}: {new['match_accuracy']:.3f} fraction")
+        print(f"don_match_median_error_new_instances_{category}: {1000 * new['median_error_m']:.1f} mm")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=30)
-    ap.add_argument("--category", default="cup")
-    ap.add_argument("--instances", type=int, default=3)
-    ap.add_argument("--views", type=int, default=10)
+    ap.add_argument("--category", default="cup,spoon,plate,kettle", help="comma-separated DON categories")
+    ap.add_argument("--instances", type=int, default=4)
+    ap.add_argument("--views", type=int, default=40)
     ap.add_argument("--epochs", type=int, default=30)
-    ap.add_argument("--size", default="96x72", help="multi-view render size WxH")
+    ap.add_argument("--size", default="160x120", help="multi-view render size WxH")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads for DON training")
+    ap.add_argument("--no-flow", action="store_true", help="only the DON figures")
     a = ap.parse_args()
-    bench_tracking(a.frames)
+    if not a.no_flow:
+        bench_tracking(a.frames)
     w, h = (int(x) for x in a.size.split("x"))
-    bench_don(a.category, a.instances, a.views, a.epochs, (w, h))
+    for cat in a.category.split(","):
+        bench_don(cat.strip(), a.instances, a.views, a.epochs, (w, h), a.threads)
 
 
 if __name__ == "__main__":

@@ -133,12 +133,24 @@ def test_stack_becomes_healthy(stack):
         bus.close()
 
 
+SYNTH = ("import typer; from bikvil_synth import cli; app = typer.Typer(); app.callback()(lambda: None); "
+         "cli.register(app); app()")
+
+
 def _missing_for_pipeline() -> list[str]:
     need = [s for s in ("ingest", "tracking", "handpose", "learner") if not service_available(s)]
-    r = subprocess.run([str(ROOT / ".venv" / "bin" / "bikvil"), "synth", "--help"], capture_output=True)
-    if r.returncode != 0:
-        need.append("`bikvil synth` command")
+    if importlib.util.find_spec("bikvil_synth.cli") is None:
+        need.append("`bikvil synth` (bikvil_synth.cli)")
     return need
+
+
+def _bundles(out: Path, demos: int) -> list[Path]:
+    """``bikvil synth place_spoon_1 --demos N --out OUT`` (the synth plugin alone), each bundle zipped."""
+    r = subprocess.run([sys.executable, "-c", SYNTH, "synth", TASK, "--demos", str(demos), "--out", str(out)],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, f"bikvil synth failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
+    dirs = sorted(p for p in (out / "bundles").iterdir() if p.is_dir())
+    return [Path(shutil.make_archive(str(d), "zip", root_dir=d)) for d in dirs]
 
 
 def test_place_spoon_end_to_end(stack, tmp_path):
@@ -153,11 +165,8 @@ def test_place_spoon_end_to_end(stack, tmp_path):
     from bikvil_shared.bus import Bus
     from bikvil_shared.config import BusConfig
 
-    out = tmp_path / "bundles"
     t0 = time.monotonic()
-    subprocess.run([str(ROOT / ".venv" / "bin" / "bikvil"), "synth", TASK, "--demos", "6", "--out", str(out)],
-                   check=True, cwd=ROOT)
-    bundles = sorted(out.glob("*.zip"))
+    bundles = _bundles(tmp_path / "synth", 6)
     assert len(bundles) == 6, f"bikvil synth wrote {bundles}"
     _figure("e2e_synth_bundles", time.monotonic() - t0, "s")
 
@@ -173,8 +182,19 @@ def test_place_spoon_end_to_end(stack, tmp_path):
                                files={"file": (b.name, f)}, timeout=120)
             assert r.status_code == 201, f"upload of {b.name}: {r.status_code} {r.text}"
         _figure("e2e_upload_6_bundles", time.monotonic() - t0, "s")
-        # the learner re-learns as demos arrive; wait for the model of all six
-        assert wait_for(lambda: models and models[-1].model.n_demos >= 6, timeout=1500, interval=1.0), \
+        # every demo goes through perception to the learner (or fails, with ingest's message saying why)
+        url = stack["ingest_url"]
+        ids = [d["id"] for t in httpx.get(f"{url}/v1/tasks", timeout=10).json() if t["task"] == TASK
+               for d in t["demos"]]
+        assert len(ids) == 6, _demo_states(stack, TASK)
+        final = ("learned", "failed")
+        assert wait_for(lambda: all(_stage(url, i) in final for i in ids), timeout=1500, interval=2.0), \
+            f"demos still in the pipeline: {_demo_states(stack, TASK)}"
+        failed = {i: _demo(url, i)["messages"][-1] for i in ids if _stage(url, i) == "failed"}
+        assert not failed, f"{len(failed)} of 6 demos failed in the pipeline: {failed}"
+        _figure("e2e_upload_to_all_learned", time.monotonic() - t0, "s")
+        # the learner re-learns as demos arrive; the model of all six is on the topic
+        assert wait_for(lambda: models and models[-1].model.n_demos >= 6, timeout=120, interval=1.0), \
             (f"no 6-demo task model on {topics.task_model(TASK)} (got revisions "
              f"{[(m.revision, m.model.n_demos) for m in models]}; demos: {_demo_states(stack, TASK)})")
         assert models[-1].model.task == TASK and models[-1].model.objects
@@ -182,12 +202,30 @@ def test_place_spoon_end_to_end(stack, tmp_path):
 
         if not service_available("controller"):
             pytest.skip("model received; the controller adapter is not written yet")
+        from bikvil_cli.mainjob import Operator, judge, new_scene
+
         t0 = time.monotonic()
-        result = _reproduce(bus, TASK)
+        op = Operator(bus)
+        op.cmd("load", task=TASK)
+        scene, insts = new_scene(TASK, seed=0)
+        op.cmd("set_scene", scene=scene)
+        final = op.run(timeout=300)
         _figure("e2e_controller_run", time.monotonic() - t0, "s")
-        assert result.state == "done", f"controller ended {result.state}: {result.message}"
+        assert final.state == "done", f"controller ended {final.state}: {final.message}"
+        ok, detail = judge(TASK, final.objects, insts)
+        assert ok, f"reproduction judged unsuccessful: {detail}"
     finally:
         bus.close()
+
+
+def _demo(url: str, demo_id: str) -> dict:
+    import httpx
+
+    return httpx.get(f"{url}/v1/demos/{demo_id}", timeout=10).json()
+
+
+def _stage(url: str, demo_id: str) -> str:
+    return _demo(url, demo_id).get("stage", "?")
 
 
 def _demo_states(stack, task: str) -> str:
@@ -197,24 +235,3 @@ def _demo_states(stack, task: str) -> str:
         return httpx.get(f"{stack['ingest_url']}/v1/tasks", timeout=5).text[:2000]
     except Exception as e:
         return f"(ingest unreachable: {e})"
-
-
-def _reproduce(bus, task: str, robot: str = "armar6", timeout: float = 600.0):
-    """Remote operation: load the learned task, start it, send heartbeats, return the final state."""
-    from bikvil_proto import Ack
-    from bikvil_proto.controller import Command, ControllerState, Heartbeat
-    from bikvil_shared import topics
-
-    states: list[ControllerState] = []
-    bus.subscribe(topics.controller_state(robot), lambda k, m: states.append(m), ControllerState)
-    for op in ("load", "start"):
-        rep = bus.request(topics.controller_cmd(robot), Command(op=op, task=task, operator="e2e"), timeout=60)
-        assert isinstance(rep, Ack) and rep.ok, f"controller refused {op}: {rep}"
-    hb = bus.publisher(topics.controller_heartbeat(robot), block=False)
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        hb.put(Heartbeat(operator="e2e"))
-        if states and states[-1].state in ("done", "failed", "stopped", "estopped"):
-            return states[-1]
-        time.sleep(0.02)
-    raise TimeoutError(f"controller still {states[-1].state if states else 'silent'} after {timeout} s")

@@ -216,7 +216,14 @@ class Job:
 
     def assert_complete(self, n: int, timeout: float) -> None:
         """A model of all ``n`` demos arrives and every uploaded demo is learned: none was lost."""
-        ok = wait_for(lambda: self.models and self.models[-1].model.n_demos >= n, timeout=timeout, interval=0.5)
+        final = ("learned", "failed")
+        done = wait_for(lambda: all(_stage(self.url, i) in final for i in self.ids), timeout=timeout, interval=0.5)
+        assert done, (f"demos lost after the restart (stuck in the pipeline for {timeout:.0f} s): "
+                      f"{_stages(self.url, self.ids)}\n"
+                      + "\n".join(f"--- {x}\n{self.procs.tail(x, 8)}" for x in self.services))
+        failed = {i: _demo(self.url, i)["messages"][-1] for i in self.ids if _stage(self.url, i) == "failed"}
+        assert not failed, f"demos failed (not a fault-tolerance problem, the pipeline refused them): {failed}"
+        ok = wait_for(lambda: self.models and self.models[-1].model.n_demos >= n, timeout=60, interval=0.5)
         assert ok, (f"no {n}-demo model after the restart (got {[m.model.n_demos for m in self.models]});\n"
                     f"demos: {_stages(self.url, self.ids)}\n"
                     + "\n".join(f"--- {x}\n{self.procs.tail(x)}" for x in self.services))
@@ -241,7 +248,7 @@ def test_kill9_learner_mid_job_loses_no_demo(tmp_path):
     try:
         job.upload(files)
         job.restart_mid_job("learner", timeout=120)
-        job.assert_complete(len(files), timeout=300)
+        job.assert_complete(len(files), timeout=120)
     finally:
         job.close()
 
@@ -254,7 +261,7 @@ def test_kill9_tracking_mid_job_loses_no_demo(tmp_path):
     try:
         job.upload(files)
         job.restart_mid_job("tracking", timeout=300)
-        job.assert_complete(len(files), timeout=600)
+        job.assert_complete(len(files), timeout=300)
     finally:
         job.close()
 

@@ -14,7 +14,7 @@ from bikvil_tracking.pipeline import track_demo
 from bikvil_tracking.settings import TrackingSettings
 from views import CANON, grid_points, tile_demo, to_canonical, write_views
 
-SETTINGS = TrainSettings(epochs=10, seed=0, threads=1)
+SETTINGS = TrainSettings(epochs=8, steps_per_epoch=10, crop_size=32, seed=0, threads=1)
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +40,12 @@ def test_held_out_match_accuracy_after_a_tiny_training_run(model):
 def test_checkpoint_round_trip_and_cache(model, views_dir, tmp_path):
     p = model.save(tmp_path / "tile.pt")
     back = load_model(p)
-    img = load_view(next((views_dir / "tile" / "inst0").glob("*.npz"))).rgb
-    np.testing.assert_allclose(back.descriptors(img), model.descriptors(img), atol=1e-5)
+    v = load_view(next((views_dir / "tile" / "inst0").glob("*.npz")))
+    assert back.crop_size == 32
+    np.testing.assert_allclose(back.descriptors(v.rgb, v.depth, v.K, v.mask),
+                               model.descriptors(v.rgb, v.depth, v.K, v.mask), atol=1e-5)
+    with pytest.raises(ValueError, match="pass the object's mask"):
+        model.descriptors(v.rgb)
     np.testing.assert_array_equal(back.point_descriptors, model.point_descriptors)
     cache = ModelCache(tmp_path)
     assert cache.get("tile").category == "tile" and cache.get("mug") is None
@@ -67,6 +71,17 @@ def test_bad_checkpoints_are_named(tmp_path):
     torch.save(sd, tmp_path / "shape.pt")
     with pytest.raises(DonModelError, match="do not fit DescriptorNet"):
         load_model(tmp_path / "shape.pt")
+    torch.save(DescriptorNet(dim=8, width=12, in_channels=5).state_dict(), tmp_path / "cin.pt")
+    with pytest.raises(DonModelError, match="takes 5 input channels"):
+        load_model(tmp_path / "cin.pt")
+    rgb_net = DescriptorNet(dim=8, width=12)  # a format-1 checkpoint (whole RGB image) still loads
+    torch.save({"format": "bikvil-don-1", "category": "tile", "dim": 8, "width": 12,
+                "state_dict": rgb_net.state_dict()}, tmp_path / "v1.pt")
+    old = load_model(tmp_path / "v1.pt")
+    assert old.crop_size == 0 and old.descriptors(np.zeros((8, 8, 3), np.uint8)).shape == (8, 8, 8)
+    torch.save({"format": "bikvil-don-2", "crop_size": 64, "state_dict": rgb_net.state_dict()}, tmp_path / "mix.pt")
+    with pytest.raises(DonModelError, match="crop_size 64 does not fit a network of 3 input channels"):
+        load_model(tmp_path / "mix.pt")
 
 
 def test_bad_views_are_named(tmp_path):
@@ -76,6 +91,13 @@ def test_bad_views_are_named(tmp_path):
     d.mkdir(parents=True)
     np.savez(d / "v0.npz", rgb=np.zeros((4, 4, 3), np.uint8), mask=np.zeros((4, 4), bool))
     with pytest.raises(ViewError, match=r"v0.npz: missing key\(s\) xyz_canon"):
+        load_category(tmp_path, "tile")
+    ok = dict(rgb=np.zeros((4, 4, 3), np.uint8), mask=np.ones((4, 4), bool), xyz_canon=np.zeros((4, 4, 3)))
+    np.savez(d / "v0.npz", **ok, depth=np.ones((3, 4)), K=np.eye(3))
+    with pytest.raises(ViewError, match=r"v0.npz: key depth \(3, 4\) does not match"):
+        load_category(tmp_path, "tile")
+    np.savez(d / "v0.npz", **ok, depth=np.ones((4, 4)))
+    with pytest.raises(ViewError, match="v0.npz: keys depth and K come together"):
         load_category(tmp_path, "tile")
     with pytest.raises(ValueError, match="dim must be 3..16"):
         train([], "tile", TrainSettings(dim=32))
@@ -124,3 +146,24 @@ def test_cli_trains_with_progress_and_caches_weights(views_dir, tmp_path, monkey
     assert r.exit_code == 0 and "match accuracy" in r.output
     r = CliRunner().invoke(app, ["don", "train", "mug", "--data", str(tmp_path / "none")])
     assert r.exit_code == 2 and "no views found" in r.output
+
+
+def test_object_crop_inputs_normals_and_pixel_mapping():
+    from bikvil_tracking.don.inputs import CHANNELS, crop_input, depth_normals, mask_crop
+
+    H, W = 40, 60
+    K = np.array([[50.0, 0, 30], [0, 50.0, 20], [0, 0, 1]])
+    mask = np.zeros((H, W), bool)
+    mask[10:20, 20:50] = True                      # 10 × 30 px object
+    n = depth_normals(np.full((H, W), 0.5, np.float32), K, mask)
+    np.testing.assert_allclose(n[mask], [[0, 0, -1]] * int(mask.sum()), atol=1e-6)   # a fronto-parallel plane
+    assert not n[~mask].any()
+    crop = mask_crop(mask, 32, margin=1.0)
+    assert crop.side == 30 and (crop.cv, crop.cu) == (14.5, 34.5)
+    x = crop_input(np.full((H, W, 3), 255, np.uint8), n, mask, crop)
+    assert x.shape == (CHANNELS, 32, 32) and x[6].sum() > 0.3 * 32 * 32   # the object fills the crop's width
+    vi, ui, ok = crop.index(H, W)
+    i, j, inside = crop.from_crop_index(vi[ok], ui[ok])
+    assert inside.all() and np.abs(vi[ok] - vi[i, j]).max() <= 1 and np.abs(ui[ok] - ui[i, j]).max() <= 1
+    uv = crop.to_crop(np.array([[34.5, 14.5]]))
+    np.testing.assert_allclose(uv, [[15.5, 15.5]])

@@ -40,6 +40,21 @@ def service_command(name: str) -> list[str] | None:
     return [sys.executable, "-m", f"bikvil_{name}"]
 
 
+def wait_port(port: int, timeout: float, proc: subprocess.Popen | None = None) -> None:
+    """Until something accepts TCP connections on 127.0.0.1:port (the router is up)."""
+    import socket
+
+    end = time.time() + timeout
+    while time.time() < end:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"the router exited with code {proc.returncode} (port {port} taken?)")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.1)
+    raise TimeoutError(f"the router did not listen on port {port} within {timeout:.0f} s")
+
+
 class LocalStack:
     """Router and services as child processes; ``stop()`` ends them all (SIGTERM, then SIGKILL)."""
 
@@ -63,7 +78,7 @@ class LocalStack:
     def start(self) -> "LocalStack":
         if self.router:
             self._spawn("router", [sys.executable, "-m", "bikvil_router", "--listen", f"tcp/127.0.0.1:{self.port}"])
-            time.sleep(0.5)
+            wait_port(self.port, 60, self.procs["router"])
         for n in self.names:
             cmd = service_command(n)
             if cmd is None:
@@ -99,7 +114,11 @@ def register(app: typer.Typer) -> None:
         if unknown:
             typer.echo(f"error: unknown service(s) {', '.join(unknown)}; choose from {', '.join(SERVICES)}", err=True)
             raise typer.Exit(2)
-        stack = LocalStack(port, names, router=not no_router).start()
+        try:
+            stack = LocalStack(port, names, router=not no_router).start()
+        except (RuntimeError, TimeoutError) as e:
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(1)
         typer.echo(f"bikvil up: router {stack.endpoint}; started {', '.join(stack.procs)}; logs in {stack.log_dir}")
         if stack.skipped:
             typer.echo(f"not installed here: {', '.join(stack.skipped)}")

@@ -37,6 +37,25 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def demo_stage(url: str, demo_id: str) -> str:
+    import httpx
+
+    try:
+        return httpx.get(f"{url}/v1/demos/{demo_id}", timeout=10).json().get("stage", "")
+    except (httpx.HTTPError, ValueError):
+        return ""
+
+
+def demo_problem(url: str, demo_id: str) -> str:
+    import httpx
+
+    try:
+        j = httpx.get(f"{url}/v1/demos/{demo_id}", timeout=10).json()
+        return f"{j.get('name', demo_id)}: {(j.get('messages') or ['?'])[-1]}"
+    except (httpx.HTTPError, ValueError) as e:
+        return f"{demo_id}: {e}"
+
+
 def new_scene(task: str, seed: int, index: int = 1000):
     """An unseen synthetic scene of ``task`` (other instances and poses): (Scene, {name: ObjectInstance})."""
     from bikvil_proto import NDArray
@@ -192,22 +211,29 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         ids = [upload(url, task, b)["id"] for b in res.bundles]
         typer.echo(f"uploaded {len(ids)} bundles to {url}")
         with typer.progressbar(length=demos, label="perception + learning") as bar:
-            seen = 0
+            finished: dict[str, str] = {}
             end = time.time() + timeout
-            while time.time() < end:
-                n = updates[-1].model.n_demos if updates else 0
-                if n > seen:
-                    bar.update(n - seen)
-                    seen = n
-                if n >= demos:
-                    break
+            while time.time() < end and len(finished) < len(ids):
+                for i in ids:
+                    if i not in finished:
+                        stage = demo_stage(url, i)
+                        if stage in ("learned", "failed"):
+                            finished[i] = stage
+                            bar.update(1)
                 exited = stack.exited()
                 if exited:
                     raise RuntimeError(f"service(s) exited: {exited}; see {stack.log_dir}")
                 time.sleep(1.0)
-        if not updates or updates[-1].model.n_demos < demos:
-            raise TimeoutError(f"the model did not cover {demos} demos within {timeout:.0f} s "
-                               f"(last: {updates[-1].model.n_demos if updates else 0}); see {stack.log_dir}")
+        failed = [i for i, st in finished.items() if st == "failed"]
+        if failed:
+            res.notes.append(f"{len(failed)} demo(s) failed in perception/learning: "
+                             + "; ".join(demo_problem(url, i) for i in failed))
+        if len(finished) < len(ids):
+            raise TimeoutError(f"{len(ids) - len(finished)} demo(s) still in the pipeline after {timeout:.0f} s; "
+                               f"see {stack.log_dir}")
+        time.sleep(1.0)
+        if not updates:
+            raise RuntimeError(f"no task model was published (all demos failed?): {'; '.join(res.notes)}")
         res.timings["upload_to_model_s"] = time.time() - t1
         model = updates[-1].model
 
@@ -258,11 +284,20 @@ def main_job(task: str = typer.Option("place_spoon_1", help="synthetic task styl
              video: bool = typer.Option(True, help="render the reproduction to an mp4 (MuJoCo, EGL)"),
              timeout: float = typer.Option(1800, help="seconds to wait for the model")):
     """Run the whole pipeline end to end on the embedded default and print where the results are."""
+    import signal
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)   # so the services are stopped on SIGTERM too
     try:
         res = run_job(task, demos, seed, out.resolve(), width, height, video, timeout)
     except (RuntimeError, TimeoutError, ValueError) as e:
         typer.echo(f"main job failed: {e}", err=True)
         raise typer.Exit(1)
+    except KeyboardInterrupt:
+        typer.echo("main job interrupted; services stopped", err=True)
+        raise typer.Exit(130)
     typer.echo("")
     typer.echo(f"model:        {res.model_json}")
     for p in res.pictures:

@@ -55,7 +55,7 @@ class BiKACSettings:
     #: weight of the second hand of a symmetric grasp staying at its grasp on the object
     w_follow: float = 2.0
     #: weight of keeping the held object's grasp-time orientation where the constraints leave it free
-    #: (× priority_decay^p of the hand's lowest priority p, so it stays below every keypoint task)
+    #: (× priority_decay^(p+1), p the hand's lowest priority: it stays below every keypoint task)
     w_keep_orientation: float = 0.02
     #: weight of a small angular-velocity penalty at the TCPs (keeps free rotations still; scaled likewise)
     w_spin: float = 1e-3
@@ -181,11 +181,12 @@ class BiKAC:
         stack.add(J, self.s.k_p * err, self.s.w_hold)
 
     def _free_weight(self, side: str) -> float:
-        """Scale of the regularisers (spin, grasp-time orientation) of a transporting hand: the weight of its
-        lowest-priority keypoint task, so a p2c/p2S on a second keypoint can still turn the held object."""
+        """Scale of the regularisers (spin, grasp-time orientation, posture) of a transporting hand: one priority
+        level below its lowest-priority keypoint task, so a p2c/p2S on a second keypoint can still turn the held
+        object (e.g. tilt the kettle) instead of being outweighed by the preference to keep its orientation."""
         if self.phase[side] != "transport" or not self.plans[side].tasks:
             return 1.0
-        return self.s.priority_decay ** max(t.priority for t in self.plans[side].tasks)
+        return self.s.priority_decay ** (1 + max(t.priority for t in self.plans[side].tasks))
 
     # -- keypoint tasks --------------------------------------------------------------------------
     def _keypoint_tasks(self, stack: TaskStack, side: str, J: np.ndarray, T: np.ndarray,

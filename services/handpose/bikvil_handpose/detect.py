@@ -66,7 +66,7 @@ class HandDetector:
         if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise HandposeError(f"{where}: expected an RGB image (H, W, 3) uint8, got "
                                 f"{getattr(rgb, 'dtype', type(rgb).__name__)} {getattr(rgb, 'shape', '')}")
-        out = self._parse(self._hands.process(np.ascontiguousarray(rgb)), rgb.shape[1], rgb.shape[0], 0.0, 0.0, 1.0)
+        out = self._detect_full(rgb)
         if self.settings.roi_redetect and len(out) < self.settings.max_num_hands:
             out += self._redetect(rgb, out)
         self._recent = [r for r in self._recent if self._frame - r[0] < self.settings.roi_max_gap_frames]
@@ -74,6 +74,20 @@ class HandDetector:
             self._recent.append((self._frame, d.centre, float(np.ptp(d.uv, axis=0).max())))
         self._frame += 1
         return out
+
+    def _detect_full(self, rgb: np.ndarray) -> list[Detection]:
+        """MediaPipe on the whole frame, shrunk by area averaging to ``detect_max_side_px`` if larger."""
+        h, w = rgb.shape[:2]
+        m = self.settings.detect_max_side_px
+        f = m / max(h, w) if m and max(h, w) > m else 1.0
+        if f < 1.0:
+            import cv2
+
+            small = cv2.resize(rgb, (max(int(round(w * f)), 1), max(int(round(h * f)), 1)),
+                               interpolation=cv2.INTER_AREA)
+            fx = small.shape[1] / w   # the exact scale of the resized image
+            return self._parse(self._hands.process(small), small.shape[1], small.shape[0], 0.0, 0.0, fx)
+        return self._parse(self._hands.process(np.ascontiguousarray(rgb)), w, h, 0.0, 0.0, 1.0)
 
     def _redetect(self, rgb: np.ndarray, found: list[Detection]) -> list[Detection]:
         """Look again, enlarged, where a hand was seen lately but not in this frame (small hands are missed by

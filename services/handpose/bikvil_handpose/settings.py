@@ -21,6 +21,11 @@ class HandposeSettings:
     """MediaPipe palm-detection confidence to accept a new hand."""
     min_tracking_confidence: float = 0.5
     """MediaPipe landmark-tracking confidence below which it re-detects."""
+    detect_max_side_px: int = 320
+    """Frames whose longer side exceeds this are shrunk (area-averaged) to it before MediaPipe runs on them
+    (0: never). MediaPipe's models take 192-256 px inputs anyway; area averaging removes the aliasing of
+    sharp edges (renders, over-sharpened video) that else makes the landmark model lose held, partly hidden
+    hands, and it is faster. Landmarks are mapped back to full-frame pixels."""
     roi_redetect: bool = True
     """Where a hand was seen in the last ``roi_max_gap_frames`` frames but not now, look again in an enlarged crop."""
     roi_max_gap_frames: int = 10

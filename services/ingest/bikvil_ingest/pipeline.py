@@ -35,6 +35,31 @@ def resample_nearest(src_t: np.ndarray, values: np.ndarray, dst_t: np.ndarray) -
     return values[idx]
 
 
+def fill_point_gaps(t: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Complete an object's (T, P, 3) track where tracking left NaN (points lost to occlusion or missing depth).
+
+    A point seen at some steps is interpolated linearly in time (held constant before its first and after its
+    last sighting); a point never seen follows the centroid of the points that were. ValueError if the object
+    was never seen at all.
+    """
+    p = np.array(p, dtype=np.float32, copy=True)
+    ok = np.isfinite(p).all(axis=2)                      # (T, P)
+    if ok.all():
+        return p
+    if not ok.any():
+        raise ValueError("no point of the object was ever tracked")
+    for i in np.flatnonzero(~ok.all(axis=0) & ok.any(axis=0)):
+        v = ok[:, i]
+        for d in range(3):
+            p[:, i, d] = np.interp(t, t[v], p[v, i, d])
+    ok = np.isfinite(p).all(axis=2)
+    never = ~ok.any(axis=0)
+    if never.any():
+        centroid = np.nanmean(np.where(ok[..., None], p, np.nan), axis=1)   # (T, 3), every frame has a point now
+        p[:, never] = centroid[:, None, :]
+    return p
+
+
 def assemble(task: str, demo: str, objects: ObjectTracks, hands: HandTracks | None,
              categories: dict[str, str] | None = None) -> trajectory.Demo:
     """The learner's trajectory of one demo: object points and canonical shapes from tracking, hands
@@ -43,7 +68,15 @@ def assemble(task: str, demo: str, objects: ObjectTracks, hands: HandTracks | No
     where = f"demo {task}/{demo}"
     try:
         t = objects.time.to_numpy().astype(np.float64)
-        points = {k: v.to_numpy().astype(np.float32) for k, v in objects.points.items()}
+        points = {}
+        for k, v in objects.points.items():
+            a = v.to_numpy().astype(np.float32)
+            if a.ndim != 3 or a.shape[0] != t.shape[0] or a.shape[2] != 3:
+                raise trajectory.TrajectoryError(f"{where}: points/{k}: shape {a.shape} does not fit {t.shape[0]} steps")
+            try:
+                points[k] = fill_point_gaps(t, a)
+            except ValueError as e:
+                raise trajectory.TrajectoryError(f"{where}: points/{k}: {e}") from None
         canonical = {k: v.to_numpy().astype(np.float32) for k, v in objects.canonical.items()}
         hand_arrays: dict[str, np.ndarray] = {}
         if hands is not None and hands.hands:

@@ -83,6 +83,11 @@ def geometric_match(f: DemoFrames, mask0: np.ndarray, ref: CanonicalRef, s: Trac
     return uv
 
 
+def frame_descriptors(model: DonModel, f: DemoFrames, mask0: np.ndarray) -> np.ndarray:
+    """(H, W, D) descriptors of frame 0 (a cropping model sees the object's mask square with its depth normals)."""
+    return model.descriptors(f.rgb[0], f.depth[0], f.K, mask0)
+
+
 def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | None, ref: CanonicalRef | None,
                  s: TrackingSettings) -> tuple[np.ndarray, np.ndarray, CanonicalRef | None]:
     """(P, 2) pixels in frame 0, canonical (P, 3), and a new CanonicalRef when this demo defines it."""
@@ -91,7 +96,8 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
     if mask0.sum() < s.don.min_mask_pixels:
         raise TrackingError(f"{where}: mask in frame 0 has {int(mask0.sum())} pixels (< {s.don.min_mask_pixels})")
     if model is not None and model.point_descriptors is not None:
-        uv, _ = match_in_mask(model.descriptors(f.rgb[0]), mask0, model.point_descriptors, s.don.max_match_distance)
+        uv, _ = match_in_mask(frame_descriptors(model, f, mask0), mask0, model.point_descriptors,
+                              s.don.max_match_distance)
         return uv, model.canonical.astype(np.float32), None
     if ref is not None:
         if (ref.descriptors is None or model is None) and s.don.geometric_fallback:
@@ -102,12 +108,12 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
         if ref.descriptors.shape[1] != model.dim:
             raise TrackingError(f"{where}: the first demo's descriptors have dim {ref.descriptors.shape[1]}, "
                                 f"the DON model of {cat!r} has dim {model.dim} (model changed since)")
-        uv, _ = match_in_mask(model.descriptors(f.rgb[0]), mask0, ref.descriptors, s.don.max_match_distance)
+        uv, _ = match_in_mask(frame_descriptors(model, f, mask0), mask0, ref.descriptors, s.don.max_match_distance)
         return uv, ref.canonical.astype(np.float32), None
     uv = sample_candidates(mask0, f.depth[0], f.K, s.don.n_points, s.don.seed, s.lift.min_depth_m)
     z = window_depth(f.depth[0], uv, s.lift.depth_window, s.lift.min_depth_m, mask0)
     can = backproject(uv.astype(np.float64), z.astype(np.float64), f.K).astype(np.float32)
-    desc = descriptors_at(model.descriptors(f.rgb[0]), uv) if model is not None else None
+    desc = descriptors_at(frame_descriptors(model, f, mask0), uv) if model is not None else None
     return uv, can, CanonicalRef(obj, cat, can, desc, f"{f.task}/{f.demo}")
 
 

@@ -14,7 +14,7 @@ from bikvil_shared.geometry import rotation_about
 from dataclasses import replace
 
 from .base import Script, jitter, pose
-from .grips import handle_grasp, side_grasp
+from .grips import loop_top_grasp, side_grasp
 
 Z = np.array([0.0, 0.0, 1.0])
 #: the held cup tilts by up to this angle (rad) in a random direction
@@ -96,8 +96,10 @@ def script(s: Script, liquid: str) -> Script:
     f1, f2 = max(f_cup, s.frame(3.0 * j)), s.frame(4.6 * j)
     if liquid == "water":
         K0 = s.start["kettle"]
-        grip = pourer.anchors["handle"]
-        handle_grasp(s, "right_hand", "kettle", f_g, 10 ** 6, grip, [1.0, 0, 0])
+        # the loop handle's top, where it leaves the body (see bikvil_shared.objects.kitchen.kettle)
+        q = pourer.params
+        grip = np.array([-0.75 * q["radius"] - 0.5 * q["handle"], 0.0, 0.97 * q["height"]])
+        loop_top_grasp(s, "right_hand", "kettle", f_g, 10 ** 6, grip, [0, 1.0, 0])
         d = rotation_about(Z, s.rng.uniform(-APPROACH_SPREAD, APPROACH_SPREAD)) @ _unit((C[:3, 3] - K0[:3, 3]) * [1, 1, 0])
         psi = np.arctan2(d[1], d[0])
         theta = s.rng.uniform(0.7, 0.95)

@@ -1,4 +1,7 @@
-"""The descriptor network: image (3, H, W) → descriptor image (D, H, W), same resolution.
+"""The descriptor network: input (C, H, W) → descriptor image (D, H, W), same resolution.
+
+C = 7 for the cropped RGB + depth-normal + mask inputs of :mod:`.inputs`; C = 3 (RGB of the whole image) for
+checkpoints of format bikvil-don-1.
 
 A small U-Net: two stride-2 stages (¼ resolution, dilated convolution for context), bilinear upsampling with
 skip connections back to full resolution, a 1×1 head to D channels. ≈25 k parameters at width 12: it trains in
@@ -20,11 +23,11 @@ def _block(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequen
 
 
 class DescriptorNet(nn.Module):
-    def __init__(self, dim: int = 8, width: int = 12):
+    def __init__(self, dim: int = 8, width: int = 12, in_channels: int = 3):
         super().__init__()
         w = width
-        self.dim, self.width = dim, width
-        self.enc1 = _block(3, w)
+        self.dim, self.width, self.in_channels = dim, width, in_channels
+        self.enc1 = _block(in_channels, w)
         self.enc2 = nn.Sequential(_block(w, 2 * w, stride=2), _block(2 * w, 2 * w))
         self.enc3 = nn.Sequential(_block(2 * w, 2 * w, stride=2), _block(2 * w, 2 * w, dilation=2),
                                   _block(2 * w, 2 * w, dilation=4))

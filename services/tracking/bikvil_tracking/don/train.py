@@ -9,6 +9,10 @@ With ``canon_weight`` > 0 the first three descriptor channels are also anchored 
 (scaled by the category's extent): ``+ w · mean ‖d_:3(p) − X_canon(p) / extent‖₁`` — the same correspondences,
 used directly (off by default: it did not help on the synthetic cups).
 
+Inputs: each view is cut to its object's mask square and resized to ``crop_size`` (:mod:`.inputs`: RGB, depth
+normals, mask), with a random scale/shift jitter while training; matches and non-matches are drawn in crop pixels.
+One epoch = ``steps_per_epoch`` optimiser steps of ``pairs_per_step`` view pairs.
+
 After training, each canonical candidate point gets the mean descriptor of its pixels over the training views.
 """
 from __future__ import annotations
@@ -23,6 +27,7 @@ import torch
 from torch.nn import functional as F
 
 from .model import DonModel
+from .inputs import CHANNELS, Crop, crop_input, depth_normals, mask_crop
 from .net import DescriptorNet, to_input
 from .views import View, sample_matches, sample_non_matches, split_views
 
@@ -30,9 +35,14 @@ from .views import View, sample_matches, sample_non_matches, split_views
 @dataclass
 class TrainSettings:
     dim: int = 8                     #: descriptor dimension (3–16)
-    width: int = 12                  #: channels of the first network stage
-    epochs: int = 30                 #: passes over the training views
+    width: int = 16                  #: channels of the first network stage
+    epochs: int = 30                 #: training epochs
+    steps_per_epoch: int = 20        #: optimiser steps per epoch
     pairs_per_step: int = 4          #: view pairs per optimiser step
+    crop_size: int = 64              #: side of the object crop fed to the network, pixels (0 = whole RGB image)
+    crop_margin: float = 1.15        #: crop square = mask bounding square × this
+    crop_jitter: float = 0.1         #: training crops are scaled and shifted by up to ± this fraction
+    color_jitter: float = 0.2        #: training RGB gets a random gain 1 ± this per channel and offset ± this
     matches_per_pair: int = 200      #: match samples per pair
     non_matches_per_match: int = 4   #: non-match samples per match
     margin: float = 0.5              #: non-match hinge margin M (descriptor units)
@@ -102,7 +112,7 @@ def point_descriptors(model: DonModel, views: list[View]) -> tuple[np.ndarray | 
     for v in with_pts:
         if len(v.points_px) != P:
             continue
-        d = model.descriptors(v.rgb)
+        d = view_descriptors(model, v)
         ok = np.isfinite(v.points_px).all(axis=1)
         uv = np.round(v.points_px[ok]).astype(int)
         H, W = v.mask.shape
@@ -128,7 +138,7 @@ def evaluate(model: DonModel, views: list[View], s: TrainSettings, seed: int = 1
     rng = np.random.default_rng(seed)
     errs: list[float] = []
     for v in views:
-        d = model.descriptors(v.rgb)
+        d = view_descriptors(model, v)
         pix = v.pixels
         if len(pix) == 0:
             continue
@@ -139,7 +149,7 @@ def evaluate(model: DonModel, views: list[View], s: TrainSettings, seed: int = 1
         else:
             a = views[rng.integers(len(views))]
             pick = a.pixels[rng.integers(0, len(a.pixels), 100)]
-            da = model.descriptors(a.rgb)
+            da = view_descriptors(model, a)
             q, truth = da[pick[:, 0], pick[:, 1]], a.xyz[pick[:, 0], pick[:, 1]]
         if len(q) == 0:
             continue
@@ -173,39 +183,70 @@ def train(views: list[View], category: str, s: TrainSettings | None = None,
         torch.set_num_threads(threads_before)
 
 
+def view_descriptors(model: DonModel, v: View) -> np.ndarray:
+    """(H, W, D) descriptors of a whole view, as the tracking pipeline computes them."""
+    return model.descriptors(v.rgb, v.depth, v.K, v.mask)
+
+
+def _cropped(v: View, normals: np.ndarray | None, s: TrainSettings, rng: np.random.Generator | None,
+             jitter: float) -> tuple[np.ndarray, View]:
+    """The network input (C, S, S) of view ``v`` cut to its (jittered) mask square, and the crop as a View."""
+    crop: Crop = mask_crop(v.mask, s.crop_size, s.crop_margin, jitter, rng)
+    H, W = v.mask.shape
+    vi, ui, ok = crop.index(H, W)
+    x = crop_input(v.rgb, normals, v.mask, crop)
+    mask = v.mask[vi, ui] & ok
+    if rng is not None and s.color_jitter > 0:
+        c = s.color_jitter
+        gain = rng.uniform(1 - c, 1 + c, 3).astype(np.float32)[:, None, None]
+        x[:3] = np.where(mask, x[:3] * gain + np.float32(rng.uniform(-c, c)) / 0.25, 0.0)
+    xyz = np.where(mask[..., None], v.xyz[vi, ui], np.nan).astype(np.float32)
+    return x, View(name=v.name, instance=v.instance, rgb=v.rgb[vi, ui], mask=mask, xyz=xyz, points_px=None)
+
+
 def _train(views: list[View], category: str, s: TrainSettings, rng: np.random.Generator,
            progress: Callable[[int, int, float], None] | None) -> DonModel:
     train_v, test_v = split_views(views, s.held_out, s.seed)
-    net = DescriptorNet(dim=s.dim, width=s.width)
+    crop = s.crop_size > 0
+    net = DescriptorNet(dim=s.dim, width=s.width, in_channels=CHANNELS if crop else 3)
     opt = torch.optim.Adam(net.parameters(), lr=s.lr)
-    steps = max(1, math.ceil(len(train_v) / s.pairs_per_step))
+    total = s.epochs * s.steps_per_epoch
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=s.lr, total_steps=max(total, 1), pct_start=0.15)
+    normals = {id(v): (depth_normals(v.depth, v.K, v.mask) if v.depth is not None else None) for v in train_v}
     allx = np.concatenate([v.xyz[v.mask] for v in train_v])
     extent = float(np.max(np.ptp(allx, axis=0))) if len(allx) else 1.0
     t0 = time.time()
     loss_v = float("nan")
+    history = []
     for ep in range(s.epochs):
         net.train()
         tot, cnt = 0.0, 0
-        for _ in range(steps):
+        for _ in range(s.steps_per_epoch):
             pairs = _pairs(train_v, s.pairs_per_step, s.cross_instance, rng)
-            imgs = np.stack([x.rgb for p in pairs for x in p])
-            out = net(to_input(imgs))
-            losses = [pair_loss(out[2 * i], out[2 * i + 1], a, b, s, rng, extent) for i, (a, b) in enumerate(pairs)]
+            if crop:
+                cut = [_cropped(x, normals[id(x)], s, rng, s.crop_jitter) for p in pairs for x in p]
+                out = net(torch.from_numpy(np.stack([c[0] for c in cut])))
+                pv = [(cut[2 * i][1], cut[2 * i + 1][1]) for i in range(len(pairs))]
+            else:
+                out = net(to_input(np.stack([x.rgb for p in pairs for x in p])))
+                pv = pairs
+            losses = [pair_loss(out[2 * i], out[2 * i + 1], a, b, s, rng, extent) for i, (a, b) in enumerate(pv)]
             losses = [x for x in losses if x is not None]
-            if not losses:
-                continue
-            loss = torch.stack(losses).mean()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            tot, cnt = tot + loss.item(), cnt + 1
+            if losses:
+                loss = torch.stack(losses).mean()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                tot, cnt = tot + loss.item(), cnt + 1
+            sched.step()
         loss_v = tot / max(cnt, 1)
+        history.append(loss_v)
         if progress:
             progress(ep + 1, s.epochs, loss_v)
-    model = DonModel(category=category, net=net.eval())
+    model = DonModel(category=category, net=net.eval(), crop_size=s.crop_size, crop_margin=s.crop_margin)
     model.point_descriptors, model.canonical = point_descriptors(model, train_v)
-    metrics = {"train_seconds": time.time() - t0, "final_loss": loss_v, "train_views": len(train_v),
-               "test_views": len(test_v), "dim": s.dim}
+    metrics = {"train_seconds": time.time() - t0, "final_loss": loss_v, "loss_history": history,
+               "train_views": len(train_v), "test_views": len(test_v), "dim": s.dim}
     if test_v:
         metrics.update({f"test_{k}": v for k, v in evaluate(model, test_v, s).items()})
     model.metrics = metrics

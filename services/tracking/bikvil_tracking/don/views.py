@@ -30,6 +30,8 @@ class View:
     mask: np.ndarray           # (H, W) bool, and xyz_canon finite
     xyz: np.ndarray            # (H, W, 3) float32
     points_px: np.ndarray | None
+    depth: np.ndarray | None = None   # (H, W) float32 metres (NaN where no surface)
+    K: np.ndarray | None = None       # (3, 3) intrinsics
     _tree: cKDTree | None = None
     _pix: np.ndarray | None = None   # (M, 2) int (v, u) of the object pixels
 
@@ -55,6 +57,8 @@ def load_view(path: Path) -> View:
                 raise ViewError(f"{path}: missing key(s) {', '.join(missing)}")
             rgb, mask, xyz = z["rgb"], z["mask"].astype(bool), z["xyz_canon"].astype(np.float32)
             pts = z["points_px"].astype(np.float64) if "points_px" in z.files else None
+            depth = z["depth"].astype(np.float32) if "depth" in z.files else None
+            K = z["K"].astype(np.float64) if "K" in z.files else None
     except ViewError:
         raise
     except Exception as e:
@@ -63,8 +67,15 @@ def load_view(path: Path) -> View:
         raise ViewError(f"{path}: key rgb must be (H,W,3) uint8, got {rgb.shape} {rgb.dtype}")
     if mask.shape != rgb.shape[:2] or xyz.shape != rgb.shape:
         raise ViewError(f"{path}: keys mask {mask.shape} / xyz_canon {xyz.shape} do not match rgb {rgb.shape}")
+    if depth is not None and depth.shape != mask.shape:
+        raise ViewError(f"{path}: key depth {depth.shape} does not match rgb {rgb.shape}")
+    if K is not None and K.shape != (3, 3):
+        raise ViewError(f"{path}: key K must be (3,3), got {K.shape}")
+    if (depth is None) != (K is None):
+        raise ViewError(f"{path}: keys depth and K come together (found only {'depth' if K is None else 'K'})")
     mask = mask & np.isfinite(xyz).all(axis=-1)
-    return View(name=path.stem, instance=path.parent.name, rgb=rgb, mask=mask, xyz=xyz, points_px=pts)
+    return View(name=path.stem, instance=path.parent.name, rgb=rgb, mask=mask, xyz=xyz, points_px=pts,
+                depth=depth, K=K)
 
 
 def load_category(data: Path, category: str) -> list[View]:
