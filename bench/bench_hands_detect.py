@@ -7,7 +7,8 @@ environment (open3d) in a subprocess first:
                                                         [--cache DIR] [--plain]
 
 Per task and image size it prints the share of held-hand frames (frames inside a ground-truth grasp interval)
-where the hand was found (after handedness assignment and lifting), per hand and overall, and the median 2-D
+where the hand was found (after handedness assignment, lifting and short-gap filling; ``held_detected`` counts
+only frames the detector itself found), per hand and overall, and the median 2-D
 (pixels, projected joints) and 3-D (mm) keypoint errors over the held frames found, and the 3-D error of
 joint 9 (middle MCP, the joint the learner's grasp detection uses). ``--cache DIR`` keeps the
 renders (re-used when present); ``--plain`` turns the detector's crop re-detection off for comparison.
@@ -90,10 +91,11 @@ def evaluate(path: Path, size: tuple[int, int], settings) -> dict:
         gt = z[f"hands_cam/{h}"].astype(np.float64)
         J = res.hands.get(h, np.full_like(gt, np.nan)).astype(np.float64)
         ok = np.isfinite(J).all(axis=(1, 2)) & held
+        seen = (res.score.get(h, np.zeros(len(held))) > 0) & ok   # found by the detector, not gap-filled
         e3 = np.linalg.norm(J[ok] - gt[ok], axis=2).ravel() * 1000
         e2 = np.linalg.norm(project(J[ok], K) - project(gt[ok], K), axis=2).ravel()
         e9 = np.linalg.norm(J[ok, 9] - gt[ok, 9], axis=1) * 1000   # the middle MCP: the learner's grasp joint
-        out[h] = dict(held=int(held.sum()), found=int(ok.sum()), e3=e3.tolist(), e2=e2.tolist(), e9=e9.tolist())
+        out[h] = dict(held=int(held.sum()), found=int(ok.sum()), detected=int(seen.sum()), e3=e3.tolist(), e2=e2.tolist(), e9=e9.tolist())
     return out
 
 
@@ -137,11 +139,12 @@ def main() -> int:
             agg: dict[str, dict] = {}
             for i in range(a.demos):
                 for h, r in evaluate(cache / f"{task}_{i}.npz", (W, H), s).items():
-                    g = agg.setdefault(h, dict(held=0, found=0, e3=[], e2=[], e9=[]))
+                    g = agg.setdefault(h, dict(held=0, found=0, detected=0, e3=[], e2=[], e9=[]))
                     for k in g:
                         g[k] += r[k]
             held = sum(g["held"] for g in agg.values())
             found = sum(g["found"] for g in agg.values())
+            detected = sum(g["detected"] for g in agg.values())
             e3 = np.concatenate([g["e3"] for g in agg.values()] + [[]])
             e2 = np.concatenate([g["e2"] for g in agg.values()] + [[]])
             e9 = np.concatenate([g["e9"] for g in agg.values()] + [[]])
@@ -152,6 +155,7 @@ def main() -> int:
             worst = min(worst, rate)
             all_held, all_found = all_held + held, all_found + found
             print(f"held_found_{task}_{W}x{H}: {100 * rate:.1f} % ({found}/{held}; {per})")
+            print(f"held_detected_{task}_{W}x{H}: {100 * detected / max(held, 1):.1f} % (without gap filling)")
             print(f"held_err2d_{task}_{W}x{H}: {np.median(e2) if e2.size else float('nan'):.1f} px")
             print(f"held_err3d_{task}_{W}x{H}: {np.median(e3) if e3.size else float('nan'):.1f} mm")
             print(f"held_err3d_joint9_{task}_{W}x{H}: {np.median(e9) if e9.size else float('nan'):.1f} mm")

@@ -28,7 +28,12 @@ rm -f "$WH"/bikvil/*.whl
 # 1. our packages as wheels (no deps: they come from the index below)
 dirs="./proto ./shared ./services/handpose"
 for s in $MAIN_SERVICES; do dirs="$dirs ./services/$s"; done
-"$PY" -m pip wheel -q --no-deps -w "$WH/bikvil" $dirs
+# (with the venv's setuptools when it has one: an isolated build env per package costs ~10 s each)
+iso="--no-build-isolation"; "$PY" -c 'import setuptools' 2>/dev/null || iso=""
+# setuptools builds in <package>/build/ (gitignored); a stale one would put deleted modules into the wheel
+for d in $dirs; do rm -rf "$d/build"; done
+"$PY" -m pip wheel -q --no-deps $iso -w "$WH/bikvil" $dirs
+for d in $dirs; do rm -rf "$d/build"; done
 
 # 2. pins: what the host environments run and the tests pass with (editable bikvil lines dropped)
 pins() { "$1" -m pip freeze --exclude-editable | grep -vE '^(#|-e |bikvil)' | grep -v ' @ ' || true; }

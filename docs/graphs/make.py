@@ -2,7 +2,7 @@
 
 Run: .venv/bin/python docs/graphs/make.py [--demos 6] [--seed 0] [--out docs/graphs] [--png] [TASK ...]
 Writes ``<task>.svg`` (and ``.png`` with --png) per task and ``index.md`` with one line per task (edges, grasps,
-strategy, learn time). Needs bikvil_synth (the synthetic world) and bikvil_learner.
+strategy); the learn time is printed only, so the files stay the same for the same learner. Needs bikvil_synth (the synthetic world) and bikvil_learner.
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
              f"Learned by `bikvil_learner.learn` from {a.demos} synthetic ground-truth demos per task "
              f"(`bikvil_synth.world.generate(task, {a.demos}, {a.seed})`); redo with `.venv/bin/python "
              "docs/graphs/make.py`.", "",
-             "| task | graph | edges (slave → master: constraints) | strategy | learn |", "|---|---|---|---|---|"]
+             "| task | graph | edges (slave → master: constraints) | strategy |", "|---|---|---|---|"]
     failed = 0
     for task in a.tasks or world.TASKS:
         try:
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
             dt = time.perf_counter() - t0
         except Exception as e:  # noqa: BLE001 - report and go on with the other tasks
             print(f"{task}: failed: {type(e).__name__}: {e}", file=sys.stderr)
-            lines.append(f"| {task} | — | learning failed: {e} | | |")
+            lines.append(f"| {task} | — | learning failed: {e} | |")
             failed += 1
             continue
         svg = draw_graph(model, a.out / f"{task}.svg")
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
                           for e in model.edges)
         c = model.coordination
         strat = c.strategy + (f" (dominant {c.dominant})" if c.dominant else "")
-        lines.append(f"| {task} | [{svg.name}]({svg.name}) | {edges} | {strat} | {dt:.2f} s |")
+        lines.append(f"| {task} | [{svg.name}]({svg.name}) | {edges} | {strat} |")
         print(f"{task}: {len(model.edges)} edges, {strat}, {dt:.2f} s -> {svg}")
     (a.out / "index.md").write_text("\n".join(lines) + "\n")
     return 1 if failed else 0

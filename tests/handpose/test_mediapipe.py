@@ -39,11 +39,14 @@ def test_hand_keypoints_on_rendered_demo(fixture_demo):
     assert seen.sum() >= 13
     assert med < 0.015
     # re-detection in enlarged crops finds the hand in frames the full-image detector missed
-    plain = estimate_demo(rgb, depth, intrinsics(fb.camera, "fixture"), HandposeSettings(roi_redetect=False),
-                          masks=masks, hands=fb.hands)
-    n_plain = int(np.isfinite(plain.hands["left_hand"]).all(axis=(1, 2)).sum())
-    print(f"handpose fixture without crop re-detection: {n_plain}/{len(seen)} frames")
-    assert n_plain < seen.sum()
+    # (both without gap filling, which would hide the difference)
+    n = {}
+    for roi in (False, True):
+        r = estimate_demo(rgb, depth, intrinsics(fb.camera, "fixture"),
+                          HandposeSettings(roi_redetect=roi, fill_gap_frames=0), masks=masks, hands=fb.hands)
+        n[roi] = int(np.isfinite(r.hands["left_hand"]).all(axis=(1, 2)).sum()) if "left_hand" in r.hands else 0
+    print(f"handpose fixture without / with crop re-detection: {n[False]} / {n[True]} of {len(seen)} frames")
+    assert n[False] < n[True] <= seen.sum()
     # handedness: every frame called left is the left hand (far from the right hand's truth)
     assert np.median(err["left_hand"][seen], axis=1).max() < 0.06
     if "right_hand" in err:  # MediaPipe rarely finds the rendered right hand here; if it does, it is right

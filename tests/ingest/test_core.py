@@ -114,7 +114,7 @@ def _nd(a):
     return NDArray.from_numpy(np.asarray(a))
 
 
-def test_assemble_resamples_hands_and_rejects_nan_points():
+def test_assemble_resamples_hands_fills_gaps_and_rejects_untracked():
     T = 6
     t = np.arange(T) / 5.0
     pts = np.random.default_rng(0).normal(0, 0.1, (T, 4, 3)).astype(np.float32)
@@ -127,9 +127,12 @@ def test_assemble_resamples_hands_and_rejects_nan_points():
     np.testing.assert_allclose(d.hands["left_hand"][1], hand[0])  # t=0.2 nearest to 0.0 (tie → earlier)
     np.testing.assert_allclose(d.hands["left_hand"][3], hand[1])
     assert d.categories == {"cup": "mug"}
-    bad = pts.copy()
-    bad[2, 1] = np.nan
-    objs.points["cup"] = _nd(bad)
+    gap = pts.copy()
+    gap[2, 1] = np.nan                                   # a point lost for one step is interpolated
+    objs.points["cup"] = _nd(gap)
+    filled = pipeline.assemble("t", "d", objs, hands).points["cup"]
+    np.testing.assert_allclose(filled[2, 1], (pts[1, 1] + pts[3, 1]) / 2, atol=1e-6)
+    objs.points["cup"] = _nd(np.full_like(pts, np.nan))  # an object never tracked is refused, naming it
     with pytest.raises(trajectory.TrajectoryError, match="points/cup"):
         pipeline.assemble("t", "d", objs, hands)
 

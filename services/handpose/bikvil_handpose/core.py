@@ -29,8 +29,9 @@ class Intrinsics:
 
 @dataclass
 class HandResult:
-    """Per hand: ``hands`` (T, 21, 3) float32 metres (NaN rows where not detected), ``score`` (T,) detector
-    confidence (0 where not detected), ``visible`` (T, 21) joints lifted from their own depth reading."""
+    """Per hand: ``hands`` (T, 21, 3) float32 metres (NaN rows where not detected; short gaps between
+    detections interpolated, see ``fill_gap_frames``), ``score`` (T,) detector confidence (0 where not
+    detected, also in filled rows), ``visible`` (T, 21) joints lifted from their own depth reading."""
 
     hands: dict[str, np.ndarray] = field(default_factory=dict)
     score: dict[str, np.ndarray] = field(default_factory=dict)
@@ -108,8 +109,22 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
             if np.isfinite(X).all():
                 J[t], score[t], vis[t] = X, d.score, v
         if np.isfinite(J).any():
+            fill_gaps(J, s.fill_gap_frames)
             out.hands[name], out.score[name], out.visible[name] = J, score, vis
     return out
+
+
+def fill_gaps(J: np.ndarray, max_gap: int) -> np.ndarray:
+    """Fill, in place, runs of at most ``max_gap`` NaN rows of J (T, 21, 3) that lie between two found rows,
+    by linear interpolation: J[t] = (1 − a) J[t0] + a J[t1], a = (t − t0) / (t1 − t0). Returns J."""
+    if max_gap <= 0:
+        return J
+    found = np.flatnonzero(np.isfinite(J).all(axis=(1, 2)))
+    for t0, t1 in zip(found[:-1], found[1:]):
+        if 1 < t1 - t0 <= max_gap + 1:
+            a = (np.arange(t0 + 1, t1) - t0)[:, None, None] / float(t1 - t0)
+            J[t0 + 1:t1] = (1 - a) * J[t0] + a * J[t1]
+    return J
 
 
 def pass_through(keypoints: dict[str, np.ndarray], indices: Sequence[int], where: str = "bundle") -> HandResult:

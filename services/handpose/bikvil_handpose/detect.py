@@ -116,24 +116,35 @@ class HandDetector:
                 self._roi = mp.solutions.hands.Hands(static_image_mode=True, max_num_hands=1,
                                                      model_complexity=s.model_complexity,
                                                      min_detection_confidence=s.min_detection_confidence)
-            extra += self._parse(self._roi.process(crop), crop.shape[1], crop.shape[0], x0, y0, f)
+            got = self._parse(self._roi.process(crop), crop.shape[1], crop.shape[0], x0, y0, f)
+            if not got and s.roi_flip:   # the palm detector is not mirror-symmetric: try the mirrored crop
+                got = self._parse(self._roi.process(np.ascontiguousarray(crop[:, ::-1])), crop.shape[1],
+                                  crop.shape[0], x0, y0, f, flipped=True)
+            extra += got
         return extra
 
-    def _parse(self, res, w: int, h: int, x0: float, y0: float, f: float) -> list[Detection]:
+    def _parse(self, res, w: int, h: int, x0: float, y0: float, f: float, flipped: bool = False
+               ) -> list[Detection]:
         """Detections of a MediaPipe result on an image of w×h that is the full frame's region from (x0, y0)
-        scaled by f: u_full = x0 + (u + ½) / f − ½."""
+        scaled by f: u_full = x0 + (u + ½) / f − ½. ``flipped``: the image was mirrored left-right, so
+        u = w − u', world x = −x' and the handedness label is the other hand's."""
         out: list[Detection] = []
         if not res.multi_hand_landmarks:
             return out
         worlds = res.multi_hand_world_landmarks or [None] * len(res.multi_hand_landmarks)
         for lm, wl, hd in zip(res.multi_hand_landmarks, worlds, res.multi_handedness):
-            uv = np.array([[x0 + p.x * w / f - 0.5, y0 + p.y * h / f - 0.5] for p in lm.landmark], dtype=np.float64)
+            xs = [1.0 - p.x if flipped else p.x for p in lm.landmark]
+            uv = np.array([[x0 + x * w / f - 0.5, y0 + p.y * h / f - 0.5] for x, p in zip(xs, lm.landmark)],
+                          dtype=np.float64)
             if wl is not None:
                 world = np.array([[p.x, p.y, p.z] for p in wl.landmark], dtype=np.float64)
             else:  # no world landmarks: relative z only (in units of image width)
                 world = np.array([[0.0, 0.0, p.z] for p in lm.landmark], dtype=np.float64)
+            if flipped:
+                world[:, 0] *= -1
             c = hd.classification[0]
-            out.append(Detection(uv=uv, world=world, label=corrected_label(c.label, self.settings.mirrored_input),
+            mirrored = self.settings.mirrored_input != flipped
+            out.append(Detection(uv=uv, world=world, label=corrected_label(c.label, mirrored),
                                  score=float(c.score)))
         return out
 

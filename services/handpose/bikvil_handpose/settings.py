@@ -34,6 +34,8 @@ class HandposeSettings:
     """Crop side as a multiple of the hand's last extent in pixels."""
     roi_min_side_px: int = 192
     """Crops are enlarged to at least this side (MediaPipe's palm detector input), at most 4×."""
+    roi_flip: bool = True
+    """When a crop shows no hand, look once more in its mirror image (the detector is not mirror-symmetric)."""
     mirrored_input: bool = False
     """True if frames are selfie-mirrored (MediaPipe's assumption); bikvil cameras are not, so labels are swapped."""
     side_prior: str = "egocentric"
@@ -65,6 +67,10 @@ class HandposeSettings:
     """Depth readings nearer than this are treated as missing."""
     max_depth_m: float = 5.0
     """Depth readings farther than this are treated as missing."""
+    fill_gap_frames: int = 3
+    """Gaps of at most this many frames between two frames where a hand was found are filled by linear
+    interpolation of its 3-D joints (score 0, no joint visible): a held hand moves smoothly, and a missed
+    frame in a grasp would otherwise break the grasp the learner looks for. 0 turns filling off."""
     min_visible_joints: int = 1
     """Fewest visible joints needed to lift a detection to 3-D (otherwise the frame's row is NaN)."""
 

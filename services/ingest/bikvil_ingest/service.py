@@ -11,7 +11,7 @@ import queue
 import threading
 import time
 
-from bikvil_proto import Progress, decode, encode
+from bikvil_proto import Header, Progress, decode, encode
 from bikvil_proto.codec import DecodeError
 from bikvil_proto.demo import DemoStatus
 from bikvil_proto.model import TaskModelUpdate
@@ -54,6 +54,7 @@ class IngestService:
             self.bus.subscribe("bikvil/demo/*/*/objects", self._on_objects, ObjectTracks)
             self.bus.subscribe("bikvil/demo/*/*/hands", self._on_hands, HandTracks)
             self.bus.subscribe(topics.TASK_MODEL_ALL, self._on_model, TaskModelUpdate)
+            self.bus.subscribe("bikvil/demo/*/*/status", self._on_status, DemoStatus)
             for service in pipeline.PERCEPTION_SERVICES:
                 self.bus.subscribe(topics.progress(service, "**"), self._on_progress, Progress)
             self.bus.queryable(topics.INGEST_UPLOAD, self._on_upload_query)
@@ -182,6 +183,15 @@ class IngestService:
         service = key.split("/")[2]
         self._fail(rec.id, f"{service} failed: {msg.message}")
 
+    def _on_status(self, key: str, msg: DemoStatus) -> None:
+        """The learner refusing a demo (DemoStatus stage="failed" from another service) fails it here too."""
+        if msg.stage != "failed" or msg.header.source == self.bus.instance:
+            return
+        rec = self.store.get(msg.demo)
+        if rec is None or rec.task != msg.task or rec.stage in ("learned", "failed"):
+            return
+        self._fail(rec.id, f"learner: {msg.message}")
+
     def _on_model(self, key: str, msg: TaskModelUpdate) -> None:
         task = msg.model.task
         old = self.models.get(task)
@@ -305,7 +315,8 @@ class IngestService:
         if self.bus is None:
             return
         msg = DemoStatus(task=rec.task, demo=rec.id, sha256=rec.sha256, stage=rec.stage, kind=rec.kind,
-                         message=rec.messages[-1] if rec.messages else "", stages_done=list(rec.stages_done))
+                         message=rec.messages[-1] if rec.messages else "", stages_done=list(rec.stages_done),
+                         header=Header(source=self.bus.instance))
         try:
             self.bus.put(topics.demo_status(rec.task, rec.id), msg)
         except Exception:

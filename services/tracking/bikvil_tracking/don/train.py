@@ -7,7 +7,7 @@ the canonical maps; non-matches are object pixels of b far from p_a's canonical 
 
 With ``canon_weight`` > 0 the first three descriptor channels are also anchored to the pixel's canonical point
 (scaled by the category's extent): ``+ w · mean ‖d_:3(p) − X_canon(p) / extent‖₁`` — the same correspondences,
-used directly (off by default: it did not help on the synthetic cups).
+used directly (on by default: it lowers the median error on the synthetic categories).
 
 Inputs: each view is cut to its object's mask square and resized to ``crop_size`` (:mod:`.inputs`: RGB, depth
 normals, mask), with a random scale/shift jitter while training; matches and non-matches are drawn in crop pixels.
@@ -52,7 +52,7 @@ class TrainSettings:
     lr: float = 2e-3                 #: Adam learning rate
     held_out: float = 0.2            #: fraction of views per instance held out for evaluation
     accuracy_radius_m: float = 0.01  #: a match is correct when its canonical point is within this (m)
-    canon_weight: float = 0.0        #: weight of a canonical-coordinate anchor on the first 3 channels (0 = pure DON)
+    canon_weight: float = 1.0        #: weight of the canonical-coordinate anchor on the first 3 channels (0: pure DON)
     seed: int = 0                    #: seed of the split, the pair sampling and the initial weights
     threads: int = 0                 #: torch CPU threads while training (0 = torch's default)
 
