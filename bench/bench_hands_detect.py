@@ -1,7 +1,8 @@
 """How often MediaPipe finds the hands while they HOLD an object in rendered synthetic demos, and how well.
 
-Run with the HANDPOSE environment's python (mediapipe, numpy<2); it renders the demos with the MAIN
-environment (open3d) in a subprocess first:
+Run with the HANDPOSE environment's python (mediapipe, numpy<2; started from the main environment, as by
+``make bench``, it re-runs itself there); it renders the demos with the MAIN environment (open3d) in a
+subprocess first:
 
     .venv-handpose/bin/python bench/bench_hands_detect.py [--tasks T1,T2] [--demos N] [--sizes 640x480,320x240]
                                                         [--cache DIR] [--plain]
@@ -28,6 +29,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 MAIN_PY = ROOT / ".venv" / "bin" / "python"
+HANDPOSE_PY = ROOT / ".venv-handpose" / "bin" / "python"
 DEFAULT_TASKS = "pour_water,place_spoon_1,clean_table,place_serving_tray"
 
 
@@ -115,6 +117,9 @@ def main() -> int:
     try:
         import mediapipe  # noqa: F401
     except ImportError:
+        if HANDPOSE_PY.exists() and Path(sys.prefix).resolve() != HANDPOSE_PY.parents[1].resolve():
+            # started from the main environment (``make bench``): run in the handpose environment instead
+            return subprocess.run([str(HANDPOSE_PY), __file__, *sys.argv[1:]]).returncode
         print("bench_hands_detect: mediapipe is missing; run with .venv-handpose/bin/python", file=sys.stderr)
         return 2
     from bikvil_handpose.settings import HandposeSettings

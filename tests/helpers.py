@@ -1,4 +1,8 @@
 """Small helpers for tests (importable as ``helpers`` from any test module)."""
+import os
+import socket
+import subprocess
+import sys
 import time
 
 
@@ -10,3 +14,27 @@ def wait_for(cond, timeout=5.0, interval=0.02):
             return True
         time.sleep(interval)
     return bool(cond())
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_port(port: int, timeout: float = 10.0) -> None:
+    end = time.time() + timeout
+    while time.time() < end:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout} s")
+
+
+def start_router(port: int, peers: str = "") -> subprocess.Popen:
+    env = dict(os.environ, BIKVIL_LOG_LEVEL="WARNING", BIKVIL_INSTANCE=f"router-{port}")
+    p = subprocess.Popen([sys.executable, "-m", "bikvil_router", "--listen", f"tcp/127.0.0.1:{port}",
+                          "--connect", peers], env=env)
+    wait_port(port)
+    return p

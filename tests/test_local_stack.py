@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import free_port, start_router, wait_port
+from helpers import free_port, start_router, wait_port
 
 from bikvil_proto import NDArray, Progress, decode
 from bikvil_shared.bus import Bus

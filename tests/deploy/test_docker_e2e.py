@@ -19,7 +19,7 @@ from pathlib import Path
 import importlib.util
 
 import pytest
-from conftest import free_port
+from helpers import free_port
 
 from helpers import wait_for
 

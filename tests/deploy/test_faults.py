@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import free_port, start_router
+from helpers import free_port, start_router
 
 from bikvil_proto import Progress
 from bikvil_shared.bus import Bus
@@ -207,11 +207,15 @@ class Job:
             assert r.status_code == 201, f"upload of {f.name}: {r.status_code} {r.text}"
             self.ids.append(r.json()["id"])
 
-    def restart_mid_job(self, svc: str, timeout: float) -> None:
-        """kill -9 ``svc`` once it reports progress on a job, then start it again under the same name."""
+    def kill_mid_job(self, svc: str, timeout: float) -> None:
+        """kill -9 ``svc`` once it reports progress on a job."""
         assert wait_for(lambda: self.progress[svc], timeout=timeout, interval=0.05), \
             f"{svc} never reported progress\n{self.procs.tail(svc)}\n{_stages(self.url, self.ids)}"
         self.procs.kill9(svc)
+
+    def restart_mid_job(self, svc: str, timeout: float) -> None:
+        """kill -9 ``svc`` once it reports progress on a job, then start it again under the same name."""
+        self.kill_mid_job(svc, timeout)
         self.procs.start(svc)
 
     def assert_complete(self, n: int, timeout: float) -> None:
@@ -242,12 +246,15 @@ class Job:
 
 @pytest.mark.timeout(600)
 def test_kill9_learner_mid_job_loses_no_demo(tmp_path):
-    """Trajectories straight to the learner; the learner dies while learning and is restarted."""
+    """Trajectories straight to the learner; the learner dies while learning, more demos are accepted while it
+    is down (ingest has them), then it is restarted: every demo must end up in the model."""
     files = synth(tmp_path / "synth", 6, trajectories_only=True)
     job = Job(tmp_path, ["ingest", "learner"])
     try:
-        job.upload(files)
-        job.restart_mid_job("learner", timeout=120)
+        job.upload(files[:3])
+        job.kill_mid_job("learner", timeout=120)
+        job.upload(files[3:])
+        job.procs.start("learner")
         job.assert_complete(len(files), timeout=120)
     finally:
         job.close()

@@ -58,6 +58,7 @@ class IngestService:
             for service in pipeline.PERCEPTION_SERVICES:
                 self.bus.subscribe(topics.progress(service, "**"), self._on_progress, Progress)
             self.bus.queryable(topics.INGEST_UPLOAD, self._on_upload_query)
+            self.bus.watch_alive(self._on_alive, history=False)
         self._worker.start()
         if self.settings.republish_on_start:
             for rec in list(self.store.demos.values()):
@@ -183,6 +184,21 @@ class IngestService:
         service = key.split("/")[2]
         self._fail(rec.id, f"{service} failed: {msg.message}")
 
+    #: stages whose demos are re-sent when a service of that kind (re)appears on the bus
+    RESEND_ON = {"tracking": ("accepted", "tracking", "handpose"), "handpose": ("accepted", "tracking", "handpose"),
+                 "learner": ("trajectory",)}
+
+    def _on_alive(self, service: str, instance: str, alive: bool) -> None:
+        """A perception service or the learner (re)started: what it may have missed is sent again, so a
+        kill -9 or a restart loses no demo (a duplicate is harmless: results are stored by demo id)."""
+        stages = self.RESEND_ON.get(service)
+        if not alive or not stages:
+            return
+        for rec in list(self.store.demos.values()):
+            if rec.stage in stages:
+                log.info("%s %s appeared: re-sending demo %s (at %s)", service, instance, rec.id, rec.stage)
+                self._jobs.put(("resume", rec.id))
+
     def _on_status(self, key: str, msg: DemoStatus) -> None:
         """The learner refusing a demo (DemoStatus stage="failed" from another service) fails it here too."""
         if msg.stage != "failed" or msg.header.source == self.bus.instance:
@@ -238,6 +254,10 @@ class IngestService:
             self._publish_trajectory(rec, d)
             return
         if pipeline.waiting_stage(rec.stages_done) is None:
+            stored = self.store.get_result(rec.id, "trajectory.npz")
+            if stored and rec.stage == "trajectory":   # assembled already: send it to the learner again
+                self._publish_trajectory(rec, trajectory.load(stored, where=f"{rec.id}/trajectory.npz"))
+                return
             self._assemble(rec)
             return
         self._publish_frames(rec)

@@ -52,7 +52,8 @@ def perpendicular_fingers(P: np.ndarray, axis_obj: np.ndarray, hand: str) -> np.
 
 #: how far round the upright body, towards the person, a side-wrapping hand sits (rad from the pure side):
 #: people hold a cup from its back-outer side, so a head camera sees the back of the hand and the knuckles
-#: rather than the hand's edge (0.33 rad left only the edge in view and MediaPipe found ~2 % of such hands)
+#: rather than the hand's edge (at 0.33 rad MediaPipe found ~2 % of held cup hands, at 0.9 about half, at
+#: 1.25 about 80 %; bench/bench_hands_detect.py). With the thumb kept up the forearm then points inwards.
 SIDE_WRAP_BEHIND = 1.25
 #: finger closure of a wrap around an upright body (cup, glass, bottle): the fingers curl round it but stay
 #: apart, as a relaxed hold does
@@ -113,10 +114,12 @@ def handle_grasp(s: Script, hand: str, obj: str, f0: int, f1: int, point: np.nda
 #: hand turns about the handle bar, the forearm drops below it): the forearm then no longer hides the back of the
 #: hand from a head camera that looks along it
 LOOP_FINGERS_UP = 0.5
+#: finger closure of a hold on a loop handle from above: the fingers hook through the loop, loosely curled
+LOOP_CLOSURE = 0.5
 
 
 def loop_top_grasp(s: Script, hand: str, obj: str, f0: int, f1: int, point: np.ndarray, loop_normal_obj,
-                   closure: float = HANDLE_CLOSURE, fingers_up: float = LOOP_FINGERS_UP) -> Grasp:
+                   closure: float = LOOP_CLOSURE, fingers_up: float = LOOP_FINGERS_UP) -> Grasp:
     """Hold a loop handle (kettle) at its top from above: the palm faces down onto the object, the fingers go
     through the loop along ±``loop_normal_obj`` (the side pointing away from the person at the grasp), tilted
     up by ``fingers_up`` about the bar, so the head camera sees the back of the hand and the knuckles, not the
