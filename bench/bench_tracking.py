@@ -1,7 +1,7 @@
 """Tracking benchmarks: frames per second at 640×480 (DIS flow + checks + 3-D lifting), descriptor training time
 and held-out match accuracy on the synthetic multi-view renders. Prints ``name: value unit`` lines.
 
-    .venv/bin/python bench/bench_tracking.py [--frames 30] [--category cup,spoon,plate,kettle] [--epochs 30]
+    .venv/bin/python bench/bench_tracking.py [--frames 30] [--category cup,spoon,plate,kettle] [--epochs 60]
                                              [--size 160x120] [--threads 1] [--no-flow]
 """
 from __future__ import annotations
@@ -99,7 +99,7 @@ def main() -> None:
     ap.add_argument("--category", default="cup,spoon,plate,kettle", help="comma-separated DON categories")
     ap.add_argument("--instances", type=int, default=4)
     ap.add_argument("--views", type=int, default=40)
-    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--epochs", type=int, default=60)
     ap.add_argument("--size", default="160x120", help="multi-view render size WxH")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads for DON training")
     ap.add_argument("--no-flow", action="store_true", help="only the DON figures")

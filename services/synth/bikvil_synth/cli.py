@@ -112,3 +112,28 @@ def synth(task: Optional[str] = typer.Argument(None, help="task style, e.g. plac
 
 def register(app: typer.Typer) -> None:
     app.command("synth")(synth)
+    register_views(app)
+
+
+def synth_views(category: str = typer.Argument(..., help="object category, e.g. cup"),
+                out: Path = typer.Option(..., "--out", help="directory for <category>/<instance>/<view>.npz"),
+                instances: int = typer.Option(3, help="random instances of the category"),
+                views: int = typer.Option(10, help="views per instance"),
+                seed: int = typer.Option(0, help="seed")):
+    """Render multi-view images of object instances (training data for `bikvil don train`)."""
+    from bikvil_shared.objects import CATEGORIES
+    from .multiview import render_views
+
+    if category not in CATEGORIES:
+        typer.echo(f"error: unknown category {category!r}; choose from {', '.join(sorted(CATEGORIES))}", err=True)
+        raise typer.Exit(2)
+    if instances < 1 or views < 1:
+        typer.echo("error: --instances and --views must be at least 1", err=True)
+        raise typer.Exit(2)
+    with typer.progressbar(length=instances * views, label=f"rendering {category} views") as bar:
+        paths = render_views(category, instances, views, out, seed, progress=lambda *a: bar.update(1))
+    typer.echo(f"wrote {len(paths)} views to {out / category}")
+
+
+def register_views(app: typer.Typer) -> None:
+    app.command("synth-views")(synth_views)

@@ -36,7 +36,7 @@ from .views import View, sample_matches, sample_non_matches, split_views
 class TrainSettings:
     dim: int = 8                     #: descriptor dimension (3–16)
     width: int = 16                  #: channels of the first network stage
-    epochs: int = 30                 #: training epochs
+    epochs: int = 60                 #: training epochs
     steps_per_epoch: int = 20        #: optimiser steps per epoch
     pairs_per_step: int = 4          #: view pairs per optimiser step
     crop_size: int = 64              #: side of the object crop fed to the network, pixels (0 = whole RGB image)
