@@ -115,6 +115,8 @@ services:
       <<: *bikvil-env
       BIKVIL_SERVICE: controller
       MUJOCO_GL: egl
+      # the watchdog halts the arms when the operator's heartbeat is older than this (s)
+      BIKVIL_HEARTBEAT_TIMEOUT: ${BIKVIL_HEARTBEAT_TIMEOUT:-0.08}
     volumes:
       - runs:/data
     depends_on: [router]

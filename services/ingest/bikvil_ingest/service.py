@@ -250,7 +250,7 @@ class IngestService:
     def _resume(self, rec: DemoRecord) -> None:
         if rec.kind == "trajectory":
             d = trajectory.load(self.store.blob(rec), where=rec.filename)
-            d.demo = rec.id
+            d.task, d.demo = rec.task, rec.id  # the upload names the task; ingest names the demo
             self._publish_trajectory(rec, d)
             return
         if pipeline.waiting_stage(rec.stages_done) is None:
