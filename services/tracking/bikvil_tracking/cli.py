@@ -57,9 +57,9 @@ def register(app: typer.Typer) -> None:
     def train_cmd(category: str = typer.Argument(..., help="object category, e.g. cup"),
                   data: Path = typer.Option(..., "--data",
                                             help="multi-view renders: DIR/<category>/<instance>/<view>.npz"),
-                  epochs: int = typer.Option(30, help="passes over the training views"),
+                  epochs: int = typer.Option(60, help="passes over the training views"),
                   dim: int = typer.Option(8, help="descriptor dimension (3-16)"),
-                  width: int = typer.Option(12, help="network width (channels of the first stage)"),
+                  width: int = typer.Option(16, help="network width (channels of the first stage)"),
                   seed: int = typer.Option(0, help="random seed"),
                   threads: int = typer.Option(0, help="CPU threads for torch (0 = default)"),
                   out: Path = typer.Option(None, help="checkpoint path (default BIKVIL_DATA_DIR/don/<category>.pt)")):

@@ -17,7 +17,6 @@ After training, each canonical candidate point gets the mean descriptor of its p
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -26,8 +25,8 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from .model import DonModel
 from .inputs import CHANNELS, Crop, crop_input, depth_normals, mask_crop
+from .model import DonModel
 from .net import DescriptorNet, to_input
 from .views import View, sample_matches, sample_non_matches, split_views
 
