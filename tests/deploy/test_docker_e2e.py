@@ -230,7 +230,12 @@ def test_place_spoon_end_to_end(stack, tmp_path):
         tmodels: list = []
         bus.subscribe(topics.task_model(traj_task), lambda k, m: tmodels.append(m), TaskModelUpdate)
         time.sleep(0.5)
+        from bikvil_shared import trajectory
+
         for f in sorted(out.glob("*.npz")):
+            d = trajectory.load(f)
+            d.task = traj_task                 # ingest checks that the file's task matches the form's
+            trajectory.save(d, f)
             with f.open("rb") as fh:
                 rr = httpx.post(f"{url}/v1/demos", data={"task": traj_task}, files={"file": (f.name, fh)},
                                 timeout=120)

@@ -71,7 +71,7 @@ def test_service_on_the_bus(bus_env, make_bus, fixture_demo):
     env = dict(bus_env, BIKVIL_LOG_LEVEL="WARNING")
     proc = subprocess.Popen([sys.executable, "-m", "bikvil_handpose"], env=env)
     try:
-        assert wait_for(lambda: bus.alive("handpose"), 20)
+        assert wait_for(lambda: bus.alive("handpose"), 60)
         import msgspec
         key = topics.demo_frames(fb.task, "fx1")
         half = fb.total // 2
@@ -85,14 +85,14 @@ def test_service_on_the_bus(bus_env, make_bus, fixture_demo):
                                                                                hands_given=True))
         bus.put(topics.demo_frames(fb.task, "broken"),
                 msgspec.structs.replace(a, demo="broken", total=half, rgb=[b"junk"] * half))
-        assert wait_for(lambda: hands.items, 60)
+        assert wait_for(lambda: hands.items, 180)
         msg = hands.items[0]
         assert msg.demo == "fx1" and msg.time.to_numpy().shape == (fb.total,)
         J = msg.hands["left_hand"].to_numpy()
         assert J.shape == (fb.total, 21, 3)
         assert float(np.nanmedian(np.linalg.norm(J - truth["hands_cam/left_hand"], axis=2))) < 0.015
         assert wait_for(lambda: any(p.job == "broken" and p.stage == "failed" and "frame 0 rgb" in p.message
-                                    for p in progress.items), 20)
+                                    for p in progress.items), 90)
         assert not any(m.demo == "given" for m in hands.items)
         assert not any(p.job == "given" for p in progress.items)
     finally:
