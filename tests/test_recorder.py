@@ -130,3 +130,13 @@ def test_recorder_process_and_cli(bus_env, make_bus, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "bikvil_cli", "replay", str(tmp_path / "nope.mcap")],
                          capture_output=True, text=True, env=bus_env)
     assert bad.returncode == 2 and "error:" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_rotation_by_age(tmp_path):
+    w = RotatingWriter(tmp_path, settings=RotationSettings(max_age_s=0.2))
+    w.write(Record("bikvil/x", "bikvil.unknown", b"a", time.time_ns(), 0))
+    time.sleep(0.3)
+    w.write(Record("bikvil/x", "bikvil.unknown", b"b", time.time_ns(), 0))   # older than 0.2 s: a new file
+    w.close()
+    files = sorted(tmp_path.glob("*.mcap"))
+    assert len(files) == 2 and [r.data for f in files for r in read(f)] == [b"a", b"b"]

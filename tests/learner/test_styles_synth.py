@@ -2,7 +2,7 @@
 expectations (bikvil_synth.expectations: Tables I/II, Fig. 1): grasps, coordination, dominant hand, master
 choice, required and forbidden pairs; and §VI-A's compaction from place-spoon style 1 to style 2.
 
-Deviations that come from the synthetic data, not the learner, are marked xfail with the reason.
+Deviations that come from the synthetic data, not the learner, would be marked xfail with the reason (none now).
 """
 import functools
 
@@ -16,20 +16,9 @@ from bikvil_learner import learn                  # noqa: E402
 
 N = 6
 
-#: (task, check) -> why the synthetic data makes the paper's expectation fail
-DATA_LIMITS = {
-    ("place_spoon_4", "not_edges"): "the synthetic plate turns ~17° RMS about its axis relative to its start while the "
-                                    "spoon keeps its heading within ~9°, so by the paper's invariance criterion the "
-                                    "spoon is the more invariant object",
-    ("place_spoon_4", "dominant"): "follows from the master choice above",
-    ("place_spoon_4", "edges"): "follows from the master choice above",
-    ("pour_beer", "not_edges"): "noise-free ground truth: the bottle's end position relative to its start lies "
-                                "exactly on a plane, a genuine p2P of the data",
-    ("place_spoon_3", "edges"): "the paper's spoon -> virtual spoon p2P needs the spoon's end points on one plane "
-                                "relative to its start; in the synthetic demos they are not",
-    ("pour_water", "edges"): "the synthetic cup ends on the table (a p2P to the virtual kettle), so it has a master "
-                             "and needs no pose constraint",
-}
+#: (task, check) -> why the synthetic data makes the paper's expectation fail. Empty: since the synthetic world's
+#: revision (plate heading held in style 4, cup lifted in pouring, planar end poses) every style meets the paper.
+DATA_LIMITS: dict[tuple[str, str], str] = {}
 
 
 @functools.lru_cache(maxsize=None)
