@@ -155,7 +155,8 @@ class Bus:
             if reply is None:
                 return
             try:
-                query.reply(query.key_expr, reply if isinstance(reply, (bytes, bytearray)) else encode(reply))
+                query.reply(query.key_expr, reply if isinstance(reply, (bytes, bytearray)) else encode(reply),
+                            congestion_control=zenoh.CongestionControl.BLOCK)  # acknowledgements are never dropped
             except Exception:
                 log.exception("could not reply on %s", k)
 
