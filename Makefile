@@ -18,7 +18,7 @@ $(VENV)/.done: proto/pyproject.toml shared/pyproject.toml $(wildcard services/*/
 $(HANDPOSE_VENV)/.done: services/handpose/pyproject.toml proto/pyproject.toml shared/pyproject.toml
 	$(PY) -m venv $(HANDPOSE_VENV)
 	$(HANDPOSE_VENV)/bin/pip install -q --upgrade pip
-	$(HANDPOSE_VENV)/bin/pip install -q "numpy<2" mediapipe==0.10.21 -e proto -e shared -e services/handpose pytest
+	$(HANDPOSE_VENV)/bin/pip install -q "numpy<2" mediapipe==0.10.21 -e proto -e shared -e services/handpose pytest pytest-timeout
 	touch $@
 
 setup: $(VENV)/.done $(HANDPOSE_VENV)/.done
