@@ -54,6 +54,16 @@ def make_plant(kind: str, robot: Robot, bus: Bus, robot_name: str, bridge_timeou
     raise ValueError(f"plant must be kinematic, mujoco or bridge, not {kind!r}")
 
 
+def _sleep_until(deadline: float) -> float:
+    """Sleep until ``deadline`` (perf_counter time) of a fixed-rate loop; a loop that fell behind restarts
+    its schedule from now instead of running a burst of late cycles. Returns the deadline in force."""
+    delay = deadline - time.perf_counter()
+    if delay > 0:
+        time.sleep(delay)
+        return deadline
+    return time.perf_counter()
+
+
 class ControllerService:
     def __init__(self, bus: Bus, settings: ServiceSettings | None = None, runner_settings: RunnerSettings | None = None):
         self.bus = bus
@@ -99,12 +109,7 @@ class ControllerService:
                 with self.runner.lock:
                     self.plant.halt()
                     self.runner.state, self.runner.message = "failed", f"control cycle failed: {e}"
-            nxt += dt
-            delay = nxt - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                nxt = time.perf_counter()
+            nxt = _sleep_until(nxt + dt)
 
     def _state_loop(self) -> None:
         period = 1.0 / self.settings.state_rate
@@ -119,12 +124,7 @@ class ControllerService:
                 seq += 1
             except Exception:
                 log.exception("state publish failed")
-            nxt += period
-            delay = nxt - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                nxt = time.perf_counter()
+            nxt = _sleep_until(nxt + period)
 
     def stop(self) -> None:
         self._stop.set()
