@@ -43,10 +43,12 @@ class TrackingService:
         self._stop = threading.Event()
         self.processed: list[str] = []
         self.skipped: list[str] = []
+        self._members: set[str] = set()  # tracking replicas seen alive by the liveliness subscriber
         self._worker = threading.Thread(target=self._work, name="tracking-worker", daemon=True)
 
     # -- bus side ---------------------------------------------------------------------------------
     def start(self) -> "TrackingService":
+        self.bus.watch_alive(self._on_alive)
         self._worker.start()
         self.bus.subscribe(FRAMES_ALL, self.on_batch, FrameBatch)
         return self
@@ -112,8 +114,18 @@ class TrackingService:
                 log.exception("demo %s/%s failed", h.task, h.demo)
                 self.progress(h.task, h.demo, "failed", 0, 1, f"internal error: {type(e).__name__}: {e}")
 
+    def _on_alive(self, service: str, instance: str, alive: bool) -> None:
+        if service != "tracking":
+            return
+        with self._lock:
+            (self._members.add if alive else self._members.discard)(instance)
+
     def owns(self, task: str, demo: str) -> bool:
-        live = {i for _, i in self.bus.alive("tracking")} | {self.bus.instance}
+        """Membership is the union of the liveliness subscriber's view and a fresh liveliness query: under load
+        either alone can miss a replica for a moment, and a missed replica makes two owners of one demo."""
+        with self._lock:
+            live = set(self._members)
+        live |= {i for _, i in self.bus.alive("tracking")} | {self.bus.instance}
         me = owner(share_key(task, demo, self.s.share_by), live) == self.bus.instance
         log.info("demo %s/%s: %s (live replicas: %s)", task, demo, "mine" if me else "not mine", sorted(live))
         return me
