@@ -54,3 +54,9 @@ def fixture_demo():
     with np.load(DATA / "place_spoon_1.truth.npz") as z:
         truth = {k: z[k] for k in z.files}
     return fb, truth
+
+
+@pytest.fixture(scope="session")
+def data_dir():
+    """Folder of the handpose test data (rendered frames and their truth)."""
+    return DATA

@@ -10,7 +10,7 @@ pytest.importorskip("mediapipe")
 import numpy as np  # noqa: E402
 
 from bikvil_handpose.core import fill_gaps  # noqa: E402
-from bikvil_handpose.detect import HandDetector, HandposeError  # noqa: E402
+from bikvil_handpose.detect import HandDetector, HandposeError, skin_blobs  # noqa: E402
 from bikvil_handpose.settings import HandposeSettings  # noqa: E402
 
 
@@ -68,3 +68,62 @@ def test_downscaled_detection_runs_and_new_settings_come_from_the_environment():
     s = HandposeSettings.from_env({"BIKVIL_HANDPOSE_DETECT_MAX_SIDE_PX": "0", "BIKVIL_HANDPOSE_FILL_GAP_FRAMES": "0",
                                    "BIKVIL_HANDPOSE_ROI_FLIP": "false"})
     assert (s.detect_max_side_px, s.fill_gap_frames, s.roi_flip) == (0, 0, False)
+
+
+def test_long_gaps_are_filled_only_while_the_hand_is_still():
+    T = 30
+    J = np.full((T, 21, 3), np.nan)
+    J[0], J[25] = 0.0, 0.01          # held in place: 1 cm across a 24-frame gap
+    fill_gaps(J, 30, still_m=0.03)
+    assert np.isfinite(J[:26]).all() and np.allclose(J[12], 0.01 * 12 / 25)
+    K = np.full((T, 21, 3), np.nan)
+    K[0], K[25] = 0.0, 0.2           # moved 35 cm: not filled
+    assert not np.isfinite(fill_gaps(K, 30, still_m=0.03)[1:25]).any()
+
+
+def test_a_hand_found_twice_mirrored_is_one_hand():
+    """A crop and its mirror image can return the same hand with the fingers mirrored: same place, one hand."""
+    from bikvil_handpose.assign import drop_duplicates
+    from bikvil_handpose.detect import Detection
+
+    uv = np.c_[np.linspace(100, 140, 21), np.linspace(80, 110, 21)]
+    mirrored = np.c_[uv[::-1, 0], uv[:, 1]]       # landmarks far apart, centre the same
+    a = Detection(uv=uv, world=np.zeros((21, 3)), label="left_hand", score=0.9)
+    b = Detection(uv=mirrored, world=np.zeros((21, 3)), label="left_hand", score=0.7)
+    other = Detection(uv=uv + [120, 0], world=np.zeros((21, 3)), label="right_hand", score=0.8)
+    kept = drop_duplicates([b, a, other], 0.3)
+    assert kept == [a, other]
+
+
+def test_skin_blobs_find_an_arm_not_a_pink_plate_or_a_golden_spoon():
+    import cv2
+
+    img = np.full((240, 320, 3), 128, np.uint8)
+    cv2.circle(img, (160, 100), 35, (220, 170, 185), -1)          # pink plate
+    cv2.line(img, (40, 200), (120, 190), (210, 175, 60), 4)         # golden spoon
+    cv2.line(img, (300, 110), (200, 115), (189, 145, 117), 18)      # forearm + hand, skin tone
+    blobs = skin_blobs(img, HandposeSettings())
+    assert len(blobs) == 1
+    (x, y, w, h), crops = blobs[0]
+    assert 185 <= x <= 195 and 290 <= x + w <= 312
+    ends = sorted(c[0][0] for c in crops[1:])
+    assert ends[0] < 230 and ends[1] > 270      # one crop at each end of the arm
+
+
+def test_skin_proposals_find_the_hand_holding_a_plate(data_dir):
+    """A rendered frame (320×240) where the full-frame detector sees only the left hand: the right hand, side-on
+    on the plate's rim, is found in a crop around its skin blob."""
+    import json
+
+    import cv2
+
+    rgb = cv2.cvtColor(cv2.imread(str(data_dir / "held_plate_hand.png")), cv2.COLOR_BGR2RGB)
+    truth = json.loads((data_dir / "held_plate_hand.json").read_text())["joint_centre_uv"]
+    plain = HandposeSettings(roi_redetect=False, skin_proposals=False)
+    with HandDetector(plain) as det:
+        assert len(det.detect(rgb)) == 1
+    with HandDetector(HandposeSettings(roi_redetect=False)) as det:
+        found = det.detect(rgb)
+    assert len(found) == 2
+    far = max(found, key=lambda d: d.centre[0])
+    assert np.linalg.norm(far.centre - truth["right_hand"]) < 15

@@ -2,7 +2,8 @@
 import numpy as np
 
 from bikvil_shared.geometry import rotation_about
-from bikvil_tracking.lift import backproject, fill_rigid, lift_tracks, lof_inliers, smooth, window_depth
+from bikvil_tracking.lift import (backproject, fill_rigid, lift_tracks, lof_inliers, rigid_tracks, smooth,
+                                  window_depth)
 from bikvil_tracking.settings import LiftSettings
 
 K = np.array([[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]])
@@ -45,6 +46,39 @@ def test_fill_rigid_recovers_occluded_points_of_a_moving_body():
     noisy[~valid] = np.nan
     filled = fill_rigid(noisy, valid, LiftSettings())
     np.testing.assert_allclose(filled, xyz, atol=1e-9)
+
+
+def test_points_dragged_by_an_occluder_are_corrected_and_flagged():
+    """A hand sliding over a still object drags a third of its tracked points along: still 'valid' for the flow,
+    they must come back onto the object (rigid motion by RANSAC) and be flagged as outliers."""
+    rng = np.random.default_rng(3)
+    P, T = 60, 12
+    body = rng.uniform(-0.04, 0.04, (P, 3))
+    xyz = np.stack([body @ rotation_about([0, 0, 1], 0.03 * t).T + [0.004 * t, 0, 0.7] for t in range(T)])
+    seen = xyz.copy()
+    drag = np.arange(20)
+    for t in range(3, T):
+        seen[t, drag] += [0.015 * (t - 2), 0.01 * (t - 2), 0]   # follow the hand, not the object
+    valid = np.ones((T, P), bool)
+    out, ok = rigid_tracks(seen, valid, LiftSettings())
+    np.testing.assert_allclose(out, xyz, atol=1e-6)
+    assert not ok[4:, drag].any() and ok[:, 20:].all()
+    plain = LiftSettings(rigid_replace=False, rigid_ransac_trials=0)
+    assert np.abs(fill_rigid(seen, valid, plain) - xyz).max() > 0.05   # without the rigid prior they stay wrong
+
+
+def test_icp_follows_a_body_whose_tracks_are_lost_even_with_points_never_seen():
+    """No valid track from frame 3 on (a thin object under the hand): the masked depth cloud moves it on, also
+    when some points never had a position (NaN reference)."""
+    P, T = 80, 6
+    body = np.random.default_rng(4).uniform(-0.04, 0.04, (P, 3)) * [1, 0.4, 0.2]
+    xyz = np.stack([body + [0.01 * t, 0, 0.7] for t in range(T)])
+    valid = np.zeros((T, P), bool)
+    valid[:3, 5:] = True                      # points 0-4 are never seen
+    clouds = [xyz[t, 20:] for t in range(T)]   # the depth camera sees only part of it
+    out, _ = rigid_tracks(np.where(valid[..., None], xyz, np.nan), valid, LiftSettings(), clouds)
+    np.testing.assert_allclose(out[5, 5:].mean(axis=0), xyz[5, 5:].mean(axis=0), atol=2e-3)
+    assert np.isfinite(out[:, 5:]).all() and np.isnan(out[:, :5]).all()   # never seen: no position to give
 
 
 def test_smooth_reduces_noise_and_keeps_a_line():

@@ -83,11 +83,13 @@ SIDE_SIGN = {"egocentric": 1.0, "facing": -1.0, "none": 0.0}
 
 
 def drop_duplicates(dets: list[Detection], fraction: float) -> list[Detection]:
-    """Keep the stronger of two detections of the same hand (landmarks within ``fraction`` of its size)."""
+    """Keep the stronger of two detections of the same hand: landmarks, or the centres (a crop and its mirror
+    image give the same hand with mirrored fingers), within ``fraction`` of its size."""
     keep: list[Detection] = []
     for d in sorted(dets, key=lambda d: -d.score):
         size = float(np.linalg.norm(d.uv.max(axis=0) - d.uv.min(axis=0))) or 1.0
-        if all(np.linalg.norm(d.uv - k.uv, axis=1).mean() > fraction * size for k in keep):
+        if all(np.linalg.norm(d.uv - k.uv, axis=1).mean() > fraction * size
+               and np.linalg.norm(d.centre - k.centre) > fraction * size for k in keep):
             keep.append(d)
     return keep
 

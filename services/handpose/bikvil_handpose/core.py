@@ -110,17 +110,21 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
                 J[t], score[t], vis[t] = X, d.score, v
         if np.isfinite(J).any():
             fill_gaps(J, s.fill_gap_frames)
+            fill_gaps(J, s.fill_still_gap_frames, s.fill_still_max_m)
             out.hands[name], out.score[name], out.visible[name] = J, score, vis
     return out
 
 
-def fill_gaps(J: np.ndarray, max_gap: int) -> np.ndarray:
+def fill_gaps(J: np.ndarray, max_gap: int, still_m: float | None = None) -> np.ndarray:
     """Fill, in place, runs of at most ``max_gap`` NaN rows of J (T, 21, 3) that lie between two found rows,
-    by linear interpolation: J[t] = (1 − a) J[t0] + a J[t1], a = (t − t0) / (t1 − t0). Returns J."""
+    by linear interpolation: J[t] = (1 − a) J[t0] + a J[t1], a = (t − t0) / (t1 − t0). With ``still_m`` only
+    gaps across which the wrist (joint 0) moved at most that far are filled. Returns J."""
     if max_gap <= 0:
         return J
     found = np.flatnonzero(np.isfinite(J).all(axis=(1, 2)))
     for t0, t1 in zip(found[:-1], found[1:]):
+        if still_m is not None and np.linalg.norm(J[t1, 0] - J[t0, 0]) > still_m:
+            continue
         if 1 < t1 - t0 <= max_gap + 1:
             a = (np.arange(t0 + 1, t1) - t0)[:, None, None] / float(t1 - t0)
             J[t0 + 1:t1] = (1 - a) * J[t0] + a * J[t1]

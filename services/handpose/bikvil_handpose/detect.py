@@ -45,6 +45,35 @@ def corrected_label(mediapipe_label: str, mirrored_input: bool) -> str:
     return "left_hand" if left else "right_hand"
 
 
+def skin_blobs(rgb: np.ndarray, s: HandposeSettings) -> list[tuple[tuple[int, int, int, int], list]]:
+    """Skin-coloured connected regions, largest first: ((x, y, w, h) bounding box, [(centre (2,), side px)]
+    crops to try: the whole blob, then both ends of its principal axis)."""
+    import cv2
+
+    hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
+    lo, hi = s.skin_saturation
+    m = ((hsv[..., 0] <= s.skin_hue_max) & (hsv[..., 1] >= lo) & (hsv[..., 1] <= hi)
+         & (hsv[..., 2] >= s.skin_min_value)).astype(np.uint8)
+    m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(m)
+    out = []
+    for i in sorted(range(1, n), key=lambda i: -stats[i][4]):
+        x, y, w, h, area = (int(v) for v in stats[i])
+        if area < s.skin_min_area_px:
+            continue
+        ys, xs = np.nonzero(lab[y:y + h, x:x + w] == i)
+        P = np.c_[xs + x, ys + y].astype(np.float64)
+        c = P.mean(axis=0)
+        axis = np.linalg.svd(P - c, full_matrices=False)[2][0]
+        pr = (P - c) @ axis
+        length = float(pr.max() - pr.min())
+        side = max(0.6 * length, 2.0 * area / max(length, 1.0))
+        crops = [(np.array([x + w / 2, y + h / 2]), 1.3 * max(w, h))]
+        crops += [(c + axis * e, side) for e in (pr.max() - side / 3, pr.min() + side / 3)]
+        out.append(((x, y, w, h), crops))
+    return out
+
+
 class HandDetector:
     """MediaPipe Hands in video mode; call :meth:`detect` on consecutive RGB frames of one demo."""
 
@@ -69,6 +98,8 @@ class HandDetector:
         out = self._detect_full(rgb)
         if self.settings.roi_redetect and len(out) < self.settings.max_num_hands:
             out += self._redetect(rgb, out)
+        if self.settings.skin_proposals and len(out) < self.settings.max_num_hands:
+            out += self._skin_redetect(rgb, out)
         self._recent = [r for r in self._recent if self._frame - r[0] < self.settings.roi_max_gap_frames]
         for d in out:
             self._recent.append((self._frame, d.centre, float(np.ptp(d.uv, axis=0).max())))
@@ -121,6 +152,48 @@ class HandDetector:
                 got = self._parse(self._roi.process(np.ascontiguousarray(crop[:, ::-1])), crop.shape[1],
                                   crop.shape[0], x0, y0, f, flipped=True)
             extra += got
+        return extra
+
+    def _crop_detect(self, rgb: np.ndarray, c: np.ndarray, side: float) -> list[Detection]:
+        """MediaPipe (static mode, one hand) on the square crop of ``side`` px centred at ``c``, enlarged to
+        ``roi_min_side_px`` (at most 4×); the mirrored crop too when nothing is found and ``roi_flip``."""
+        import cv2
+        import mediapipe as mp
+
+        s, (h, w) = self.settings, rgb.shape[:2]
+        half = max(side / 2, 24.0)
+        x0, y0 = int(max(c[0] - half, 0)), int(max(c[1] - half, 0))
+        x1, y1 = int(min(c[0] + half, w)), int(min(c[1] + half, h))
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return []
+        f = float(np.clip(s.roi_min_side_px / max(x1 - x0, y1 - y0), 1.0, 4.0))
+        crop = cv2.resize(np.ascontiguousarray(rgb[y0:y1, x0:x1]), None, fx=f, fy=f, interpolation=cv2.INTER_LINEAR)
+        if self._roi is None:
+            self._roi = mp.solutions.hands.Hands(static_image_mode=True, max_num_hands=1,
+                                                 model_complexity=s.model_complexity,
+                                                 min_detection_confidence=s.min_detection_confidence)
+        got = self._parse(self._roi.process(crop), crop.shape[1], crop.shape[0], x0, y0, f)
+        if not got and s.roi_flip:
+            got = self._parse(self._roi.process(np.ascontiguousarray(crop[:, ::-1])), crop.shape[1],
+                              crop.shape[0], x0, y0, f, flipped=True)
+        return got
+
+    def _skin_redetect(self, rgb: np.ndarray, found: list[Detection]) -> list[Detection]:
+        """Look again around skin-coloured blobs (HSV thresholds in the settings) that hold no detection: a
+        square crop 1.3× the blob's bounding box, then one at each end of the blob's long axis (hand or
+        forearm end) of side 0.6× its length, until a hand is found."""
+        extra: list[Detection] = []
+        for box, crops in skin_blobs(rgb, self.settings):
+            if len(found) + len(extra) >= self.settings.max_num_hands:
+                break
+            x, y, bw, bh = box
+            if any(x <= d.centre[0] <= x + bw and y <= d.centre[1] <= y + bh for d in found + extra):
+                continue
+            for c, side in crops:
+                got = self._crop_detect(rgb, c, side)
+                if got:
+                    extra += got
+                    break
         return extra
 
     def _parse(self, res, w: int, h: int, x0: float, y0: float, f: float, flipped: bool = False

@@ -36,6 +36,17 @@ class HandposeSettings:
     """Crops are enlarged to at least this side (MediaPipe's palm detector input), at most 4×."""
     roi_flip: bool = True
     """When a crop shows no hand, look once more in its mirror image (the detector is not mirror-symmetric)."""
+    skin_proposals: bool = True
+    """When fewer than ``max_num_hands`` hands are found, look again in crops around skin-coloured blobs that no
+    detection explains (small, side-on or grasping hands that the full-frame palm detector misses)."""
+    skin_hue_max: int = 20
+    """Skin: HSV hue at most this (OpenCV scale 0-180, i.e. ≤ 40°; reddish to yellowish tones)."""
+    skin_saturation: tuple[int, int] = (40, 180)
+    """Skin: HSV saturation within this range (0-255): excludes grey tables and saturated paint."""
+    skin_min_value: int = 60
+    """Skin: HSV value at least this (0-255): excludes shadows."""
+    skin_min_area_px: int = 150
+    """Skin blobs smaller than this many pixels are ignored."""
     mirrored_input: bool = False
     """True if frames are selfie-mirrored (MediaPipe's assumption); bikvil cameras are not, so labels are swapped."""
     side_prior: str = "egocentric"
@@ -71,6 +82,11 @@ class HandposeSettings:
     """Gaps of at most this many frames between two frames where a hand was found are filled by linear
     interpolation of its 3-D joints (score 0, no joint visible): a held hand moves smoothly, and a missed
     frame in a grasp would otherwise break the grasp the learner looks for. 0 turns filling off."""
+    fill_still_gap_frames: int = 30
+    """Longer gaps, up to this many frames, are filled too when the hand is nearly still across them (wrist moved
+    at most ``fill_still_max_m``): a hand holding an object in place is often missed for a while. 0: off."""
+    fill_still_max_m: float = 0.03
+    """Wrist displacement across a gap (m) below which the hand counts as still for ``fill_still_gap_frames``."""
     min_visible_joints: int = 1
     """Fewest visible joints needed to lift a detection to 3-D (otherwise the frame's row is NaN)."""
 

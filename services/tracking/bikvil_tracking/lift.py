@@ -81,38 +81,101 @@ def icp(src: np.ndarray, dst: np.ndarray, s: LiftSettings) -> tuple[np.ndarray, 
     return R, t
 
 
-def fill_rigid(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
-               clouds: list[np.ndarray | None] | None = None) -> np.ndarray:
-    """Fill invalid points by the object's rigid motion: for frame t, (R, t) = Kabsch from the reference
-    positions of the points valid at t (their first valid position) to their positions at t; invalid points =
-    R · reference + t. With too few valid points, (R, t) comes from ICP of the previous frame's points to the
-    object's masked depth cloud ``clouds[t]``; without one, the previous frame's positions are kept."""
+def icp_step(src: np.ndarray, view: np.ndarray, s: LiftSettings,
+             guesses: list[tuple[np.ndarray, np.ndarray]] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Frame-to-frame rigid (R, t) of an object whose points ``src`` (its last positions) are seen only partly in
+    the masked depth cloud ``view``: every seen pixel is matched to its nearest object point (a partial view
+    lies on the object, not the reverse) and the closest ``icp_trim`` of the pairs kept. Started from no
+    motion, from each of ``guesses`` (e.g. the last frame's motion) and from matching the centroids; the start
+    with the smallest trimmed residual wins."""
+    tree = cKDTree(src)
+    keep = max(3, int(s.icp_trim * len(view)))
+    starts = [(np.eye(3), np.zeros(3)), *guesses, (np.eye(3), view.mean(axis=0) - src.mean(axis=0))]
+    best = None
+    for R, t in starts:
+        for _ in range(s.icp_iterations):
+            d, j = tree.query((view - t) @ R)     # the view in the object's last frame: R^T (x - t)
+            sel = np.argsort(d)[:keep]
+            R, t = kabsch(src[j[sel]], view[sel])
+        err = float(np.sort(tree.query((view - t) @ R)[0])[:keep].mean())
+        if best is None or err < best[0]:
+            best = (err, R, t)
+    return best[1], best[2]
+
+
+def robust_rigid(ref: np.ndarray, cur: np.ndarray, s: LiftSettings, rng: np.random.Generator
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(R, t, inliers) with cur ≈ R·ref + t for a rigid body whose tracked points may partly follow an occluder
+    (a hand sliding over the object drags optical flow with it). RANSAC over ``rigid_ransac_trials`` point
+    triples, scored by the number of points within ``rigid_inlier_m``, then Kabsch refits on the inliers."""
+    n = len(ref)
+    R, t = kabsch(ref, cur)
+    if n < 4 or s.rigid_ransac_trials <= 0:
+        return R, t, np.ones(n, bool)
+    idx = np.stack([rng.choice(n, 3, replace=False) for _ in range(s.rigid_ransac_trials)])
+    Rs, ts = kabsch(ref[idx], cur[idx])                                       # (K, 3, 3), (K, 3)
+    res = np.linalg.norm(np.einsum("kij,nj->kni", Rs, ref) + ts[:, None] - cur, axis=-1)
+    cand = np.vstack([res < s.rigid_inlier_m,
+                      (np.linalg.norm(ref @ R.T + t - cur, axis=1) < s.rigid_inlier_m)[None]])
+    inl = cand[np.argmax(cand.sum(axis=1))]
+    for _ in range(2):
+        if inl.sum() < 3:
+            return R, t, np.ones(n, bool)
+        R, t = kabsch(ref[inl], cur[inl])
+        inl = np.linalg.norm(ref @ R.T + t - cur, axis=1) < s.rigid_inlier_m
+    return R, t, inl
+
+
+def rigid_tracks(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
+                 clouds: list[np.ndarray | None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """An object's points moved by its robust rigid motion: for frame t, (R, t) from the reference positions of
+    the points valid at t (their first valid position) to their positions at t (:func:`robust_rigid`). With
+    ``rigid_replace`` every point becomes R · reference + t (rigid objects; points dragged off the object by an
+    occluder are corrected), otherwise only invalid ones are filled. With too few valid points, (R, t) comes
+    from ICP of the previous frame's points to the object's masked depth cloud ``clouds[t]``; without one,
+    the previous frame's positions are kept. Returns (positions (T, P, 3), valid and a rigid inlier (T, P))."""
     T, P, _ = xyz.shape
-    out = xyz.copy()
+    out, ok = xyz.copy(), valid.copy()
+    rng = np.random.default_rng(0)
     ref = np.full((P, 3), np.nan)
     for t in range(T):  # reference = first valid position of each point
         new = valid[t] & ~np.isfinite(ref).all(axis=1)
         ref[new] = xyz[t, new]
     have_ref = np.isfinite(ref).all(axis=1)
     need = max(3, int(s.min_valid_fraction * have_ref.sum()))
+    last = None   # the motion from frame t-2 to t-1: a constant-velocity start for ICP
     for t in range(T):
+        if t > 1:
+            both = np.isfinite(out[t - 2]).all(axis=1) & np.isfinite(out[t - 1]).all(axis=1)
+            last = kabsch(out[t - 2, both], out[t - 1, both]) if both.sum() >= 3 else None
         v = valid[t] & have_ref
         miss = ~valid[t]
-        if not miss.any():
+        if not miss.any() and not s.rigid_replace:
             continue
         if v.sum() >= need:
-            R, tr = kabsch(ref[v], xyz[t, v])
-            out[t, miss] = ref[miss] @ R.T + tr
-        elif t > 0 and clouds is not None and clouds[t] is not None and np.isfinite(out[t - 1]).all():
-            R, tr = icp(out[t - 1], clouds[t], s)
-            out[t, miss] = out[t - 1, miss] @ R.T + tr
+            R, tr, inl = robust_rigid(ref[v], xyz[t, v], s, rng)
+            ok[t, np.flatnonzero(v)[~inl]] = False
+            put = have_ref if s.rigid_replace else miss
+            out[t, put] = ref[put] @ R.T + tr
+        elif t > 0 and clouds is not None and clouds[t] is not None and np.isfinite(out[t - 1]).all(1).sum() >= 3:
+            known = np.isfinite(out[t - 1]).all(axis=1)
+            R, tr = icp_step(out[t - 1, known], clouds[t], s, [last] if last is not None else [])
+            put = known if s.rigid_replace else miss & known
+            out[t, put] = out[t - 1, put] @ R.T + tr
         elif t > 0:
-            out[t, miss] = out[t - 1, miss]
+            put = slice(None) if s.rigid_replace else miss
+            out[t, put] = out[t - 1, put]
     # points never valid before: take the first frame where they got a value, backwards
     for t in range(T - 2, -1, -1):
         bad = ~np.isfinite(out[t]).all(axis=1)
         out[t, bad] = out[t + 1, bad]
-    return out
+    return out, ok
+
+
+def fill_rigid(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
+               clouds: list[np.ndarray | None] | None = None) -> np.ndarray:
+    """:func:`rigid_tracks` positions (invalid points filled, or all points rigid with ``rigid_replace``)."""
+    return rigid_tracks(xyz, valid, s, clouds)[0]
 
 
 def smooth(xyz: np.ndarray, s: LiftSettings, fps: float = 15.0) -> np.ndarray:
@@ -131,8 +194,8 @@ def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndar
     """3-D trajectories of one object's tracked pixels.
 
     ``uv`` (T, P, 2), ``valid`` (T, P), ``depth`` (T, H, W) metres, ``masks`` (T, H, W) bool or None.
-    Returns ``(xyz, valid)``: (T, P, 3) float32 metres, complete (invalid points filled by the object's rigid
-    motion, then smoothed), and (T, P) bool = tracked, with depth, and not a local outlier.
+    Returns ``(xyz, valid)``: (T, P, 3) float32 metres, complete (moved by the object's robust rigid motion,
+    then smoothed), and (T, P) bool = tracked, with depth, not a local outlier and a rigid inlier.
     """
     T, P, _ = uv.shape
     xyz = np.full((T, P, 3), np.nan)
@@ -153,5 +216,5 @@ def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndar
         ok[t, idx[~keep]] = False
     if not ok.any():
         return np.zeros((T, P, 3), np.float32), ok
-    filled = fill_rigid(xyz, ok, s, clouds)
+    filled, ok = rigid_tracks(xyz, ok, s, clouds)
     return smooth(filled, s, fps).astype(np.float32), ok
