@@ -113,6 +113,20 @@ def test_handedness_consistent_over_time_despite_flicker():
     assert all(d.centre[0] > 160 for d in out["right_hand"].values())
 
 
+def test_a_track_that_lost_its_hand_does_not_take_the_other_one():
+    """The left hand (on the image's left) is seen in frames 0-9 at u = 140, then missed; the right hand appears
+    at u = 200 from frame 12, well inside the position gate. It must start its own right-hand track, and a
+    spurious second reading of the left hand for one frame must not flip that track's label."""
+    frames = [[_det(140, 120, "left_hand")] for _ in range(10)] + [[], []]
+    frames += [[_det(200, 120, "right_hand")] for _ in range(8)]
+    frames[5] = frames[5] + [_det(150, 95, "right_hand", score=0.5)]   # a distorted duplicate
+    out = consistent_hands(frames, 320, 240, 0.25, 5, min_track_frames=2, label_penalty=1.0)
+    assert sorted(out["left_hand"]) == list(range(10))
+    assert sorted(out["right_hand"]) == list(range(12, 20))
+    by_position = consistent_hands(frames, 320, 240, 0.25, 5, min_track_frames=2)   # the old behaviour
+    assert len(by_position["left_hand"]) == 18
+
+
 def test_side_prior_overrides_a_consistently_wrong_detector_and_duplicates_merge():
     frames = [[_det(60, 100, "right_hand", score=0.6)] for _ in range(6)]  # a left hand called right
     out = consistent_hands(frames, 320, 240, 0.25, 5, side_prior="egocentric", side_weight=1.0)

@@ -94,7 +94,8 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
         if own:
             det.close()
     per_hand = consistent_hands(per_frame, cam.width, cam.height, s.track_gate, s.max_gap_frames,
-                                s.side_prior, s.side_weight, s.duplicate_fraction, s.min_track_frames)
+                                s.side_prior, s.side_weight, s.duplicate_fraction, s.min_track_frames,
+                                s.track_label_penalty)
     per_hand = _select_expected(per_hand, hands)
     out = HandResult(detections=sum(len(d) for d in per_frame))
     for name, seen in per_hand.items():

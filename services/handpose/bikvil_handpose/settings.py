@@ -61,6 +61,10 @@ class HandposeSettings:
     """Tracks seen in fewer frames are dropped as spurious detections."""
     track_gate: float = 0.25
     """Largest jump of a hand's centre between frames, as a fraction of the image diagonal, to keep its track."""
+    track_label_penalty: float = 1.0
+    """Extra cost, as a fraction of the gate, of continuing a track with a detection whose handedness evidence
+    (label score + side prior, capped at 1) disagrees with the track's so far: a track that lost its hand does
+    not take the other hand (1: never on clear evidence). 0: link by position only."""
     max_gap_frames: int = 15
     """Frames a track may miss detections and still be continued."""
     depth_window_px: int = 2
