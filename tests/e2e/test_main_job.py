@@ -14,15 +14,22 @@ from bikvil_recorder.mcapio import read
 pytest.importorskip("bikvil_synth.render")
 
 
+def _main_job(out, *args):
+    return subprocess.run([sys.executable, "-m", "bikvil_cli", "main-job", "--no-video", "--out", str(out),
+                           "--timeout", "900", *args], capture_output=True, text=True, timeout=1500)
+
+
 def test_main_job_end_to_end(tmp_path):
+    """6 place-spoon demos at 640×480 (the defaults). Perception must deliver at least 5 of them and the
+    constraint edges between objects must be those learned from the ground truth of the same demos (the grasp of
+    the thin spoon is not asserted: the graph check reports it, see graph_check.json)."""
     out = tmp_path / "job"
-    r = subprocess.run([sys.executable, "-m", "bikvil_cli", "main-job", "--demos", "4", "--no-video",
-                        "--out", str(out), "--timeout", "900"], capture_output=True, text=True, timeout=1500)
+    r = _main_job(out)
     log = r.stdout + r.stderr
     assert "Traceback" not in log, log[-3000:]
     assert r.returncode in (0, 1), log[-3000:]          # 1 = reproduction judged unsuccessful
     model = json.loads((out / "model.json").read_text())
-    assert model["task"] == "place_spoon_1" and model["n_demos"] >= 2, log[-2000:]
+    assert model["task"] == "place_spoon_1" and model["n_demos"] >= 5, log[-2000:]
     names = {o["name"] for o in model["objects"]}
     assert {"spoon", "plate", "virtual_spoon", "virtual_plate"} <= names
     assert model["edges"] and model["coordination"]["strategy"]
@@ -36,3 +43,19 @@ def test_main_job_end_to_end(tmp_path):
     assert any(k.endswith("/frames") for k in keys) and any(k.endswith("/trajectory") for k in keys)
     assert f"model:        {out / 'model.json'}" in r.stdout
     assert "recording:" in r.stdout and "success:" in r.stdout
+    check = json.loads((out / "graph_check.json").read_text())
+    assert len(check["demos_learned"]) >= 5 and check["object_edges_equal"], check
+    assert "graph: " in r.stdout
+
+
+def test_pour_water_perceived_graph_has_the_true_grasps_and_coordination(tmp_path):
+    """Pour water from 6 rendered demos: both grasps (left hand the cup, right hand the kettle), the loosely
+    coupled strategy and the dominant hand are those learned from ground truth."""
+    out = tmp_path / "pour"
+    r = _main_job(out, "--task", "pour_water")
+    log = r.stdout + r.stderr
+    assert "Traceback" not in log and r.returncode in (0, 1), log[-3000:]
+    check = json.loads((out / "graph_check.json").read_text())
+    assert len(check["demos_learned"]) == 6, check
+    assert check["grasps_equal"] and check["coordination_equal"], check
+    assert check["strategy"]["truth"] == "loosely_coupled"

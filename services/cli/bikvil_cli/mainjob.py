@@ -250,6 +250,14 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         except Exception as e:  # pictures are a convenience; the job goes on
             res.notes.append(f"constraint pictures skipped: {e}")
 
+        from .truthcheck import compare, describe, truth_model
+
+        learned = [b.name.split(".")[0] for b, i in zip(res.bundles, ids) if finished.get(i) == "learned"]
+        res.graph_check = compare(model, truth_model(task, seed, demos, learned))
+        res.graph_check["demos_learned"] = learned
+        (out / "graph_check.json").write_text(json.dumps(res.graph_check, indent=1))
+        res.notes.append(f"graph: {describe(res.graph_check)} (learned from {len(learned)} of {demos} demos)")
+
         t2 = time.time()
         op = Operator(bus)
         op.cmd("load", task=task)
@@ -279,8 +287,8 @@ def main_job(task: str = typer.Option("place_spoon_1", help="synthetic task styl
              demos: int = typer.Option(6, help="number of demonstrations"),
              seed: int = typer.Option(0, help="seed of the synthetic world"),
              out: Path = typer.Option(Path("out/main-job"), help="output directory"),
-             width: int = typer.Option(320, help="render width (px)"),
-             height: int = typer.Option(240, help="render height (px)"),
+             width: int = typer.Option(640, help="render width (px)"),
+             height: int = typer.Option(480, help="render height (px)"),
              video: bool = typer.Option(True, help="render the reproduction to an mp4 (MuJoCo, EGL)"),
              timeout: float = typer.Option(1800, help="seconds to wait for the model")):
     """Run the whole pipeline end to end on the embedded default and print where the results are."""

@@ -29,6 +29,7 @@ class JobResult:
     success: bool | None = None
     timings: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    graph_check: dict | None = None      # perceived graph against the ground-truth graph (truthcheck.compare)
 
 
 def _say(msg: str) -> None:
