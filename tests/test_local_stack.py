@@ -102,7 +102,12 @@ def test_up_and_status(tmp_path):
         assert wait_for(all_up, timeout=90, interval=1.0), f"expected {expected}, saw {seen}"
     finally:
         up.send_signal(signal.SIGINT)
-        out, _ = up.communicate(timeout=60)
+        try:
+            out, _ = up.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            up.kill()
+            out = up.communicate()[0]
+            raise AssertionError(f"`bikvil up` did not stop within 120 s of Ctrl-C; it printed: {out}")
     assert "all stopped" in out
     r = bikvil("status", "--connect", f"tcp/127.0.0.1:{port}", "--timeout", "1", env=env)
     assert r.returncode == 1 and "Traceback" not in r.stderr

@@ -78,6 +78,20 @@ def test_chain_check_drops_a_reading_off_the_hand_and_depth_sign_is_fitted():
     assert np.linalg.norm(X[8] - J[8]) < 1e-3  # re-based on its parent (7) with the fitted sign
 
 
+def test_a_forearm_in_front_of_the_wrist_does_not_drop_the_knuckles():
+    """The wrist's pixel sees the forearm 14.5 cm nearer (not masked: arms are not objects). The chain check walks
+    from the wrist; without checking the wrist against the knuckles first it would drop the whole palm."""
+    s = HandposeSettings()
+    J = _hand(seed=4)
+    J[0] = [J[9, 0] + 0.045, J[9, 1], np.median(J[[5, 9, 13, 17], 2])]   # beside the middle knuckle, off the grid
+    uv, depth, _ = _scene(J, s.joint_depth_offset_m)
+    c, r = int(round(uv[0, 0])), int(round(uv[0, 1]))
+    depth[r - 4:r + 5, c - 4:c + 5] = J[0, 2] - 0.145     # farther than any wrist-knuckle bone + tolerance
+    X, vis = lift_hand(uv, J - J.mean(0), depth, CAM.fx, CAM.fy, CAM.cx, CAM.cy, s)
+    assert not vis[0] and vis[[5, 9, 13, 17]].all()
+    assert np.linalg.norm(X[9] - J[9]) < 1e-4 and np.linalg.norm(X[0] - J[0]) < 1e-3
+
+
 def test_lift_without_depth_gives_nan():
     s = HandposeSettings()
     J = _hand()

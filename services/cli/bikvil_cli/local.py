@@ -114,6 +114,13 @@ def register(app: typer.Typer) -> None:
         if unknown:
             typer.echo(f"error: unknown service(s) {', '.join(unknown)}; choose from {', '.join(SERVICES)}", err=True)
             raise typer.Exit(2)
+        stopping = {"flag": False}
+
+        def on_signal(signum, frame):   # Ctrl-C and SIGTERM alike; no KeyboardInterrupt racing the loop
+            stopping["flag"] = True
+
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
         try:
             stack = LocalStack(port, names, router=not no_router).start()
         except (RuntimeError, TimeoutError) as e:
@@ -122,20 +129,11 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"bikvil up: router {stack.endpoint}; started {', '.join(stack.procs)}; logs in {stack.log_dir}")
         if stack.skipped:
             typer.echo(f"not installed here: {', '.join(stack.skipped)}")
-        stopping = {"flag": False}
-
-        def on_term(signum, frame):
-            stopping["flag"] = True
-
-        signal.signal(signal.SIGTERM, on_term)
-        try:
-            while not stopping["flag"]:
-                time.sleep(0.5)
-                for n, rc in stack.exited().items():
-                    typer.echo(f"{n} exited with code {rc} (see {stack.log_dir / (n + '.log')})", err=True)
-                    stack.procs.pop(n)
-        except KeyboardInterrupt:
-            pass
+        while not stopping["flag"]:
+            time.sleep(0.5)
+            for n, rc in stack.exited().items():
+                typer.echo(f"{n} exited with code {rc} (see {stack.log_dir / (n + '.log')})", err=True)
+                stack.procs.pop(n)
         typer.echo("stopping ...")
         stack.stop()
         typer.echo("all stopped")

@@ -177,6 +177,7 @@ def render_video(task: str, model, seed: int, path: Path) -> Path | None:
 
 def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int, video: bool,
             timeout: float) -> JobResult:
+    from bikvil_proto.demo import DemoTrajectory
     from bikvil_proto.model import TaskModelUpdate
     from bikvil_shared.bus import Bus
     from bikvil_shared.config import BusConfig
@@ -202,6 +203,9 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         bus = Bus("main-job", BusConfig(mode="client", connect=[stack.endpoint]), announce=False)
         updates: list[TaskModelUpdate] = []
         bus.subscribe(topics.task_model(task), lambda k, m: updates.append(m), TaskModelUpdate)
+        traj_at: dict[str, float] = {}   # demo → when its trajectories reached the bus (upload → trajectories)
+        bus.subscribe(topics.demo_trajectory(task, "*"), lambda k, m: traj_at.setdefault(k.split("/")[3], time.time()),
+                      DemoTrajectory)
         url = f"http://127.0.0.1:{http_port}"
         wait_http(url, 120)
         end = time.time() + 120
@@ -235,6 +239,8 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         if not updates:
             raise RuntimeError(f"no task model was published (all demos failed?): {'; '.join(res.notes)}")
         res.timings["upload_to_model_s"] = time.time() - t1
+        if traj_at:
+            res.timings["upload_to_trajectories_s"] = max(traj_at.values()) - t1
         model = updates[-1].model
 
         from bikvil_learner.model import model_to_json

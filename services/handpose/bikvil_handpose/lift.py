@@ -8,7 +8,8 @@ For joint j at pixel (u_j, v_j), with parent p(j) in the kinematic tree (wrist �
 2. plausibility: readings farther than ``hand_depth_band_m`` from the median depth of the palm joints are
    occluders or background; walking the tree from the wrist, a reading that differs from its nearest plausible
    ancestor a by more than the bone lengths between them (|d_j − d_a| > Σ L + ``chain_tolerance_m``, L from
-   MediaPipe's metric world landmarks) is dropped too. The rest are the *visible* joints;
+   MediaPipe's metric world landmarks) is dropped too — first the wrist itself when it is that far from the
+   median of the knuckles (5, 9, 13, 17), e.g. the forearm hides it. The rest are the *visible* joints;
 3. re-basing (the paper's idea, with MediaPipe's relative depth w_j in place of a hand mesh): an occluded joint
    takes its nearest visible ancestor b (else the first visible joint in ``ANCHOR_PRIORITY``) and
    z_j = d_b + σ(w_j − w_b). σ = ±1: one image cannot tell a hand from its depth mirror image and MediaPipe's
@@ -51,6 +52,7 @@ def backproject(uv: np.ndarray, z: np.ndarray, fx: float, fy: float, cx: float, 
 #: parent of each joint in the MANO/MediaPipe tree (-1: the wrist is the root)
 PARENT = (-1, 0, 1, 2, 3, 0, 5, 6, 7, 0, 9, 10, 11, 0, 13, 14, 15, 0, 17, 18, 19)
 PALM = (0, 1, 5, 9, 13, 17)
+KNUCKLES = (5, 9, 13, 17)
 
 
 def plausible(d: np.ndarray, world: np.ndarray, band: float, chain_tol: float) -> np.ndarray:
@@ -62,6 +64,11 @@ def plausible(d: np.ndarray, world: np.ndarray, band: float, chain_tol: float) -
     ref = float(np.median(d[palm] if palm else d[ok]))
     ok &= np.abs(np.where(ok, d, ref) - ref) <= band
     bone = np.array([0.0] + [float(np.linalg.norm(world[j] - world[PARENT[j]])) for j in range(1, 21)])
+    mcp = [j for j in KNUCKLES if ok[j]]
+    if ok[0] and len(mcp) >= 2:  # the root itself may be the outlier (a forearm in front of the wrist)
+        reach = float(np.median(bone[mcp]))
+        if abs(d[0] - float(np.median(d[mcp]))) > reach + chain_tol:
+            ok[0] = False
     for j in range(1, 21):  # parents come before children in this order
         if not ok[j]:
             continue
