@@ -81,6 +81,21 @@ def test_icp_follows_a_body_whose_tracks_are_lost_even_with_points_never_seen():
     assert np.isfinite(out[:, 5:]).all() and np.isnan(out[:, :5]).all()   # never seen: no position to give
 
 
+def test_a_still_object_under_a_hand_stays_put():
+    """A still object whose tracks are all lost (a hand covers it): a sliver of it in the depth (5 % of what frame
+    0 showed) or a nearly complete but noisy view must not move it — ICP on either would make it jitter."""
+    rng = np.random.default_rng(5)
+    P, T = 80, 8
+    body = rng.uniform(-0.04, 0.04, (P, 3)) * [1, 0.4, 0.2] + [0, 0, 0.7]
+    xyz = np.repeat(body[None], T, axis=0)
+    valid = np.zeros((T, P), bool)
+    valid[:2] = True
+    clouds = [body] * 2 + [body[:4] + rng.normal(0, 0.003, (4, 3))] * 3 \
+        + [body[:60] + rng.normal(0, 0.0003, (60, 3)) for _ in range(3)]
+    out, _ = rigid_tracks(np.where(valid[..., None], xyz, np.nan), valid, LiftSettings(), clouds)
+    np.testing.assert_allclose(out, xyz, atol=1e-9)
+
+
 def test_smooth_reduces_noise_and_keeps_a_line():
     T = 30
     t = np.arange(T)[:, None, None] * np.array([0.01, 0, 0])

@@ -132,8 +132,9 @@ def rigid_tracks(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
     the points valid at t (their first valid position) to their positions at t (:func:`robust_rigid`). With
     ``rigid_replace`` every point becomes R · reference + t (rigid objects; points dragged off the object by an
     occluder are corrected), otherwise only invalid ones are filled. With too few valid points, (R, t) comes
-    from ICP of the previous frame's points to the object's masked depth cloud ``clouds[t]``; without one,
-    the previous frame's positions are kept. Returns (positions (T, P, 3), valid and a rigid inlier (T, P))."""
+    from ICP of the previous frame's points to the object's masked depth cloud ``clouds[t]`` (when it shows at
+    least ``icp_min_seen`` of what frame 0 showed; motions that move no point by ``icp_still_m`` are ICP noise and
+    dropped); otherwise the previous frame's positions are kept. Returns (positions (T, P, 3), valid and a rigid inlier (T, P))."""
     T, P, _ = xyz.shape
     out, ok = xyz.copy(), valid.copy()
     rng = np.random.default_rng(0)
@@ -143,6 +144,7 @@ def rigid_tracks(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
         ref[new] = xyz[t, new]
     have_ref = np.isfinite(ref).all(axis=1)
     need = max(3, int(s.min_valid_fraction * have_ref.sum()))
+    seen0 = len(clouds[0]) if clouds is not None and clouds[0] is not None else 0   # depth pixels seen in frame 0
     last = None   # the motion from frame t-2 to t-1: a constant-velocity start for ICP
     for t in range(T):
         if t > 1:
@@ -157,9 +159,12 @@ def rigid_tracks(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
             ok[t, np.flatnonzero(v)[~inl]] = False
             put = have_ref if s.rigid_replace else miss
             out[t, put] = ref[put] @ R.T + tr
-        elif t > 0 and clouds is not None and clouds[t] is not None and np.isfinite(out[t - 1]).all(1).sum() >= 3:
+        elif (t > 0 and clouds is not None and clouds[t] is not None and np.isfinite(out[t - 1]).all(1).sum() >= 3
+              and len(clouds[t]) >= s.icp_min_seen * seen0):
             known = np.isfinite(out[t - 1]).all(axis=1)
             R, tr = icp_step(out[t - 1, known], clouds[t], s, [last] if last is not None else [])
+            if np.linalg.norm(out[t - 1, known] @ R.T + tr - out[t - 1, known], axis=1).max() < s.icp_still_m:
+                R, tr = np.eye(3), np.zeros(3)   # below ICP's noise on a partial view: the object stays put
             put = known if s.rigid_replace else miss & known
             out[t, put] = out[t - 1, put] @ R.T + tr
         elif t > 0:

@@ -57,6 +57,8 @@ class LiftSettings:
     icp_iterations: int = 30             #: too few valid points: rigid motion by ICP of the points to the masked depth
     icp_trim: float = 0.7                #: ICP keeps this fraction of closest pairs (partial views, occluders)
     icp_min_points: int = 20             #: ICP needs this many masked depth pixels in the frame
+    icp_min_seen: float = 0.2            #: ... and at least this fraction of the pixels seen in frame 0 (else: hold)
+    icp_still_m: float = 0.002           #: an ICP motion moving no point farther than this is noise: hold (m)
     rigid_replace: bool = True           #: objects are rigid: every point follows the object's robust rigid motion
     rigid_inlier_m: float = 0.01         #: a point farther than this from the rigid motion is an outlier (m)
     rigid_ransac_trials: int = 64        #: RANSAC point triples per frame for the rigid motion (0 = plain Kabsch)
