@@ -20,9 +20,9 @@ def _main_job(out, *args):
 
 
 def test_main_job_end_to_end(tmp_path):
-    """6 place-spoon demos at 640×480 (the defaults). Perception must deliver at least 5 of them and the
-    constraint edges between objects must be those learned from the ground truth of the same demos (the grasp of
-    the thin spoon is not asserted: the graph check reports it, see graph_check.json)."""
+    """6 place-spoon demos at 640×480 (the defaults). Perception must deliver at least 5 of them, the HMSR graph
+    learned from them must be the one learned from the ground truth of the same demos, and the controller must
+    place the spoon's head within 2 cm of the plate's centre in a new scene."""
     out = tmp_path / "job"
     r = _main_job(out)
     log = r.stdout + r.stderr
@@ -44,8 +44,10 @@ def test_main_job_end_to_end(tmp_path):
     assert f"model:        {out / 'model.json'}" in r.stdout
     assert "recording:" in r.stdout and "success:" in r.stdout
     check = json.loads((out / "graph_check.json").read_text())
-    assert len(check["demos_learned"]) >= 5 and check["object_edges_equal"], check
-    assert "graph: " in r.stdout
+    assert len(check["demos_learned"]) >= 5 and check["equal"], check
+    assert "graph: equal to the ground-truth graph" in r.stdout
+    assert rep["success"] is True and rep["spoon_head_to_plate_centre_m"] < 0.02, rep
+    assert "success:      True" in r.stdout
 
 
 def test_pour_water_perceived_graph_has_the_true_grasps_and_coordination(tmp_path):

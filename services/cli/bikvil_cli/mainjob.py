@@ -56,15 +56,21 @@ def demo_problem(url: str, demo_id: str) -> str:
         return f"{demo_id}: {e}"
 
 
-def new_scene(task: str, seed: int, index: int = 1000):
-    """An unseen synthetic scene of ``task`` (other instances and poses): (Scene, {name: ObjectInstance})."""
+def new_scene(task: str, seed: int, index: int = 1000, keypoints: dict[str, np.ndarray] | None = None):
+    """An unseen synthetic scene of ``task`` (other instances and poses): (Scene, {name: ObjectInstance}).
+    Each object's points are its instance's synthetic points, or, for objects in ``keypoints`` (object frame,
+    see :mod:`.keypoints`), those points moved onto the new instance."""
     from bikvil_proto import NDArray
     from bikvil_proto.controller import Scene, SceneObject
     from bikvil_synth.world import generate_one
 
+    from .keypoints import on_instance
+
     sd = generate_one(task, index, seed)
+    kp = keypoints or {}
     objs = [SceneObject(name=o.name, category=o.category, pose=sd.poses[o.name][0].ravel().tolist(),
-                        points=NDArray.from_numpy(o.points.astype(np.float64))) for o in sd.objects]
+                        points=NDArray.from_numpy(on_instance(kp[o.name], o.vertices) if o.name in kp
+                                                  else o.points.astype(np.float64))) for o in sd.objects]
     return Scene(objects=objs), {o.name: o for o in sd.objects}
 
 
@@ -146,7 +152,7 @@ class Operator:
             self._beat.clear()
 
 
-def render_video(task: str, model, seed: int, path: Path) -> Path | None:
+def render_video(task: str, model, seed: int, path: Path, keypoints: dict | None = None) -> Path | None:
     """A MuJoCo reproduction of ``model`` in the same new scene, rendered to mp4 (None if rendering is unavailable)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from bikvil_controller.bikac import BiKACSettings
@@ -157,7 +163,7 @@ def render_video(task: str, model, seed: int, path: Path) -> Path | None:
     from bikvil_controller.scene import build_world
 
     robot = Robot()
-    scene, insts = new_scene(task, seed)
+    scene, insts = new_scene(task, seed, keypoints=keypoints)
     world = build_world(scene)
     for name, o in world.objects.items():
         o.anchors = dict(insts[name].anchors)
@@ -264,10 +270,13 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         (out / "graph_check.json").write_text(json.dumps(res.graph_check, indent=1))
         res.notes.append(f"graph: {describe(res.graph_check)} (learned from {len(learned)} of {demos} demos)")
 
+        from .keypoints import perceived_keypoints
+
+        keypoints = perceived_keypoints(data, task, ids, res.bundles)   # the model's points on new objects
         t2 = time.time()
         op = Operator(bus)
         op.cmd("load", task=task)
-        scene, insts = new_scene(task, seed)
+        scene, insts = new_scene(task, seed, keypoints=keypoints)
         op.cmd("set_scene", scene=scene)
         final = op.run(timeout=180)
         res.timings["reproduction_s"] = time.time() - t2
@@ -279,7 +288,7 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         (out / "reproduction.json").write_text(json.dumps({"success": res.success, **detail}, indent=1))
         if video:
             t3 = time.time()
-            res.video = render_video(task, model, seed, out / "reproduction.mp4")
+            res.video = render_video(task, model, seed, out / "reproduction.mp4", keypoints)
             res.timings["video_s"] = time.time() - t3
     finally:
         if bus is not None:
