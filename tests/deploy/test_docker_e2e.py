@@ -134,10 +134,6 @@ def test_stack_becomes_healthy(stack):
         bus.close()
 
 
-SYNTH = ("import typer; from bikvil_synth import cli; app = typer.Typer(); app.callback()(lambda: None); "
-         "cli.register(app); app()")
-
-
 def _missing_for_pipeline() -> list[str]:
     need = [s for s in ("ingest", "tracking", "handpose", "learner") if not service_available(s)]
     if importlib.util.find_spec("bikvil_synth.cli") is None:
@@ -145,18 +141,10 @@ def _missing_for_pipeline() -> list[str]:
     return need
 
 
-def _bundles(out: Path, demos: int) -> list[Path]:
-    """``bikvil synth place_spoon_1 --demos N --out OUT`` (the synth plugin alone), each bundle zipped."""
-    r = subprocess.run([sys.executable, "-c", SYNTH, "synth", TASK, "--demos", str(demos), "--out", str(out)],
-                       cwd=ROOT, capture_output=True, text=True)
-    assert r.returncode == 0, f"bikvil synth failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
-    dirs = sorted(p for p in (out / "bundles").iterdir() if p.is_dir())
-    return [Path(shutil.make_archive(str(d), "zip", root_dir=d)) for d in dirs]
-
-
 def test_place_spoon_end_to_end(stack, tmp_path):
-    """6 synthetic place-spoon bundles over HTTP → perception → model on bikvil/task/<task>/model (separate
-    client) → controller by remote command; then 6 trajectory uploads of the same style → controller succeeds."""
+    """6 rendered place-spoon bundles (640×480) over HTTP → perception → model on bikvil/task/<task>/model
+    (separate client) → controller by remote command succeeds; then 6 trajectory uploads of the same style →
+    controller succeeds."""
     missing = _missing_for_pipeline()
     if missing:
         pytest.skip(f"pipeline parts not written yet: {', '.join(missing)}")
@@ -167,9 +155,11 @@ def test_place_spoon_end_to_end(stack, tmp_path):
     from bikvil_shared.bus import Bus
     from bikvil_shared.config import BusConfig
 
+    from bikvil_cli.pipeline import make_bundles
+
     t0 = time.monotonic()
-    bundles = _bundles(tmp_path / "synth", 6)
-    assert len(bundles) == 6, f"bikvil synth wrote {bundles}"
+    bundles = make_bundles(TASK, 6, 0, tmp_path / "bundles", 640, 480)   # the main job's demos (seed 0)
+    assert len(bundles) == 6, f"rendered {bundles}"
     _figure("e2e_synth_bundles", time.monotonic() - t0, "s")
 
     models: list = []
@@ -178,17 +168,17 @@ def test_place_spoon_end_to_end(stack, tmp_path):
         bus.subscribe(topics.task_model(TASK), lambda k, m: models.append(m), TaskModelUpdate)
         time.sleep(1.0)
         t0 = time.monotonic()
+        ids = []
         for b in bundles:
             with b.open("rb") as f:
                 r = httpx.post(f"{stack['ingest_url']}/v1/demos", data={"task": TASK},
                                files={"file": (b.name, f)}, timeout=120)
             assert r.status_code == 201, f"upload of {b.name}: {r.status_code} {r.text}"
+            ids.append(r.json()["id"])
         _figure("e2e_upload_6_bundles", time.monotonic() - t0, "s")
         # every demo goes through perception to the learner (or fails, with ingest's message saying why)
         url = stack["ingest_url"]
-        ids = [d["id"] for t in httpx.get(f"{url}/v1/tasks", timeout=10).json() if t["task"] == TASK
-               for d in t["demos"]]
-        assert len(ids) == 6, _demo_states(stack, TASK)
+        assert len(set(ids)) == 6, _demo_states(stack, TASK)
         final = ("learned", "failed")
         assert wait_for(lambda: all(_stage(url, i) in final for i in ids), timeout=1500, interval=2.0), \
             f"demos still in the pipeline: {_demo_states(stack, TASK)}"
@@ -197,7 +187,7 @@ def test_place_spoon_end_to_end(stack, tmp_path):
         _figure("e2e_bundles_learned", learned, "of 6")
         for i, msg in failed.items():     # every failure says why (e.g. a hand MediaPipe missed)
             assert msg and ("failed" in msg or "missing" in msg or "refused" in msg), msg
-        assert learned >= 3, f"only {learned} of 6 demos made it through perception: {failed}"
+        assert learned >= 5, f"only {learned} of 6 demos made it through perception: {failed}"
         _figure("e2e_upload_to_all_learned", time.monotonic() - t0, "s")
         # the learner re-learns as demos arrive; the model of every learned demo is on the topic
         assert wait_for(lambda: models and models[-1].model.n_demos >= learned, timeout=120, interval=1.0), \
@@ -208,17 +198,24 @@ def test_place_spoon_end_to_end(stack, tmp_path):
 
         if not service_available("controller"):
             pytest.skip("model received; the controller adapter is not written yet")
+        from bikvil_cli.keypoints import perceived_keypoints
         from bikvil_cli.mainjob import Operator, judge, new_scene
 
         op = Operator(bus)
-        scene, insts = new_scene(TASK, seed=0)
-        # the model learned from the perceived videos: run it and report (perception is not yet exact enough
-        # for the 2 cm criterion every time, so this run is measured, not asserted)
+        # the model learned from the videos names its keypoints by the candidate points tracking fixed on the
+        # first demo: take them out of the tracking container and put them on the new scene's objects
+        data = tmp_path / "data"
+        _copy_out(stack, "tracking", f"/data/tracking/canonical/{TASK}", data / "tracking" / "canonical")
+        keypoints = perceived_keypoints(data, TASK, ids, bundles)
+        assert set(keypoints) == {"spoon", "plate"}, keypoints.keys()
+        scene_v, insts = new_scene(TASK, seed=0, keypoints=keypoints)
         op.cmd("load", task=TASK)
-        op.cmd("set_scene", scene=scene)
+        op.cmd("set_scene", scene=scene_v)
         final = op.run(timeout=300)
         ok, detail = judge(TASK, final.objects, insts)
         _figure("e2e_perceived_model_success", int(bool(ok)), f"({detail})")
+        assert final.state == "done" and ok, f"reproduction from the videos' model: {final.state} {detail}"
+        scene, insts = new_scene(TASK, seed=0)
 
         # pre-computed trajectories (the other upload kind) of the same task style → model → controller succeeds
         traj_task = TASK + "_traj"
@@ -251,6 +248,18 @@ def test_place_spoon_end_to_end(stack, tmp_path):
         assert ok, f"reproduction judged unsuccessful: {detail}"
     finally:
         bus.close()
+
+
+def _copy_out(stack, service: str, src: str, dst: Path) -> None:
+    """Copy folder ``src`` out of ``service``'s container to ``dst`` (its last path part kept)."""
+    import io
+    import tarfile
+
+    c = stack["client"].containers.get(stack["project"].container(service))
+    stream, _ = c.get_archive(src)
+    dst.mkdir(parents=True, exist_ok=True)
+    with tarfile.open(fileobj=io.BytesIO(b"".join(stream))) as tar:
+        tar.extractall(dst, filter="data")
 
 
 def _demo(url: str, demo_id: str) -> dict:
