@@ -139,19 +139,18 @@ class Bus:
 
         def on_query(query: zenoh.Query) -> None:
             k = str(query.key_expr)
-            after = None   # logging waits until the query is finished (below)
             try:
                 req = None
                 if query.payload is not None and len(query.payload.to_bytes()):
                     req = decode(query.payload.to_bytes(), type)
                 reply = handler(k, req)
             except DecodeError as e:
-                after = lambda e=e: self._reject(k, e)  # noqa: E731
+                self._reject(k, e)
                 reply = ErrorReply(code="bad_request", message=str(e))
             except ValueError as e:
                 reply = ErrorReply(code="refused", message=str(e))
             except Exception as e:
-                after = lambda e=e: log.error("query handler for %s failed", k, exc_info=e)  # noqa: E731
+                log.exception("query handler for %s failed", k)
                 reply = ErrorReply(code="internal", message=f"{type_name(e)}: {e}")
             if reply is not None:
                 try:
@@ -160,10 +159,8 @@ class Bus:
                 except Exception:
                     log.exception("could not reply on %s", k)
             # finish the query now: zenoh sends its final (and the asker's consolidation delivers the reply) only
-            # once the Query is dropped, and a logged exception's traceback keeps it alive (10 s under pytest)
+            # once the Query is dropped, and a logged exception's traceback can keep it alive (10 s under pytest)
             query.drop()
-            if after is not None:
-                after()
 
         q = self.session.declare_queryable(key, on_query, complete=complete)
         self._entities.append(q)

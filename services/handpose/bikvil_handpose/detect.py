@@ -123,10 +123,7 @@ class HandDetector:
     def _redetect(self, rgb: np.ndarray, found: list[Detection]) -> list[Detection]:
         """Look again, enlarged, where a hand was seen lately but not in this frame (small hands are missed by
         the full-image palm detector)."""
-        import cv2
-        import mediapipe as mp
-
-        s, (h, w) = self.settings, rgb.shape[:2]
+        s = self.settings
         extra: list[Detection] = []
         latest: dict[int, tuple[np.ndarray, float]] = {}
         for _f, c, size in sorted(self._recent, key=lambda r: r[0]):  # one box per place, the latest
@@ -135,23 +132,7 @@ class HandDetector:
         for c, size in latest.values():
             if any(np.linalg.norm(d.centre - c) < size for d in found + extra):
                 continue
-            half = max(size * s.roi_margin / 2, 24.0)
-            x0, y0 = int(max(c[0] - half, 0)), int(max(c[1] - half, 0))
-            x1, y1 = int(min(c[0] + half, w)), int(min(c[1] + half, h))
-            if x1 - x0 < 16 or y1 - y0 < 16:
-                continue
-            f = float(np.clip(s.roi_min_side_px / max(x1 - x0, y1 - y0), 1.0, 4.0))
-            crop = cv2.resize(np.ascontiguousarray(rgb[y0:y1, x0:x1]), None, fx=f, fy=f,
-                              interpolation=cv2.INTER_LINEAR)
-            if self._roi is None:
-                self._roi = mp.solutions.hands.Hands(static_image_mode=True, max_num_hands=1,
-                                                     model_complexity=s.model_complexity,
-                                                     min_detection_confidence=s.min_detection_confidence)
-            got = self._parse(self._roi.process(crop), crop.shape[1], crop.shape[0], x0, y0, f)
-            if not got and s.roi_flip:   # the palm detector is not mirror-symmetric: try the mirrored crop
-                got = self._parse(self._roi.process(np.ascontiguousarray(crop[:, ::-1])), crop.shape[1],
-                                  crop.shape[0], x0, y0, f, flipped=True)
-            extra += got
+            extra += self._crop_detect(rgb, c, size * s.roi_margin)
         return extra
 
     def _crop_detect(self, rgb: np.ndarray, c: np.ndarray, side: float) -> list[Detection]:

@@ -126,6 +126,15 @@ def robust_rigid(ref: np.ndarray, cur: np.ndarray, s: LiftSettings, rng: np.rand
     return R, t, inl
 
 
+def _last_motion(out: np.ndarray, t: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The rigid motion from frame t-2 to t-1 of ``out`` (T, P, 3) as a constant-velocity start for ICP
+    (empty before frame 2 or with fewer than 3 points known in both)."""
+    if t < 2:
+        return []
+    both = np.isfinite(out[t - 2]).all(axis=1) & np.isfinite(out[t - 1]).all(axis=1)
+    return [kabsch(out[t - 2, both], out[t - 1, both])] if both.sum() >= 3 else []
+
+
 def rigid_tracks(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
                  clouds: list[np.ndarray | None] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """An object's points moved by its robust rigid motion: for frame t, (R, t) from the reference positions of
@@ -145,11 +154,7 @@ def rigid_tracks(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
     have_ref = np.isfinite(ref).all(axis=1)
     need = max(3, int(s.min_valid_fraction * have_ref.sum()))
     seen0 = len(clouds[0]) if clouds is not None and clouds[0] is not None else 0   # depth pixels seen in frame 0
-    last = None   # the motion from frame t-2 to t-1: a constant-velocity start for ICP
     for t in range(T):
-        if t > 1:
-            both = np.isfinite(out[t - 2]).all(axis=1) & np.isfinite(out[t - 1]).all(axis=1)
-            last = kabsch(out[t - 2, both], out[t - 1, both]) if both.sum() >= 3 else None
         v = valid[t] & have_ref
         miss = ~valid[t]
         if not miss.any() and not s.rigid_replace:
@@ -162,7 +167,7 @@ def rigid_tracks(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
         elif (t > 0 and clouds is not None and clouds[t] is not None and np.isfinite(out[t - 1]).all(1).sum() >= 3
               and len(clouds[t]) >= s.icp_min_seen * seen0):
             known = np.isfinite(out[t - 1]).all(axis=1)
-            R, tr = icp_step(out[t - 1, known], clouds[t], s, [last] if last is not None else [])
+            R, tr = icp_step(out[t - 1, known], clouds[t], s, _last_motion(out, t))
             if np.linalg.norm(out[t - 1, known] @ R.T + tr - out[t - 1, known], axis=1).max() < s.icp_still_m:
                 R, tr = np.eye(3), np.zeros(3)   # below ICP's noise on a partial view: the object stays put
             put = known if s.rigid_replace else miss & known
