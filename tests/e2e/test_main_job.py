@@ -50,9 +50,10 @@ def test_main_job_end_to_end(tmp_path):
     assert "success:      True" in r.stdout
 
 
-def test_pour_water_perceived_graph_has_the_true_grasps_and_coordination(tmp_path):
-    """Pour water from 6 rendered demos: both grasps (left hand the cup, right hand the kettle), the loosely
-    coupled strategy and the dominant hand are those learned from ground truth."""
+def test_pour_water_perceived_graph_has_every_true_edge_grasp_and_the_coordination(tmp_path):
+    """Pour water from 6 rendered demos: every edge of the graph learned from ground truth is found with the same
+    constraint types (kettle->cup p2p, the cup's pose), both grasps (left hand the cup, right hand the kettle),
+    the loosely coupled strategy and the dominant hand. (Two extra p2P edges of the kettle remain, see #5.)"""
     out = tmp_path / "pour"
     r = _main_job(out, "--task", "pour_water")
     log = r.stdout + r.stderr
@@ -61,3 +62,4 @@ def test_pour_water_perceived_graph_has_the_true_grasps_and_coordination(tmp_pat
     assert len(check["demos_learned"]) == 6, check
     assert check["grasps_equal"] and check["coordination_equal"], check
     assert check["strategy"]["truth"] == "loosely_coupled"
+    assert check["missing_edges"] == [] and check["constraint_types"] == {}, check

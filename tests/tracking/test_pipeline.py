@@ -51,6 +51,8 @@ def test_second_demo_without_a_model_geometric_fallback_or_refusal():
     f, boxes = two_box_demo(T=3)
     first = track_demo(f, TrackingSettings())
     assert set(first.new_refs) == {"cup", "plate"} and first.new_refs["cup"].descriptors is None
+    # the table normal of that demo's first frame is kept with the reference (the camera looks straight down)
+    assert np.allclose(first.new_refs["cup"].up, [0.0, 0.0, -1.0], atol=1e-3)
     strict = TrackingSettings()
     strict.don.geometric_fallback = False
     with pytest.raises(TrackingError, match="need a DON model of category 'cup'.*bikvil don train cup"):

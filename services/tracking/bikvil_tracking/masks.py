@@ -63,6 +63,18 @@ def fit_plane(pts: np.ndarray, s: MaskSettings, rng: np.random.Generator) -> tup
     return n, float(-n @ cen)
 
 
+def table_normal(depth: np.ndarray, K: np.ndarray, background: np.ndarray, s: MaskSettings) -> np.ndarray | None:
+    """Unit normal (3,) of the table plane seen in ``depth`` where ``background`` (no object) holds, pointing to
+    the camera; None when too little of it is seen."""
+    X = depth_points(depth, K)
+    ok = background & (depth > 0) & (depth < s.max_depth_m)
+    step = max(1, int(np.sqrt(ok.sum() / 20000)))
+    pts = X[::step, ::step][ok[::step, ::step]]
+    if len(pts) < 100:
+        return None
+    return fit_plane(pts, s, np.random.default_rng(0))[0]
+
+
 def _filled(mask: np.ndarray) -> np.ndarray:
     """The mask with everything inside its outer contours filled."""
     cs, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)

@@ -6,7 +6,7 @@ Per object:
    a. the category's DON model knows the canonical point set (synthetic training) → each canonical point's
       descriptor is matched inside the mask; canonical = the model's points;
    b. an earlier demo of the task fixed the canonical points (``refs``) → its descriptors are matched (without a
-      DON model: its points are registered to this demo's depth by ICP, a weaker geometric fallback);
+      DON model: its points are registered to this demo's depth, a weaker geometric fallback, :mod:`.register`);
    c. otherwise (first demo): P points by farthest-point sampling inside the mask, lifted to 3-D = canonical;
       their descriptors (when a model exists) become the reference for later demos;
 3. tracked through the video by optical flow (:mod:`.flow`), lifted to 3-D (:mod:`.lift`).
@@ -26,8 +26,9 @@ from .don.model import DonModel
 from .don.points import descriptors_at, match_in_mask, sample_candidates
 from .flow import FlowBackend, track_points
 from .frames import DemoFrames, check_frames
-from .lift import backproject, icp, lift_tracks, window_depth
-from .masks import segment_demo
+from .lift import backproject, lift_tracks, window_depth
+from .masks import MaskError, segment_demo, table_normal
+from .register import register
 from .settings import TrackingSettings
 
 Progress = Callable[[str, float, float], None]
@@ -46,6 +47,7 @@ class CanonicalRef:
     canonical: np.ndarray
     descriptors: np.ndarray | None
     source: str  # "<task>/<demo>" that fixed it
+    up: np.ndarray | None = None  # (3,) table normal in that demo's camera frame (None: not seen)
 
 
 @dataclass
@@ -63,10 +65,20 @@ def object_masks(f: DemoFrames, s: TrackingSettings) -> np.ndarray:
     return segment_demo(f.depth, f.K, f.objects, s.masks, f.rgb)
 
 
-def geometric_match(f: DemoFrames, mask0: np.ndarray, ref: CanonicalRef, s: TrackingSettings) -> np.ndarray:
-    """Fallback without descriptors: trimmed ICP of the first demo's canonical points onto this demo's masked depth
-    in frame 0 (started at the centroids, so it assumes a similar orientation of the object across demos); each
-    point takes the pixel of its nearest surface point, NaN when that is farther than ``fallback_max_m``."""
+def frame0_up(f: DemoFrames, ids0: np.ndarray, s: TrackingSettings) -> np.ndarray | None:
+    """The table normal in frame 0, fitted where no object is (None when the table is not seen)."""
+    try:
+        return table_normal(f.depth[0], f.K, ids0 == 0, s.masks)
+    except MaskError:
+        return None
+
+
+def geometric_match(f: DemoFrames, mask0: np.ndarray, ref: CanonicalRef, s: TrackingSettings,
+                    up: np.ndarray | None = None) -> np.ndarray:
+    """Fallback without descriptors: the first demo's canonical points registered onto this demo's masked depth
+    in frame 0 (:func:`.register.register`: turned on the table when the object has an axis, then trimmed
+    ICP; ``up``: this frame's table normal); each point takes the pixel of its nearest surface point, NaN when
+    that is farther than ``fallback_max_m``."""
     v, u = np.nonzero(mask0 & (f.depth[0] > s.lift.min_depth_m))
     uv = np.full((len(ref.canonical), 2), np.nan, np.float32)
     if len(v) < 3:
@@ -76,7 +88,7 @@ def geometric_match(f: DemoFrames, mask0: np.ndarray, ref: CanonicalRef, s: Trac
     fin = np.isfinite(src).all(axis=1)
     if fin.sum() < 3:
         return uv
-    R, t = icp(src[fin], cloud, s.lift)
+    R, t = register(src[fin], ref.up, cloud, up, s.lift, s.don)
     d, j = cKDTree(cloud).query(np.where(fin[:, None], src, 0.0) @ R.T + t)
     ok = fin & (d <= s.don.fallback_max_m)
     uv[ok, 0], uv[ok, 1] = u[j[ok]], v[j[ok]]
@@ -89,8 +101,10 @@ def frame_descriptors(model: DonModel, f: DemoFrames, mask0: np.ndarray) -> np.n
 
 
 def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | None, ref: CanonicalRef | None,
-                 s: TrackingSettings) -> tuple[np.ndarray, np.ndarray, CanonicalRef | None]:
-    """(P, 2) pixels in frame 0, canonical (P, 3), and a new CanonicalRef when this demo defines it."""
+                 s: TrackingSettings, up: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, CanonicalRef | None]:
+    """(P, 2) pixels in frame 0, canonical (P, 3), and a new CanonicalRef when this demo defines it
+    (``up``: the table normal in frame 0, kept with the reference)."""
     where = f"demo {f.task}/{f.demo} object {obj}"
     cat = f.categories.get(obj, obj)
     if mask0.sum() < s.don.min_mask_pixels:
@@ -101,7 +115,7 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
         return uv, model.canonical.astype(np.float32), None
     if ref is not None:
         if (ref.descriptors is None or model is None) and s.don.geometric_fallback:
-            return geometric_match(f, mask0, ref, s), ref.canonical.astype(np.float32), None
+            return geometric_match(f, mask0, ref, s, up), ref.canonical.astype(np.float32), None
         if ref.descriptors is None or model is None:
             raise TrackingError(f"{where}: correspondences to the first demo {ref.source} need a DON model of "
                                 f"category {cat!r} (train one: bikvil don train {cat} --data DIR)")
@@ -114,7 +128,7 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
     z = window_depth(f.depth[0], uv, s.lift.depth_window, s.lift.min_depth_m, mask0)
     can = backproject(uv.astype(np.float64), z.astype(np.float64), f.K).astype(np.float32)
     desc = descriptors_at(frame_descriptors(model, f, mask0), uv) if model is not None else None
-    return uv, can, CanonicalRef(obj, cat, can, desc, f"{f.task}/{f.demo}")
+    return uv, can, CanonicalRef(obj, cat, can, desc, f"{f.task}/{f.demo}", up)
 
 
 def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] | None = None,
@@ -130,9 +144,10 @@ def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] |
     masks = {o: ids == i + 1 for i, o in enumerate(f.objects)}
     prog("masks", 1, 1)
     start, canon, new_refs = {}, {}, {}
+    up = frame0_up(f, ids[0], s)
     for o in f.objects:
         cat = f.categories.get(o, o)
-        uv, can, ref = start_points(f, o, masks[o][0], models.get(cat), refs.get(o), s)
+        uv, can, ref = start_points(f, o, masks[o][0], models.get(cat), refs.get(o), s, up)
         start[o], canon[o] = uv, can
         if ref is not None:
             new_refs[o] = ref

@@ -75,6 +75,9 @@ class DonSettings:
     max_match_distance: float = 1.0      #: a descriptor match farther than this (descriptor units) is invalid
     geometric_fallback: bool = True      #: no DON model: later demos find the first demo's points by ICP on depth
     fallback_max_m: float = 0.01         #: ... a point farther than this from the seen surface is not found (m)
+    fallback_axis_ratio: float = 1.3     #: ... an object whose footprint's largest width is this many times its
+                                         #: median width (a kettle's spout–handle line) is turned on the table to
+                                         #: align that axis before ICP; 0 = never (see register.py)
 
 
 @dataclass

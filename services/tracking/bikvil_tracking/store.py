@@ -33,8 +33,9 @@ class CanonicalStore:
             try:
                 with np.load(p, allow_pickle=False) as z:
                     desc = z["descriptors"] if z["descriptors"].size else None
+                    up = z["up"].astype(np.float64) if "up" in z.files and z["up"].size == 3 else None
                     out[o] = CanonicalRef(o, str(z["category"]), z["canonical"].astype(np.float32),
-                                          None if desc is None else desc.astype(np.float32), str(z["source"]))
+                                          None if desc is None else desc.astype(np.float32), str(z["source"]), up)
             except Exception as e:
                 raise ValueError(f"canonical reference {p} is unreadable ({e}); delete it to re-create") from None
         return out
@@ -47,7 +48,8 @@ class CanonicalStore:
             p.parent.mkdir(parents=True, exist_ok=True)
             buf = io.BytesIO()
             np.savez(buf, canonical=r.canonical, category=np.array(r.category), source=np.array(r.source),
-                     descriptors=r.descriptors if r.descriptors is not None else np.zeros((0, 0), np.float32))
+                     descriptors=r.descriptors if r.descriptors is not None else np.zeros((0, 0), np.float32),
+                     up=r.up if r.up is not None else np.zeros(0))
             tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
             tmp.write_bytes(buf.getvalue())
             try:
