@@ -48,6 +48,26 @@ def test_fill_rigid_recovers_occluded_points_of_a_moving_body():
     np.testing.assert_allclose(filled, xyz, atol=1e-9)
 
 
+def test_points_hidden_from_the_start_follow_the_rigid_motion_from_their_registered_place():
+    """Points another demo fixed but this view never shows (the far side of a turned kettle) get their frame-0
+    place from the registration and then move with the body; they never count as valid."""
+    rng = np.random.default_rng(2)
+    P, T = 50, 9
+    body = rng.uniform(-0.05, 0.05, (P, 3))
+    xyz = np.stack([body @ rotation_about([0, 1, 0], 0.08 * t).T + [0.01 * t, -0.005 * t, 0.7] for t in range(T)])
+    valid = np.ones((T, P), bool)
+    valid[:, :12] = False                       # never seen
+    hidden0 = np.full((P, 3), np.nan)
+    hidden0[:12] = xyz[0, :12]
+    seen = np.where(valid[..., None], xyz, np.nan)
+    for replace in (True, False):
+        out, ok = rigid_tracks(seen, valid, LiftSettings(rigid_replace=replace), None, hidden0)
+        np.testing.assert_allclose(out, xyz, atol=1e-9)
+        assert not ok[:, :12].any()
+    out, _ = rigid_tracks(seen, valid, LiftSettings())
+    assert np.isnan(out[:, :12]).all()          # without a registered place there is none to give
+
+
 def test_points_dragged_by_an_occluder_are_corrected_and_flagged():
     """A hand sliding over a still object drags a third of its tracked points along: still 'valid' for the flow,
     they must come back onto the object (rigid motion by RANSAC) and be flagged as outliers."""

@@ -66,3 +66,27 @@ def test_second_demo_without_a_model_geometric_fallback_or_refusal():
         err = np.linalg.norm((a - c)[:, :2], axis=1)
         print(f"geometric fallback {o}: median correspondence error {1000 * np.median(err):.1f} mm")
         assert np.median(err) < 0.005
+
+
+def test_points_hidden_in_a_later_demo_get_their_registered_place_and_follow_the_object():
+    """The first demo's reference holds points this view cannot show (here: 4 cm under the cup's top, seen from
+    above). The geometric fallback gives them no pixel but their registered place, and tracking moves them with
+    the cup instead of leaving them behind."""
+    from bikvil_tracking.pipeline import frame0_up, geometric_match, object_masks
+
+    f, _ = two_box_demo(T=6)
+    ref = track_demo(f, TrackingSettings()).new_refs["cup"]
+    under = ref.canonical[:60] + np.float32([0.0, 0.0, 0.04])
+    ref = dataclasses.replace(ref, canonical=np.vstack([ref.canonical, under]))
+    g, boxes2 = two_box_demo(T=6, demo="d1", shift=(0.02, -0.01))
+    s = TrackingSettings()
+    ids = object_masks(g, s)
+    uv, hidden = geometric_match(g, ids[0] == 1, ref, s, frame0_up(g, ids[0], s))
+    assert np.isnan(uv[-60:]).all() and np.isfinite(uv[:-60]).all(axis=1).mean() > 0.95
+    np.testing.assert_allclose(hidden[-60:], under + [0.02, -0.01, 0.0], atol=0.005)
+    assert np.isnan(hidden[:-60]).all(axis=1).mean() > 0.95
+    res = track_demo(g, s, refs={"cup": ref})
+    pts = res.tracks.points["cup"].to_numpy()
+    top = pts[:, :60]                                       # the points right above the hidden ones
+    np.testing.assert_allclose(pts[:, -60:] - top, np.broadcast_to([0, 0, 0.04], top.shape), atol=0.006)
+    assert not res.tracks.valid["cup"].to_numpy()[:, -60:].any()

@@ -25,8 +25,10 @@ def backproject(uv: np.ndarray, z: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 def window_depth(depth: np.ndarray, uv: np.ndarray, k: int, min_depth: float,
                  mask: np.ndarray | None = None) -> np.ndarray:
-    """(N,) median depth around each point (NaN where no valid depth in the window)."""
+    """(N,) median depth around each point (NaN where no valid depth in the window or the point is NaN)."""
     H, W = depth.shape
+    fin = np.isfinite(uv).all(axis=1)
+    uv = np.where(fin[:, None], uv, 0.0)
     d = depth.astype(np.float32).copy()
     d[~(d > min_depth)] = np.nan
     if mask is not None:
@@ -39,7 +41,7 @@ def window_depth(depth: np.ndarray, uv: np.ndarray, k: int, min_depth: float,
     cols = (u[:, None, None] + k + offs[None, None, :])
     win = pad[rows, cols].reshape(len(uv), -1)
     out = np.full(len(uv), np.nan, np.float32)
-    has = np.isfinite(win).any(axis=1)
+    has = np.isfinite(win).any(axis=1) & fin
     if has.any():
         out[has] = np.nanmedian(win[has], axis=1)
     return out
@@ -136,14 +138,17 @@ def _last_motion(out: np.ndarray, t: int) -> list[tuple[np.ndarray, np.ndarray]]
 
 
 def rigid_tracks(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
-                 clouds: list[np.ndarray | None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 clouds: list[np.ndarray | None] | None = None,
+                 hidden0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """An object's points moved by its robust rigid motion: for frame t, (R, t) from the reference positions of
     the points valid at t (their first valid position) to their positions at t (:func:`robust_rigid`). With
     ``rigid_replace`` every point becomes R · reference + t (rigid objects; points dragged off the object by an
     occluder are corrected), otherwise only invalid ones are filled. With too few valid points, (R, t) comes
     from ICP of the previous frame's points to the object's masked depth cloud ``clouds[t]`` (when it shows at
     least ``icp_min_seen`` of what frame 0 showed; motions that move no point by ``icp_still_m`` are ICP noise and
-    dropped); otherwise the previous frame's positions are kept. Returns (positions (T, P, 3), valid and a rigid inlier (T, P))."""
+    dropped); otherwise the previous frame's positions are kept. ``hidden0`` (P, 3): frame-0 positions of points
+    never seen (registered from another demo but hidden in this view; NaN for the others): they are not used to
+    estimate the motion but follow it. Returns (positions (T, P, 3), valid and a rigid inlier (T, P))."""
     T, P, _ = xyz.shape
     out, ok = xyz.copy(), valid.copy()
     rng = np.random.default_rng(0)
@@ -151,8 +156,12 @@ def rigid_tracks(xyz: np.ndarray, valid: np.ndarray, s: LiftSettings,
     for t in range(T):  # reference = first valid position of each point
         new = valid[t] & ~np.isfinite(ref).all(axis=1)
         ref[new] = xyz[t, new]
+    need = max(3, int(s.min_valid_fraction * np.isfinite(ref).all(axis=1).sum()))
+    if hidden0 is not None:
+        put0 = ~np.isfinite(ref).all(axis=1) & np.isfinite(hidden0).all(axis=1)
+        ref[put0] = hidden0[put0]
+        out[0, put0] = hidden0[put0]
     have_ref = np.isfinite(ref).all(axis=1)
-    need = max(3, int(s.min_valid_fraction * have_ref.sum()))
     seen0 = len(clouds[0]) if clouds is not None and clouds[0] is not None else 0   # depth pixels seen in frame 0
     for t in range(T):
         v = valid[t] & have_ref
@@ -200,10 +209,12 @@ def smooth(xyz: np.ndarray, s: LiftSettings, fps: float = 15.0) -> np.ndarray:
 
 
 def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndarray, s: LiftSettings,
-                masks: np.ndarray | None = None, fps: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
+                masks: np.ndarray | None = None, fps: float = 15.0,
+                hidden0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """3-D trajectories of one object's tracked pixels.
 
-    ``uv`` (T, P, 2), ``valid`` (T, P), ``depth`` (T, H, W) metres, ``masks`` (T, H, W) bool or None.
+    ``uv`` (T, P, 2), ``valid`` (T, P), ``depth`` (T, H, W) metres, ``masks`` (T, H, W) bool or None;
+    ``hidden0`` (P, 3) or None: frame-0 positions of points without a pixel, moved with the object.
     Returns ``(xyz, valid)``: (T, P, 3) float32 metres, complete (moved by the object's robust rigid motion,
     then smoothed), and (T, P) bool = tracked, with depth, not a local outlier and a rigid inlier.
     """
@@ -226,5 +237,5 @@ def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndar
         ok[t, idx[~keep]] = False
     if not ok.any():
         return np.zeros((T, P, 3), np.float32), ok
-    filled, ok = rigid_tracks(xyz, ok, s, clouds)
+    filled, ok = rigid_tracks(xyz, ok, s, clouds, hidden0)
     return smooth(filled, s, fps).astype(np.float32), ok

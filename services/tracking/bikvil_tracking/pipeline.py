@@ -74,25 +74,30 @@ def frame0_up(f: DemoFrames, ids0: np.ndarray, s: TrackingSettings) -> np.ndarra
 
 
 def geometric_match(f: DemoFrames, mask0: np.ndarray, ref: CanonicalRef, s: TrackingSettings,
-                    up: np.ndarray | None = None) -> np.ndarray:
+                    up: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Fallback without descriptors: the first demo's canonical points registered onto this demo's masked depth
     in frame 0 (:func:`.register.register`: turned on the table when the object has an axis, then trimmed
-    ICP; ``up``: this frame's table normal); each point takes the pixel of its nearest surface point, NaN when
-    that is farther than ``fallback_max_m``."""
+    ICP; ``up``: this frame's table normal). Returns (P, 2) pixels: each point takes the pixel of its nearest
+    surface point, NaN when that is farther than ``fallback_max_m`` (hidden in this view); and (P, 3) the
+    registered positions R·x + t of those hidden points (NaN for the others), so that they can follow the
+    object's rigid motion instead of being lost."""
     v, u = np.nonzero(mask0 & (f.depth[0] > s.lift.min_depth_m))
     uv = np.full((len(ref.canonical), 2), np.nan, np.float32)
+    hidden = np.full((len(ref.canonical), 3), np.nan)
     if len(v) < 3:
-        return uv
+        return uv, hidden
     cloud = backproject(np.stack([u, v], 1).astype(np.float64), f.depth[0][v, u].astype(np.float64), f.K)
     src = ref.canonical.astype(np.float64)
     fin = np.isfinite(src).all(axis=1)
     if fin.sum() < 3:
-        return uv
+        return uv, hidden
     R, t = register(src[fin], ref.up, cloud, up, s.lift, s.don)
-    d, j = cKDTree(cloud).query(np.where(fin[:, None], src, 0.0) @ R.T + t)
+    moved = np.where(fin[:, None], src, 0.0) @ R.T + t
+    d, j = cKDTree(cloud).query(moved)
     ok = fin & (d <= s.don.fallback_max_m)
     uv[ok, 0], uv[ok, 1] = u[j[ok]], v[j[ok]]
-    return uv
+    hidden[fin & ~ok] = moved[fin & ~ok]
+    return uv, hidden
 
 
 def frame_descriptors(model: DonModel, f: DemoFrames, mask0: np.ndarray) -> np.ndarray:
@@ -102,9 +107,10 @@ def frame_descriptors(model: DonModel, f: DemoFrames, mask0: np.ndarray) -> np.n
 
 def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | None, ref: CanonicalRef | None,
                  s: TrackingSettings, up: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, CanonicalRef | None]:
-    """(P, 2) pixels in frame 0, canonical (P, 3), and a new CanonicalRef when this demo defines it
-    (``up``: the table normal in frame 0, kept with the reference)."""
+                 ) -> tuple[np.ndarray, np.ndarray, CanonicalRef | None, np.ndarray | None]:
+    """(P, 2) pixels in frame 0, canonical (P, 3), a new CanonicalRef when this demo defines it (``up``: the
+    table normal in frame 0, kept with the reference), and (P, 3) frame-0 positions of points registered but
+    hidden in this view (NaN elsewhere; None when nothing was registered)."""
     where = f"demo {f.task}/{f.demo} object {obj}"
     cat = f.categories.get(obj, obj)
     if mask0.sum() < s.don.min_mask_pixels:
@@ -112,10 +118,11 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
     if model is not None and model.point_descriptors is not None:
         uv, _ = match_in_mask(frame_descriptors(model, f, mask0), mask0, model.point_descriptors,
                               s.don.max_match_distance)
-        return uv, model.canonical.astype(np.float32), None
+        return uv, model.canonical.astype(np.float32), None, None
     if ref is not None:
         if (ref.descriptors is None or model is None) and s.don.geometric_fallback:
-            return geometric_match(f, mask0, ref, s, up), ref.canonical.astype(np.float32), None
+            uv, hidden = geometric_match(f, mask0, ref, s, up)
+            return uv, ref.canonical.astype(np.float32), None, hidden
         if ref.descriptors is None or model is None:
             raise TrackingError(f"{where}: correspondences to the first demo {ref.source} need a DON model of "
                                 f"category {cat!r} (train one: bikvil don train {cat} --data DIR)")
@@ -123,12 +130,12 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
             raise TrackingError(f"{where}: the first demo's descriptors have dim {ref.descriptors.shape[1]}, "
                                 f"the DON model of {cat!r} has dim {model.dim} (model changed since)")
         uv, _ = match_in_mask(frame_descriptors(model, f, mask0), mask0, ref.descriptors, s.don.max_match_distance)
-        return uv, ref.canonical.astype(np.float32), None
+        return uv, ref.canonical.astype(np.float32), None, None
     uv = sample_candidates(mask0, f.depth[0], f.K, s.don.n_points, s.don.seed, s.lift.min_depth_m)
     z = window_depth(f.depth[0], uv, s.lift.depth_window, s.lift.min_depth_m, mask0)
     can = backproject(uv.astype(np.float64), z.astype(np.float64), f.K).astype(np.float32)
     desc = descriptors_at(frame_descriptors(model, f, mask0), uv) if model is not None else None
-    return uv, can, CanonicalRef(obj, cat, can, desc, f"{f.task}/{f.demo}", up)
+    return uv, can, CanonicalRef(obj, cat, can, desc, f"{f.task}/{f.demo}", up), None
 
 
 def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] | None = None,
@@ -143,11 +150,11 @@ def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] |
     ids = object_masks(f, s)
     masks = {o: ids == i + 1 for i, o in enumerate(f.objects)}
     prog("masks", 1, 1)
-    start, canon, new_refs = {}, {}, {}
+    start, canon, hidden, new_refs = {}, {}, {}, {}
     up = frame0_up(f, ids[0], s)
     for o in f.objects:
         cat = f.categories.get(o, o)
-        uv, can, ref = start_points(f, o, masks[o][0], models.get(cat), refs.get(o), s, up)
+        uv, can, ref, hidden[o] = start_points(f, o, masks[o][0], models.get(cat), refs.get(o), s, up)
         start[o], canon[o] = uv, can
         if ref is not None:
             new_refs[o] = ref
@@ -155,7 +162,7 @@ def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] |
                              progress=lambda t, n: prog("flow", t, n))
     points, valid3 = {}, {}
     for k, o in enumerate(f.objects):
-        points[o], valid3[o] = lift_tracks(uv[o], valid[o], f.depth, f.K, s.lift, masks[o], f.fps)
+        points[o], valid3[o] = lift_tracks(uv[o], valid[o], f.depth, f.K, s.lift, masks[o], f.fps, hidden[o])
         prog("lift", k + 1, len(f.objects))
     tracks = ObjectTracks(
         task=f.task, demo=f.demo, time=NDArray.from_numpy(np.arange(f.T, dtype=np.float64) / max(f.fps, 1e-9)),
