@@ -36,6 +36,8 @@ if ! docker info >/dev/null 2>&1; then
 fi
 docker info >/dev/null 2>&1 || { echo "ci-docker: dockerd does not answer, see $LOG" >&2; exit 1; }
 echo "ci-docker: dockerd up ($(docker info -f '{{.Driver}}' 2>/dev/null) storage)"
+# on a reused machine every rebuild leaves its old images untagged: drop them (a full disk fails the build)
+docker image prune -f >/dev/null 2>&1 || true
 
 if [ "${BIKVIL_CI_NO_WHEELHOUSE:-0}" != 1 ] && [ ! -f wheelhouse/req/router.txt ]; then
     deploy/wheelhouse.sh

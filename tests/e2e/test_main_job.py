@@ -50,10 +50,10 @@ def test_main_job_end_to_end(tmp_path):
     assert "success:      True" in r.stdout
 
 
-def test_pour_water_perceived_graph_has_every_true_edge_grasp_and_the_coordination(tmp_path):
-    """Pour water from 6 rendered demos: every edge of the graph learned from ground truth is found with the same
-    constraint types (kettle->cup p2p, the cup's pose), both grasps (left hand the cup, right hand the kettle),
-    the loosely coupled strategy and the dominant hand. (Two extra p2P edges of the kettle remain, see #5.)"""
+def test_pour_water_perceived_graph_equals_the_ground_truth_graph(tmp_path):
+    """Pour water from 6 rendered demos: the graph learned from perceived trajectories is the one learned from
+    ground truth, edge for edge with the same constraint types (kettle->cup p2p, the cup's pose), both grasps
+    (left hand the cup, right hand the kettle), the loosely coupled strategy and the dominant hand."""
     out = tmp_path / "pour"
     r = _main_job(out, "--task", "pour_water")
     log = r.stdout + r.stderr
@@ -63,3 +63,4 @@ def test_pour_water_perceived_graph_has_every_true_edge_grasp_and_the_coordinati
     assert check["grasps_equal"] and check["coordination_equal"], check
     assert check["strategy"]["truth"] == "loosely_coupled"
     assert check["missing_edges"] == [] and check["constraint_types"] == {}, check
+    assert check["equal"] and check["extra_edges"] == [], check
