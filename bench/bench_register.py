@@ -31,7 +31,7 @@ def main() -> int:
     a = ap.parse_args()
     from bikvil_cli.pipeline import make_bundles
     from bikvil_tracking.bundle_input import frames_from_bundle
-    from bikvil_tracking.lift import backproject, icp
+    from bikvil_tracking.lift import icp, masked_cloud
     from bikvil_tracking.pipeline import frame0_up
     from bikvil_tracking.register import register
     from bikvil_tracking.settings import TrackingSettings
@@ -48,9 +48,8 @@ def main() -> int:
                 f = frames_from_bundle(p, seg0, seg0 + 1)
                 frames.append((f, frame0_up(f, f.masks[0], s)))
 
-        def cloud(f, i):
-            v, u = np.nonzero((f.masks[0] == i) & (f.depth[0] > s.lift.min_depth_m))
-            return backproject(np.stack([u, v], 1).astype(float), f.depth[0][v, u].astype(float), f.K)
+        def cloud(f, i):  # every masked depth pixel of frame 0
+            return masked_cloud(f.depth[0], f.masks[0] == i, f.K, s.lift, max_points=f.depth[0].size)
 
         f0, up0 = frames[0]
         for i, obj in enumerate(f0.objects, start=1):
