@@ -3,7 +3,10 @@
 | variable | setting |
 |---|---|
 | BIKVIL_INGEST_HOST / BIKVIL_INGEST_PORT | where the HTTP server listens (0.0.0.0:8080) |
-| BIKVIL_INGEST_TOKEN | when set, uploads need ``Authorization: Bearer <token>`` (or DemoUpload.token) |
+| BIKVIL_INGEST_TOKEN | bearer token of every scope (read, upload, operate); generated when empty (see auth.py) |
+| BIKVIL_INGEST_READ_TOKEN | optional second token granting only ``read`` |
+| BIKVIL_INGEST_AUTH | ``auto`` (token unless open loopback), ``token`` (always) or ``off`` (loopback only) |
+| BIKVIL_INGEST_MAX_CONCURRENT_UPLOADS | uploads read at the same time; more get 429 |
 | BIKVIL_INGEST_MAX_UPLOAD_MB | largest accepted upload |
 | BIKVIL_INGEST_FRAME_STEP / _MAX_FRAMES / _MAX_WIDTH | downsampling of the frames sent to perception |
 | BIKVIL_INGEST_BATCH_FRAMES / _RGB_ENCODING / _JPEG_QUALITY | how frames travel (frames per message, png/jpeg) |
@@ -30,7 +33,15 @@ class IngestSettings:
     port: int = 8080
     """HTTP listen port."""
     token: str = ""
-    """Upload token; empty = no authentication."""
+    """Bearer token granting every scope; empty = generated on first start and kept in ``<store>/token``
+    (``auth="auto"`` on a loopback host with no token runs open, see :mod:`bikvil_ingest.auth`)."""
+    read_token: str = ""
+    """Optional bearer token granting only the ``read`` scope."""
+    auth: str = "auto"
+    """``token``: a token is always required (generated when none is set); ``auto``: as ``token`` unless ``host``
+    is a loopback address and no token is set, then open; ``off``: open, refused unless ``host`` is loopback."""
+    max_concurrent_uploads: int = 4
+    """Uploads read at the same time; one more is answered 429 (each may buffer up to max_upload_bytes)."""
     max_upload_bytes: int = 512 * MB
     """Largest upload (zip or npz) accepted, in bytes."""
     max_unpacked_bytes: int = 4096 * MB
@@ -70,7 +81,8 @@ class IngestSettings:
         e = os.environ if env is None else env
         s = cls(data_root=data_dir(e))
         names = {f.name: f for f in fields(cls)}
-        plain = {"HOST": "host", "PORT": "port", "TOKEN": "token", "FRAME_STEP": "frame_step",
+        plain = {"HOST": "host", "PORT": "port", "TOKEN": "token", "READ_TOKEN": "read_token", "AUTH": "auth",
+                 "MAX_CONCURRENT_UPLOADS": "max_concurrent_uploads", "FRAME_STEP": "frame_step",
                  "MAX_FRAMES": "max_frames", "MAX_WIDTH": "max_width", "BATCH_FRAMES": "batch_frames",
                  "RGB_ENCODING": "rgb_encoding", "JPEG_QUALITY": "jpeg_quality"}
         for var, attr in plain.items():
@@ -93,7 +105,10 @@ class IngestSettings:
     def check(self) -> None:
         if self.rgb_encoding not in ("png", "jpeg"):
             raise ValueError(f"ingest setting rgb_encoding must be png or jpeg, not {self.rgb_encoding!r}")
-        for attr in ("port", "frame_step", "max_frames", "max_width", "batch_frames", "max_upload_bytes"):
+        if self.auth not in ("auto", "token", "off"):
+            raise ValueError(f"ingest setting auth must be auto, token or off, not {self.auth!r}")
+        for attr in ("port", "max_concurrent_uploads", "frame_step", "max_frames", "max_width", "batch_frames",
+                     "max_upload_bytes"):
             if getattr(self, attr) < (0 if attr == "port" else 1):
                 raise ValueError(f"ingest setting {attr} must be positive, got {getattr(self, attr)}")
 
