@@ -6,29 +6,41 @@ PIP = $(VENV)/bin/pip
 PACKAGES = -e proto -e shared -e services/router -e services/recorder -e services/ingest -e services/tracking \
            -e services/learner -e services/controller -e services/synth -e services/cli
 
-.PHONY: setup run test bench schemas wheelhouse images clean
+.PHONY: setup apt run test test-slow test-all bench schemas wheelhouse images clean
 
-$(VENV)/.done: proto/pyproject.toml shared/pyproject.toml $(wildcard services/*/pyproject.toml) requirements-dev.txt
+$(VENV)/.done: proto/pyproject.toml shared/pyproject.toml $(wildcard services/*/pyproject.toml) requirements-dev.txt | apt
 	$(PY) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q torch==2.13.0
 	$(PIP) install -q $(PACKAGES) -r requirements-dev.txt
 	touch $@
 
-$(HANDPOSE_VENV)/.done: services/handpose/pyproject.toml proto/pyproject.toml shared/pyproject.toml
+$(HANDPOSE_VENV)/.done: services/handpose/pyproject.toml proto/pyproject.toml shared/pyproject.toml | apt
 	$(PY) -m venv $(HANDPOSE_VENV)
 	$(HANDPOSE_VENV)/bin/pip install -q --upgrade pip
 	$(HANDPOSE_VENV)/bin/pip install -q "numpy<2" mediapipe==0.10.21 -e proto -e shared -e services/handpose pytest pytest-timeout
 	touch $@
 
-setup: $(VENV)/.done $(HANDPOSE_VENV)/.done
+# Debian packages first (deploy/apt-packages.txt): installed when missing as root, else the apt-get line is printed
+apt:
+	bash deploy/apt-ensure.sh
+
+setup: apt $(VENV)/.done $(HANDPOSE_VENV)/.done
 
 run: setup
 	$(VENV)/bin/bikvil main-job
 
+# fast tier (unit, service, one e2e; <= 10 min on 2 cores): everything not marked slow or docker
+PYTEST = $(VENV)/bin/python -m pytest -q -p no:cacheprovider
 test: setup
-	$(VENV)/bin/python -m pytest tests -q --timeout=900 -p no:cacheprovider
+	$(PYTEST) tests -m "not slow and not docker" --timeout=900
 	$(HANDPOSE_VENV)/bin/python -m pytest tests/handpose -q --timeout=600 -p no:cacheprovider
+
+# slow tier: full-pipeline e2e, Docker (tier 2), fault matrix, long randomised runs, the browser
+test-slow: setup
+	$(PYTEST) tests -m "slow or docker" --timeout=1800
+
+test-all: test test-slow
 
 bench: setup
 	$(VENV)/bin/python bench/run.py

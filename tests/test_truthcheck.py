@@ -3,7 +3,7 @@ import copy
 
 import pytest
 
-pytest.importorskip("bikvil_synth")
+import bikvil_synth  # noqa: F401
 
 from bikvil_cli.truthcheck import compare, describe, truth_model  # noqa: E402
 

@@ -3,8 +3,8 @@ other object instances, with a success criterion per task (see reproduce.Judge).
 import numpy as np
 import pytest
 
-pytest.importorskip("bikvil_learner.learn")
-pytest.importorskip("bikvil_synth.world")
+import bikvil_learner.learn  # noqa: F401
+import bikvil_synth.world  # noqa: F401
 
 import reproduce as rp  # noqa: E402
 from bikvil_controller.robot import Robot  # noqa: E402

@@ -10,7 +10,7 @@ EYE = np.eye(4).ravel().tolist()
 
 
 def test_synthetic_instance_keypoints_and_base_frame():
-    pytest.importorskip("bikvil_shared.objects")
+    import bikvil_shared.objects  # noqa: F401
     from bikvil_shared.objects import make_instance
 
     T = np.eye(4)

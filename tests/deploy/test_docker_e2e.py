@@ -60,7 +60,7 @@ def docker_client():
     yield client
     client.close()
 
-pytestmark = [pytest.mark.timeout(3000),
+pytestmark = [pytest.mark.docker, pytest.mark.slow, pytest.mark.timeout(3000),
               pytest.mark.skipif(os.environ.get("BIKVIL_E2E_DOCKER") == "0", reason="BIKVIL_E2E_DOCKER=0")]
 
 
@@ -165,7 +165,7 @@ def test_place_spoon_end_to_end(stack, tmp_path):
     models: list = []
     bus = Bus("e2e-operator", BusConfig(mode="client", connect=[stack["router"]]), announce=False)
     try:
-        bus.subscribe(topics.task_model(TASK), lambda k, m: models.append(m), TaskModelUpdate)
+        bus.subscribe(topics.TASK_MODEL.key(task=TASK), lambda k, m: models.append(m), TaskModelUpdate)
         time.sleep(1.0)
         t0 = time.monotonic()
         ids = []
@@ -191,7 +191,7 @@ def test_place_spoon_end_to_end(stack, tmp_path):
         _figure("e2e_upload_to_all_learned", time.monotonic() - t0, "s")
         # the learner re-learns as demos arrive; the model of every learned demo is on the topic
         assert wait_for(lambda: models and models[-1].model.n_demos >= learned, timeout=120, interval=1.0), \
-            (f"no {learned}-demo task model on {topics.task_model(TASK)} (got revisions "
+            (f"no {learned}-demo task model on {topics.TASK_MODEL.key(task=TASK)} (got revisions "
              f"{[(m.revision, m.model.n_demos) for m in models]}; demos: {_demo_states(stack, TASK)})")
         assert models[-1].model.task == TASK and models[-1].model.objects
         _figure("e2e_upload_to_model", time.monotonic() - t0, "s")
@@ -225,7 +225,7 @@ def test_place_spoon_end_to_end(stack, tmp_path):
                             "--trajectories-only"], cwd=ROOT, capture_output=True, text=True)
         assert r.returncode == 0, r.stderr[-2000:]
         tmodels: list = []
-        bus.subscribe(topics.task_model(traj_task), lambda k, m: tmodels.append(m), TaskModelUpdate)
+        bus.subscribe(topics.TASK_MODEL.key(task=traj_task), lambda k, m: tmodels.append(m), TaskModelUpdate)
         time.sleep(0.5)
         from bikvil_shared import trajectory
 

@@ -186,10 +186,10 @@ class Job:
         self.watch = Bus("fault-watch", BusConfig(mode="peer", connect=[self.endpoint]), announce=False)
         self.progress: dict[str, list] = {s: [] for s in services}
         for svc in services:
-            self.watch.subscribe(f"bikvil/progress/{svc}/**", lambda k, m, svc=svc: self.progress[svc].append(m),
+            self.watch.subscribe(topics.PROGRESS.all(service=svc), lambda k, m, svc=svc: self.progress[svc].append(m),
                                  Prog)
         self.models: list = []
-        self.watch.subscribe(topics.task_model(TASK), lambda k, m: self.models.append(m), TaskModelUpdate)
+        self.watch.subscribe(topics.TASK_MODEL.key(task=TASK), lambda k, m: self.models.append(m), TaskModelUpdate)
         for x in services:
             self.procs.start(x)
         assert wait_for(lambda: set(services) <= {a for a, _ in self.watch.alive()}, timeout=120, interval=0.5), \
@@ -244,6 +244,7 @@ class Job:
         _stop(self.router)
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_kill9_learner_mid_job_loses_no_demo(tmp_path):
     """Trajectories straight to the learner; the learner dies while learning, more demos are accepted while it
@@ -260,6 +261,7 @@ def test_kill9_learner_mid_job_loses_no_demo(tmp_path):
         job.close()
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_kill9_tracking_mid_job_loses_no_demo(tmp_path):
     """Rendered bundles through perception; tracking dies while tracking a demo and is restarted."""

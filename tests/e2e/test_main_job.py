@@ -11,7 +11,6 @@ import pytest
 
 from bikvil_recorder.mcapio import read
 
-pytest.importorskip("bikvil_synth.render")
 
 
 def _main_job(out, *args):
@@ -50,6 +49,7 @@ def test_main_job_end_to_end(tmp_path):
     assert "success:      True" in r.stdout
 
 
+@pytest.mark.slow
 def test_pour_water_perceived_graph_equals_the_ground_truth_graph(tmp_path):
     """Pour water from 6 rendered demos: the graph learned from perceived trajectories is the one learned from
     ground truth, edge for edge with the same constraint types (kettle->cup p2p, the cup's pose), both grasps

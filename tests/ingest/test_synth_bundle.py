@@ -14,7 +14,7 @@ from bikvil_proto.perception import FrameBatch, ObjectTracks
 from bikvil_shared import topics
 from helpers import wait_for
 
-pytest.importorskip("bikvil_synth.render")
+import bikvil_synth.render  # noqa: F401
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +39,8 @@ def test_rendered_bundle_end_to_end(ingest_server, make_bus, synth_bundle):
         with lock:
             got.append(msg)
 
-    bus.subscribe("bikvil/demo/place_spoon_1/*/frames", on, FrameBatch)
-    bus.subscribe("bikvil/demo/place_spoon_1/*/trajectory", on, DemoTrajectory)
+    bus.subscribe(topics.DEMO_FRAMES.all(task="place_spoon_1"), on)
+    bus.subscribe(topics.DEMO_TRAJECTORY.all(task="place_spoon_1"), on)
     srv = ingest_server(BIKVIL_INGEST_FRAME_STEP="2")
     r = srv.upload(path.read_bytes(), task="place_spoon_1", filename=path.name)
     assert r.status_code == 201, r.text
@@ -56,7 +56,7 @@ def test_rendered_bundle_end_to_end(ingest_server, make_bus, synth_bundle):
     # tracking answers with the true points → the trajectory carries them and the bundle's hands
     idx = np.arange(start, end, 2)
     pts = {k[len("points_cam/"):]: NDArray.from_numpy(v[idx]) for k, v in truth.items() if k.startswith("points_cam/")}
-    bus.put(topics.demo_objects("place_spoon_1", demo),
+    bus.put(topics.DEMO_OBJECTS.key(task="place_spoon_1", demo=demo),
             ObjectTracks(task="place_spoon_1", demo=demo, time=NDArray.from_numpy((idx - start) / truth_fps(truth)),
                          points=pts))
     assert wait_for(lambda: any(isinstance(m, DemoTrajectory) for m in got), 20)

@@ -8,7 +8,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_make_graphs_for_one_task(tmp_path):
-    pytest.importorskip("bikvil_synth.world")
+    import bikvil_synth.world  # noqa: F401
     spec = importlib.util.spec_from_file_location("make_graphs", ROOT / "docs" / "graphs" / "make.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

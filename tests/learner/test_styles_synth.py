@@ -8,7 +8,7 @@ import functools
 
 import pytest
 
-synth = pytest.importorskip("bikvil_synth.expectations")
+import bikvil_synth.expectations as synth
 from bikvil_synth.truth import to_demo            # noqa: E402
 from bikvil_synth.world import TASKS, generate    # noqa: E402
 

@@ -7,7 +7,7 @@ import pytest
 from bikvil_synth.multiview import ViewSettings, dense_canonical_map, render_view, render_views, sample_camera
 from bikvil_synth.render import RenderSettings
 
-objects = pytest.importorskip("bikvil_shared.objects")
+import bikvil_shared.objects as objects
 VS = ViewSettings(width=160, height=120)
 
 

@@ -161,7 +161,7 @@ def test_bundle_zip_video_round_trip_is_close(tmp_path):
 
 
 def test_hands_are_rendered_and_exported(tmp_path):
-    hands_mod = pytest.importorskip("bikvil_synth.hands")
+    import bikvil_synth.hands as hands_mod
     wrist = np.eye(4)
     wrist[:3, 3] = [0.12, 0.12, 0.10]
     j = hands_mod.place("right_hand", wrist, 0.3)
@@ -178,7 +178,7 @@ def test_hands_are_rendered_and_exported(tmp_path):
 
 
 def test_scripted_demo_masks_agree_with_object_ids():
-    world = pytest.importorskip("bikvil_synth.world")
+    import bikvil_synth.world as world
     from dataclasses import replace
     from scipy.spatial import cKDTree
     sd = world.generate("pour_water", 1, seed=3)[0]

@@ -81,7 +81,7 @@ print(json.dumps([[[l.x * w, l.y * h] for l in lm.landmark] for lm in (r.multi_h
 @pytest.mark.skipif(not HANDPOSE_PY.exists(), reason="needs the handpose environment (.venv-handpose, mediapipe)")
 def test_mediapipe_detects_our_rendered_hands(tmp_path):
     """Render the first frames of a demo (hands open, reaching) and run MediaPipe Hands on them."""
-    render = pytest.importorskip("bikvil_synth.render")
+    import bikvil_synth.render as render
     from PIL import Image
 
     from bikvil_synth import world

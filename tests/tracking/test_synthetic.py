@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-synth = pytest.importorskip("bikvil_synth.bundle_writer")
+import bikvil_synth.bundle_writer as synth
 
 from bikvil_synth.world import generate  # noqa: E402
 from bikvil_tracking.bundle_input import frames_from_bundle  # noqa: E402
