@@ -2,7 +2,7 @@
 
 For every (slave, master) pair, the slave's candidate points at the last frame are expressed in the master's
 exact frame (the virtual object's: its first-frame pose) over 6 demos, and each point is classified by the
-PCA rule of DESIGN.md §3.5 (σ_i = √λ_i / s, s = slave size): p2p ‖σ‖ < 0.1; p2l σ1 > 0.2, σ2 < 0.02;
+PCA rule of docs/learner.md (PCE) (σ_i = √λ_i / s, s = slave size): p2p ‖σ‖ < 0.1; p2l σ1 > 0.2, σ2 < 0.02;
 p2P σ1, σ2 > 0.2, σ3 < 0.02, σ2/σ1 > 0.3. Every p2p/p2P the paper states for a required edge must hold for
 some point, and pairs in ``not_edges`` (where one exists) must show none at all.
 """

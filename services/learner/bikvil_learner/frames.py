@@ -1,4 +1,4 @@
-"""Candidate local frames on a master object (K-VIL, paper §III; DESIGN.md §3.4).
+"""Candidate local frames on a master object (K-VIL, paper §III; docs/learner.md).
 
 A frame is centred on a candidate point c of the master: its k nearest canonical neighbours N(c) define it.
 The origin is the coordinate-wise median of the ``origin_neighbours`` nearest canonical points; the frame's

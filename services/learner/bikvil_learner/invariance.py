@@ -13,8 +13,7 @@ The paper's criterion (``combine="min"``, default) is l = argmin over {r^p_{s,l}
 
 Both ratios are scale-free (diameter, π), so neither dominates by units: a plate sliding flat to the spoon
 keeps r^o ≈ 0 relative to its initial state, a spoon lifted and laid down turns, a kettle tilts while the
-cup stays upright. (The reference normalises differently and flipped the master in place-spoon style 2,
-DESIGN.md §3 pitfalls.) ``combine="sum"`` instead requires position *and* orientation to be invariant:
+cup stays upright. (The reference normalises differently and flipped the master in place-spoon style 2.) ``combine="sum"`` instead requires position *and* orientation to be invariant:
 score_l = min_s (w_p·r^p + w_o·r^o).
 
 Moving objects are ordered by score (ties by name): each may be the master of every object after it.

@@ -1,4 +1,4 @@
-"""The learner: demos → task model (Bi-KVIL, paper §IV; DESIGN.md §3), a pure function of arrays.
+"""The learner: demos → task model (Bi-KVIL, paper §IV; docs/learner.md), a pure function of arrays.
 
 Steps: preprocess → motion saliency and virtual objects → grasps → pose invariance (order of the moving
 objects) → rough graph (every moving object under every static/virtual object and every moving object ranked

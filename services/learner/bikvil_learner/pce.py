@@ -1,4 +1,4 @@
-"""Principal Constraint Estimation (K-VIL; DESIGN.md §3.5): geometric constraints of a slave in a master's frames.
+"""Principal Constraint Estimation (K-VIL; docs/learner.md, PCE): geometric constraints of a slave in a master's frames.
 
 For every candidate frame f on the master and slave point p, the N demos' end positions x_{f,p,n} (local
 frame) are analysed by PCA: eigenvalues λ1 ≥ λ2 ≥ λ3, normalised spreads σ_i = √λ_i / s_slave, axes u_i.

@@ -18,7 +18,7 @@ The method, implemented from the paper's description:
 The fitted curve is re-parametrised by arc length to [0, 1]; a surface's parameters are scaled to [0, 1]² over
 the data's parameter box.
 
-**Curvature score** (what the learner compares to [0.3, 2.0], DESIGN.md §3.5): the curve's *total turning*
+**Curvature score** (what the learner compares to [0.3, 2.0], docs/learner.md): the curve's *total turning*
 ∫|κ| ds in units of π rad, i.e. half turns. A straight line scores 0, a quarter circle 0.5, a semicircle 1, a full
 circle 2, independent of scale. Below 0.3 (≈ 54°) the curve is nearly straight: a line (p2l) would describe the
 points about as well. Above 2.0 the curve turns more than once around, which N ≤ 20 demo points cannot support:

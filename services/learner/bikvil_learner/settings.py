@@ -1,4 +1,4 @@
-"""Every threshold of the learner, one documented dataclass per step (defaults: the paper / DESIGN.md §3).
+"""Every threshold of the learner, one documented dataclass per step (defaults: the paper and the reference implementation's values; docs/learner.md lists them).
 
 Units: metres, resampled steps (``Preprocess.steps`` per demo), radians. ``Settings()`` holds them all;
 ``Settings.flat()`` turns them into ``{"grasp.contact_distance": 0.1, ...}`` for the task model.

@@ -52,7 +52,7 @@ def _spec(edges, grasps, strategy, dominant, constraints, not_edges=(), optional
 # ---- Place spoon (Table I). Left hand grasps the spoon, right hand the plate in every bimanual style.
 # "For all bimanual Pl_sp tasks, Bi-KVIL extracts a loosely-coupled bimanual coordination strategy with the
 # right hand group being non-dominant since the plate is a master of the spoon" -> dominant = left hand.
-# The plate is the spoon's master in every bimanual style (DESIGN.md pitfall: never spoon over plate),
+# The plate is the spoon's master in every bimanual style (the paper's Table I: never spoon over plate),
 # so (plate, spoon) must be absent.
 _SP_GRASPS = {("left_hand", "spoon"), ("right_hand", "plate")}
 _SP_NOT = {("plate", "spoon")}

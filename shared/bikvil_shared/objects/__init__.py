@@ -24,7 +24,7 @@ from . import flat, kitchen
 from .instance import ObjectInstance
 from .surfaces import build_mesh, eval_uv, sample_uv
 
-#: number of candidate points per object (DESIGN.md: typical P = 300)
+#: number of candidate points per object (the reference's typical P = 300; docs/learner.md)
 N_POINTS = 300
 
 __all__ = ["ObjectInstance", "CATEGORIES", "N_POINTS", "make_instance", "canonical_instance", "spec"]
