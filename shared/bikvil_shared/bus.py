@@ -5,10 +5,14 @@ crashes on a bad payload: the payload is rejected, logged with the field that is
 counted in :attr:`Bus.rejected`.
 
     bus = Bus("learner")                       # joins with BusConfig.from_env()
-    bus.subscribe("bikvil/demo/*/*/trajectory", on_traj, DemoTrajectory)
-    pub = bus.publisher("bikvil/task/pour/model", block=True)
-    pub.put(update)
+    bus.subscribe(topics.DEMO_TRAJECTORY, on_traj)          # every demo; decoded as the topic's type
+    bus.subscribe(topics.DEMO_TRAJECTORY.all(task="pour"), on_traj)   # a Key also carries its topic
+    pub = bus.publisher(topics.TASK_MODEL.key(task="pour"), block=True)
+    pub.put(update)                            # a message of another type than the topic's: TypeError
     bus.close()
+
+A key argument is a ``str``, a :class:`~bikvil_shared.topics.Key` (from ``Topic.key``/``Topic.all``) or a
+:class:`~bikvil_shared.topics.Topic` (subscriptions: all its keys; publishing: a topic without placeholders).
 """
 from __future__ import annotations
 
@@ -28,6 +32,32 @@ from . import topics
 from .config import MAX_MESSAGE_SIZE, BusConfig
 
 log = logging.getLogger("bikvil.bus")
+
+def _topic(key: Any) -> topics.Topic | None:
+    return key if isinstance(key, topics.Topic) else getattr(key, "topic", None)
+
+
+def _wild(key: Any) -> str:
+    """A key expression to listen on: a Topic means all of its keys."""
+    return str(key.all() if isinstance(key, topics.Topic) else key)
+
+
+def _concrete(key: Any) -> str:
+    """A key expression to send on: a Topic must have no placeholders."""
+    return str(key.key() if isinstance(key, topics.Topic) else key)
+
+
+def _type_of(key: Any, given: Any) -> Any:
+    t = _topic(key)
+    return given if given is not None or t is None else t.type
+
+
+def check_type(key: Any, msg: Any) -> None:
+    """TypeError when ``msg`` is not the message type of the topic ``key`` was built from."""
+    t = _topic(key)
+    if t is None or t.type is None or isinstance(msg, (bytes, bytearray, memoryview)) or isinstance(msg, t.type):
+        return
+    raise TypeError(f"{key}: {t.pattern} carries {t.type.__name__}, not {type(msg).__name__}")
 
 
 def zenoh_config(cfg: BusConfig) -> zenoh.Config:
@@ -54,12 +84,13 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
 class Publisher:
     """A typed publisher; ``block=True`` means congestion control BLOCK (never drops)."""
 
-    def __init__(self, session: zenoh.Session, key: str, block: bool):
+    def __init__(self, session: zenoh.Session, key: Any, block: bool):
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         self.key = key
-        self._pub = session.declare_publisher(key, congestion_control=cc)
+        self._pub = session.declare_publisher(_concrete(key), congestion_control=cc)
 
     def put(self, msg: Any) -> None:
+        check_type(self.key, msg)
         self._pub.put(msg if isinstance(msg, (bytes, bytearray)) else encode(msg))
 
     def undeclare(self) -> None:
@@ -80,17 +111,19 @@ class Bus:
         self._entities: list[Any] = []
         self._lock = threading.Lock()
         self._closed = False
-        self.token = self.session.liveliness().declare_token(topics.alive(service, self.instance)) if announce else None
+        self.token = self.session.liveliness().declare_token(
+            topics.ALIVE.key(service=service, instance=self.instance)) if announce else None
 
     # -- publishing -------------------------------------------------------------------------------
-    def publisher(self, key: str, block: bool = True) -> Publisher:
+    def publisher(self, key: Any, block: bool = True) -> Publisher:
         p = Publisher(self.session, key, block)
         self._entities.append(p)
         return p
 
-    def put(self, key: str, msg: Any, block: bool = True) -> None:
+    def put(self, key: Any, msg: Any, block: bool = True) -> None:
+        check_type(key, msg)
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-        self.session.put(key, msg if isinstance(msg, (bytes, bytearray)) else encode(msg), congestion_control=cc)
+        self.session.put(_concrete(key), msg if isinstance(msg, (bytes, bytearray)) else encode(msg), congestion_control=cc)
 
     # -- receiving --------------------------------------------------------------------------------
     def _reject(self, key: str, err: Exception) -> None:
@@ -98,8 +131,11 @@ class Bus:
             self.rejected[key] += 1
         log.warning("rejected message on %s: %s", key, err)
 
-    def subscribe(self, key: str, callback: Callable[[str, Any], None], type: Any = None):
-        """Call ``callback(key, message)`` for each valid message; bad payloads are rejected and counted."""
+    def subscribe(self, key: Any, callback: Callable[[str, Any], None], type: Any = None):
+        """Call ``callback(key, message)`` for each valid message; bad payloads are rejected and counted.
+
+        ``type`` defaults to the message type of the topic of ``key`` (any registered message otherwise)."""
+        type = _type_of(key, type)
 
         def on_sample(sample: zenoh.Sample) -> None:
             k = str(sample.key_expr)
@@ -113,11 +149,11 @@ class Bus:
             except Exception:  # a handler bug must not kill the session's thread
                 log.exception("handler for %s failed", k)
 
-        s = self.session.declare_subscriber(key, on_sample)
+        s = self.session.declare_subscriber(_wild(key), on_sample)
         self._entities.append(s)
         return s
 
-    def subscribe_raw(self, key: str, callback: Callable[[zenoh.Sample], None]):
+    def subscribe_raw(self, key: Any, callback: Callable[[zenoh.Sample], None]):
         """Call ``callback(sample)`` with the raw Zenoh sample (recorder)."""
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -126,16 +162,17 @@ class Bus:
             except Exception:
                 log.exception("raw handler for %s failed", sample.key_expr)
 
-        s = self.session.declare_subscriber(key, on_sample)
+        s = self.session.declare_subscriber(_wild(key), on_sample)
         self._entities.append(s)
         return s
 
-    def queryable(self, key: str, handler: Callable[[str, Any], Any], type: Any = None, complete: bool = True):
+    def queryable(self, key: Any, handler: Callable[[str, Any], Any], type: Any = None, complete: bool = True):
         """Answer queries on ``key``: ``handler(key, request)`` returns the reply message.
 
         A query without payload passes ``request=None``. A bad payload or a handler exception is
-        answered with an :class:`ErrorReply` that says what is wrong.
+        answered with an :class:`ErrorReply` that says what is wrong. ``type`` defaults to the topic's type.
         """
+        type = _type_of(key, type)
 
         def on_query(query: zenoh.Query) -> None:
             k = str(query.key_expr)
@@ -162,12 +199,13 @@ class Bus:
             # once the Query is dropped, and a logged exception's traceback can keep it alive (10 s under pytest)
             query.drop()
 
-        q = self.session.declare_queryable(key, on_query, complete=complete)
+        q = self.session.declare_queryable(_wild(key), on_query, complete=complete)
         self._entities.append(q)
         return q
 
-    def request(self, key: str, msg: Any = None, type: Any = None, timeout: float = 10.0) -> Any:
+    def request(self, key: Any, msg: Any = None, type: Any = None, timeout: float = 10.0) -> Any:
         """Send a query and return the first decoded reply; TimeoutError if nobody answers."""
+        key = _concrete(key)
         payload = None if msg is None else (msg if isinstance(msg, (bytes, bytearray)) else encode(msg))
         for rep in self.session.get(key, payload=payload, timeout=timeout,
                                     congestion_control=zenoh.CongestionControl.BLOCK):
@@ -176,7 +214,8 @@ class Bus:
             raise RuntimeError(f"query {key} failed: {rep.err.payload.to_bytes()!r}")
         raise TimeoutError(f"no reply on {key} within {timeout} s (is the service running?)")
 
-    def request_all(self, key: str, msg: Any = None, timeout: float = 5.0) -> list[Any]:
+    def request_all(self, key: Any, msg: Any = None, timeout: float = 5.0) -> list[Any]:
+        key = _wild(key)
         payload = None if msg is None else encode(msg)
         out = []
         for rep in self.session.get(key, payload=payload, timeout=timeout):
@@ -191,23 +230,32 @@ class Bus:
     def alive(self, service: str = "*", timeout: float = 2.0) -> list[tuple[str, str]]:
         """(service, instance) of every live token under ``bikvil/alive/<service>/*``."""
         out = []
-        for rep in self.session.liveliness().get(f"{topics.ROOT}/alive/{service}/*", timeout=timeout):
+        pattern = topics.ALIVE.all() if service == "*" else topics.ALIVE.all(service=service)
+        for rep in self.session.liveliness().get(pattern, timeout=timeout):
             if rep.ok is not None:
-                parts = str(rep.ok.key_expr).split("/")
-                out.append((parts[2], parts[3]))
+                try:
+                    n = topics.ALIVE.parse(str(rep.ok.key_expr))
+                except ValueError as e:
+                    log.warning("liveliness: %s", e)
+                    continue
+                out.append((n["service"], n["instance"]))
         return sorted(set(out))
 
     def watch_alive(self, callback: Callable[[str, str, bool], None], history: bool = True):
         """``callback(service, instance, alive)`` whenever a token appears (True) or vanishes (False)."""
 
         def on_sample(s: zenoh.Sample) -> None:
-            parts = str(s.key_expr).split("/")
             try:
-                callback(parts[2], parts[3], s.kind == zenoh.SampleKind.PUT)
+                n = topics.ALIVE.parse(str(s.key_expr))
+            except ValueError as e:
+                log.warning("liveliness: %s", e)
+                return
+            try:
+                callback(n["service"], n["instance"], s.kind == zenoh.SampleKind.PUT)
             except Exception:
                 log.exception("liveliness handler failed")
 
-        sub = self.session.liveliness().declare_subscriber(topics.ALIVE_ALL, on_sample, history=history)
+        sub = self.session.liveliness().declare_subscriber(topics.ALIVE.all(), on_sample, history=history)
         self._entities.append(sub)
         return sub
 

@@ -16,41 +16,27 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal, Mapping, Optional
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 #: receive size limit for one message (Zenoh drops larger ones silently)
 MAX_MESSAGE_SIZE = 1 << 30
 
 
-def _split(v: str | None) -> list[str]:
-    return [x.strip() for x in (v or "").split(",") if x.strip()]
-
-
 @dataclass
 class BusConfig:
-    """How a service joins the bus."""
+    """How a service joins the bus (``BIKVIL_ZENOH_*``, read by :func:`bikvil_shared.settings.load`)."""
 
-    mode: str = "peer"
+    mode: Literal["peer", "client", "router"] = "peer"
     connect: list[str] = field(default_factory=lambda: [DEFAULT_ROUTER])
     listen: list[str] = field(default_factory=list)
     multicast: bool = False
-    config_file: str | None = None
+    config_file: Optional[str] = None
 
     @classmethod
-    def from_env(cls, env: dict[str, str] | None = None, **override) -> "BusConfig":
-        e = os.environ if env is None else env
-        c = cls(
-            mode=e.get("BIKVIL_ZENOH_MODE", "peer"),
-            connect=_split(e.get("BIKVIL_ZENOH_CONNECT")) or [DEFAULT_ROUTER],
-            listen=_split(e.get("BIKVIL_ZENOH_LISTEN")),
-            multicast=e.get("BIKVIL_ZENOH_MULTICAST", "off").lower() in ("1", "on", "true", "yes"),
-            config_file=e.get("BIKVIL_ZENOH_CONFIG") or None,
-        )
-        for k, v in override.items():
-            setattr(c, k, v)
-        if c.mode not in ("peer", "client", "router"):
-            raise ValueError(f"BIKVIL_ZENOH_MODE must be peer, client or router, not {c.mode!r}")
-        return c
+    def from_env(cls, env: Mapping[str, str] | None = None, **override) -> "BusConfig":
+        from .settings import load
+        return load(cls, "zenoh", env, aliases={"BIKVIL_ZENOH_CONFIG": "config_file"}, **override)
 
 
 def data_dir(env: dict[str, str] | None = None) -> Path:

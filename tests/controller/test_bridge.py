@@ -38,7 +38,7 @@ def test_bridge_plant_with_fake_bridge(controller, bus_env, make_bus):
     assert isinstance(r, ErrorReply) and r.code == "plant_not_ready" and "joint_states" in r.message
     states = []
     probe = make_bus("probe")
-    probe.subscribe(topics.robot_joint_states(ROBOT), lambda k, m: states.append(m), JointStates)
+    probe.subscribe(topics.ROBOT_JOINT_STATES.key(robot=ROBOT), lambda k, m: states.append(m), JointStates)
     bridge = subprocess.Popen([sys.executable, "-m", "bikvil_controller.fake_bridge", "--robot", ROBOT], env=bus_env)
     try:
         end = time.time() + 20

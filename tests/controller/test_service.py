@@ -42,9 +42,9 @@ class Operator:
         self.beating = threading.Event()
         self.last_beat = 0.0
         self._stop = threading.Event()
-        bus.subscribe(topics.controller_state(robot), lambda k, m: self.states.append((time.time(), m)),
+        bus.subscribe(topics.CONTROLLER_STATE.key(robot=robot), lambda k, m: self.states.append((time.time(), m)),
                       ControllerState)
-        self._hb = bus.publisher(topics.controller_heartbeat(robot), block=False)
+        self._hb = bus.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot), block=False)
         self._t = threading.Thread(target=self._beat, daemon=True)
         self._t.start()
 
@@ -56,7 +56,7 @@ class Operator:
             time.sleep(0.02)
 
     def cmd(self, op, **kw):
-        return self.bus.request(topics.controller_cmd(self.robot), Command(op=op, operator="test", **kw), timeout=10)
+        return self.bus.request(topics.CONTROLLER_CMD.key(robot=self.robot), Command(op=op, operator="test", **kw), timeout=10)
 
     def cmd_beating(self, op, tries=5, **kw):
         """A command that needs a fresh heartbeat: retried when a scheduling gap on a loaded machine made the
@@ -106,7 +106,7 @@ def test_command_sequence_and_refusals(operator, make_bus):
     assert isinstance(r, ErrorReply) and "model or a task name" in r.message
     # load by task name: a learner stand-in answers bikvil/task/<task>/model
     lb = make_bus("learner")
-    lb.queryable(topics.task_model("handmade_p2p"), lambda k, req: TaskModelUpdate(model=model, revision=1))
+    lb.queryable(topics.TASK_MODEL.key(task="handmade_p2p"), lambda k, req: TaskModelUpdate(model=model, revision=1))
     time.sleep(0.5)  # let the router learn the new queryable
     r = op.cmd("load", task="handmade_p2p")
     assert isinstance(r, Ack), r
@@ -139,7 +139,7 @@ def test_command_sequence_and_refusals(operator, make_bus):
 
 
 def test_bad_payloads(operator):
-    key = topics.controller_cmd(ROBOT)
+    key = topics.CONTROLLER_CMD.key(robot=ROBOT)
     r = operator.bus.request(key, b"\x93\x01\x02", timeout=10)
     assert isinstance(r, ErrorReply) and r.code == "bad_request"
     r = operator.bus.request(key, Heartbeat(), timeout=10)

@@ -66,14 +66,14 @@ def test_service_on_the_bus(bus_env, make_bus, fixture_demo):
     fb, truth = fixture_demo
     bus = make_bus("test-frames")
     hands, progress = _Got(), _Got()
-    bus.subscribe("bikvil/demo/*/*/hands", hands, HandTracks)
-    bus.subscribe("bikvil/progress/handpose/*", progress, Progress)
+    bus.subscribe(topics.DEMO_HANDS, hands)
+    bus.subscribe(topics.PROGRESS.all(service="handpose"), progress)
     env = dict(bus_env, BIKVIL_LOG_LEVEL="WARNING")
     proc = subprocess.Popen([sys.executable, "-m", "bikvil_handpose"], env=env)
     try:
         assert wait_for(lambda: bus.alive("handpose"), 60)
         import msgspec
-        key = topics.demo_frames(fb.task, "fx1")
+        key = topics.DEMO_FRAMES.key(task=fb.task, demo="fx1")
         half = fb.total // 2
         a = msgspec.structs.replace(fb, demo="fx1", rgb=fb.rgb[:half], depth=fb.depth[:half], masks=fb.masks[:half])
         b = msgspec.structs.replace(fb, demo="fx1", first=half, rgb=fb.rgb[half:], depth=fb.depth[half:],
@@ -81,9 +81,9 @@ def test_service_on_the_bus(bus_env, make_bus, fixture_demo):
         bus.put(key, b)  # out of order on purpose
         bus.put(key, a)
         # a demo whose hands came with the bundle is left alone; a broken one is reported failed
-        bus.put(topics.demo_frames(fb.task, "given"), msgspec.structs.replace(a, demo="given", total=half,
+        bus.put(topics.DEMO_FRAMES.key(task=fb.task, demo="given"), msgspec.structs.replace(a, demo="given", total=half,
                                                                                hands_given=True))
-        bus.put(topics.demo_frames(fb.task, "broken"),
+        bus.put(topics.DEMO_FRAMES.key(task=fb.task, demo="broken"),
                 msgspec.structs.replace(a, demo="broken", total=half, rgb=[b"junk"] * half))
         assert wait_for(lambda: hands.items, 180)
         msg = hands.items[0]

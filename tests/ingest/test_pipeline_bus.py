@@ -39,9 +39,9 @@ def _tracks(task, demo, T, fps):
 def test_bundle_through_pipeline_and_restart(ingest_server, make_bus, make_bundle):
     bus = make_bus("test-perception")
     got = Collector()
-    bus.subscribe("bikvil/demo/*/*/frames", got, FrameBatch)
-    bus.subscribe("bikvil/demo/*/*/trajectory", got, DemoTrajectory)
-    bus.subscribe("bikvil/demo/*/*/status", got, DemoStatus)
+    bus.subscribe(topics.DEMO_FRAMES, got)
+    bus.subscribe(topics.DEMO_TRAJECTORY, got)
+    bus.subscribe(topics.DEMO_STATUS, got)
     srv = ingest_server(BIKVIL_INGEST_BATCH_FRAMES="3", BIKVIL_INGEST_MAX_WIDTH="32")
     # 1) a bundle without hand keypoints: waits for tracking and handpose
     r = srv.upload(make_bundle(n=7, hands=False, seed=5))
@@ -56,7 +56,7 @@ def test_bundle_through_pipeline_and_restart(ingest_server, make_bus, make_bundl
     assert depth.dtype == np.uint16 and depth.shape == (24, 32) and set(np.unique(depth)) <= {700, 800}
     assert httpx.get(f"{srv.url}/v1/demos/{demo}").json()["stage"] == "tracking"
     # tracking answers; handpose not yet → stage handpose
-    bus.put(topics.demo_objects("pour", demo), _tracks("pour", demo, 7, fbs[0].fps))
+    bus.put(topics.DEMO_OBJECTS.key(task="pour", demo=demo), _tracks("pour", demo, 7, fbs[0].fps))
     assert wait_for(lambda: httpx.get(f"{srv.url}/v1/demos/{demo}").json()["stage"] == "handpose", 10)
     # restart while waiting for handpose: tracking's result is kept
     srv.stop()
@@ -68,7 +68,7 @@ def test_bundle_through_pipeline_and_restart(ingest_server, make_bus, make_bundl
     assert wait_for(lambda: sum(len(f.rgb) for f in got.of(FrameBatch)) == 7, 20)  # re-published on start
     hands = np.full((7, 21, 3), np.nan, np.float32)
     hands[2:] = np.random.default_rng(1).normal(0, 0.03, (5, 21, 3)) + [0.1, 0, 0.6]
-    bus.put(topics.demo_hands("pour", demo),
+    bus.put(topics.DEMO_HANDS.key(task="pour", demo=demo),
             HandTracks(task="pour", demo=demo, time=NDArray.from_numpy(np.arange(7) / fbs[0].fps),
                        hands={"right_hand": NDArray.from_numpy(hands)}))
     assert wait_for(lambda: got.of(DemoTrajectory), 10)
@@ -81,7 +81,7 @@ def test_bundle_through_pipeline_and_restart(ingest_server, make_bus, make_bundl
     # the learner publishes a model that used this demo → learned; GET model returns it
     model = TaskModel(task="pour", n_demos=1, objects=[], edges=[],
                       coordination=Coordination(strategy="uncoordinated_unimanual"), demos=[demo])
-    bus.put(topics.task_model("pour"), TaskModelUpdate(model=model, revision=3))
+    bus.put(topics.TASK_MODEL.key(task="pour"), TaskModelUpdate(model=model, revision=3))
     assert wait_for(lambda: httpx.get(f"{srv3.url}/v1/demos/{demo}").json()["stage"] == "learned", 10)
     m = httpx.get(f"{srv3.url}/v1/tasks/pour/model").json()
     assert m["revision"] == 3 and m["model"]["demos"] == [demo]
@@ -106,7 +106,7 @@ def test_bundle_hands_pass_through_and_trajectory_upload(ingest_server, make_bus
     assert all(f.hands_given for f in got.of(FrameBatch))
     assert got.of(HandTracks) and got.of(HandTracks)[0].demo == demo
     assert httpx.get(f"{srv.url}/v1/demos/{demo}").json()["stage"] == "tracking"
-    bus.put(topics.demo_objects("pour", demo), _tracks("pour", demo, 5, 10.0))
+    bus.put(topics.DEMO_OBJECTS.key(task="pour", demo=demo), _tracks("pour", demo, 5, 10.0))
     assert wait_for(lambda: got.of(DemoTrajectory), 10)
     kp = np.load(__import__("io").BytesIO(bundle_parts(n=5, seed=9)["hands.npz"]))["right_hand"]
     np.testing.assert_allclose(got.of(DemoTrajectory)[0].hands["right_hand"].to_numpy(), kp, atol=1e-6)
@@ -115,8 +115,8 @@ def test_bundle_hands_pass_through_and_trajectory_upload(ingest_server, make_bus
     bad = r.json()["id"]
     assert wait_for(lambda: httpx.get(f"{srv.url}/v1/demos/{bad}").json()["stage"] == "tracking", 10)
     n_before = len(got.of(FrameBatch))
-    bus.put(topics.progress("tracking", f"pour/{bad}"),
-            Progress(job=f"pour/{bad}", stage="failed", done=0, total=1, message="no object found"))
+    bus.put(topics.PROGRESS.key(service="tracking", task="pour", job=bad),
+            Progress(job=bad, stage="failed", done=0, total=1, message="no object found"))
     assert wait_for(lambda: httpx.get(f"{srv.url}/v1/demos/{bad}").json()["stage"] == "failed", 10)
     assert "tracking failed: no object found" in httpx.get(f"{srv.url}/v1/demos/{bad}").json()["messages"][-1]
     assert httpx.post(f"{srv.url}/v1/demos/{bad}/republish").status_code == 200

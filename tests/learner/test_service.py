@@ -66,7 +66,7 @@ def _wait_ready(bus, proc, task=TASK, timeout=30.0):
     while time.time() < end:
         assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
         try:
-            return bus.request(topics.task_model(task), None, None, timeout=1.0)
+            return bus.request(topics.TASK_MODEL.key(task=task), None, None, timeout=1.0)
         except (TimeoutError, RuntimeError):
             time.sleep(0.2)
     raise TimeoutError("learner service did not come up")
@@ -84,23 +84,23 @@ def test_service_end_to_end(bus_env, make_bus, tmp_path):
             with lock:
                 lst.append(msg)
         return cb
-    bus.subscribe(topics.task_model(TASK), keep(updates), TaskModelUpdate)
-    bus.subscribe(f"{topics.ROOT}/demo/{TASK}/*/status", keep(statuses), DemoStatus)
-    bus.subscribe(topics.progress("learner", TASK), keep(progress), Progress)
+    bus.subscribe(topics.TASK_MODEL.key(task=TASK), keep(updates), TaskModelUpdate)
+    bus.subscribe(topics.DEMO_STATUS.all(task=TASK), keep(statuses))
+    bus.subscribe(topics.PROGRESS.all(service="learner", task=TASK), keep(progress))
     demos = make_demos(6)
     proc = _start(bus_env)
     try:
         first = _wait_ready(bus, proc)
         assert isinstance(first, ErrorReply) and first.code == "not_found"
         for i, d in enumerate(demos[:3]):                 # one by one: one update each
-            bus.put(topics.demo_trajectory(TASK, d.demo), d.to_message())
+            bus.put(topics.DEMO_TRAJECTORY.key(task=TASK, demo=d.demo), d.to_message())
             assert wait_for(lambda: len(updates) == i + 1, 30), f"no update for demo {i}"
         assert [u.revision for u in updates] == [1, 2, 3]
         assert [u.model.n_demos for u in updates] == [1, 2, 3]
         assert "spoon->virtual_spoon" in updates[0].diff.edges_appeared    # 1 demo: a pose constraint only
         assert "spoon->plate" in updates[2].diff.edges_appeared            # 3 demos: p2p on the plate appear
         assert any(c.startswith("spoon->plate:p2p#") for c in updates[2].diff.constraints_appeared)
-        latest = bus.request(topics.task_model(TASK), None, TaskModelUpdate, timeout=5)
+        latest = bus.request(topics.TASK_MODEL.key(task=TASK), None, TaskModelUpdate, timeout=5)
         assert latest.revision == 3 and latest.model.n_demos == 3
         assert wait_for(lambda: sum(s.stage == "learned" for s in statuses) == 3, 10)
         assert progress and {p.stage for p in progress} >= {"preprocess", "coordination"}
@@ -108,18 +108,18 @@ def test_service_end_to_end(bus_env, make_bus, tmp_path):
         # a bad demo (wrong point count) is reported and does not stop the service
         bad = make_demos(1, seed=9, n_points=10)[0]
         bad.demo = "bad"
-        bus.put(topics.demo_trajectory(TASK, "bad"), bad.to_message())
+        bus.put(topics.DEMO_TRAJECTORY.key(task=TASK, demo="bad"), bad.to_message())
         assert wait_for(lambda: any(s.demo == "bad" and s.stage == "failed" for s in statuses), 30)
         msg = next(s.message for s in statuses if s.demo == "bad")
         assert "spoon" in msg or "points" in msg, msg
         # a message whose names disagree with its key is refused with a status naming both
-        bus.put(topics.demo_trajectory(TASK, "elsewhere"), demos[0].to_message())
+        bus.put(topics.DEMO_TRAJECTORY.key(task=TASK, demo="elsewhere"), demos[0].to_message())
         assert wait_for(lambda: any(s.demo == "elsewhere" and s.stage == "failed" for s in statuses), 10)
         assert "not place_spoon/elsewhere" in next(s.message for s in statuses if s.demo == "elsewhere")
         # the same content again under another name: stored once, no new revision
         dup = make_demos(1)[0]
         dup.demo = "copy"
-        bus.put(topics.demo_trajectory(TASK, "copy"), dup.to_message())
+        bus.put(topics.DEMO_TRAJECTORY.key(task=TASK, demo="copy"), dup.to_message())
         assert wait_for(lambda: any(s.demo == "copy" for s in statuses), 10)
         assert "same content" in next(s.message for s in statuses if s.demo == "copy")
 
@@ -138,12 +138,45 @@ def test_service_end_to_end(bus_env, make_bus, tmp_path):
         assert wait_for(lambda: any(s.demo == "demo02" and s.stage == "failed" and "skipped" in s.message
                                     for s in statuses), 10)
         for d in demos[2:]:                               # a burst: queued while learning, none lost
-            bus.put(topics.demo_trajectory(TASK, d.demo), d.to_message())
+            bus.put(topics.DEMO_TRAJECTORY.key(task=TASK, demo=d.demo), d.to_message())
         assert wait_for(lambda: updates[-1].model.n_demos == 6, 40)
-        latest = bus.request(topics.task_model(TASK), None, TaskModelUpdate, timeout=5)
+        latest = bus.request(topics.TASK_MODEL.key(task=TASK), None, TaskModelUpdate, timeout=5)
         assert latest.revision == updates[-1].revision and latest.model.n_demos == 6
         assert sorted(latest.model.demos) == [d.demo for d in demos]
         assert wait_for(lambda: {s.demo for s in statuses if s.stage == "learned"} >= {d.demo for d in demos}, 10)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def test_restart_reannounces_without_a_new_revision(bus_env, make_bus, tmp_path):
+    """A learner restarted on unchanged demos re-announces its stored latest revision and publishes no new one:
+    the next update after the restart is the next demo's."""
+    bus = make_bus("test-learner-restart")
+    updates: list[TaskModelUpdate] = []
+    bus.subscribe(topics.TASK_MODEL.key(task=TASK), lambda k, m: updates.append(m), TaskModelUpdate)
+    demos = make_demos(3)
+    proc = _start(bus_env)
+    try:
+        _wait_ready(bus, proc)
+        for i, d in enumerate(demos[:2]):
+            bus.put(topics.DEMO_TRAJECTORY.key(task=TASK, demo=d.demo), d.to_message())
+            assert wait_for(lambda: len(updates) == i + 1, 30), f"no update for demo {i}"
+        proc.terminate()
+        assert proc.wait(15) == 0
+        n_before = len(updates)
+        proc = _start(bus_env)
+        assert wait_for(lambda: len(updates) > n_before, 40), "no re-announcement after restart"
+        again = updates[n_before]
+        assert again.revision == 2 and again.model.n_demos == 2
+        assert again.model.header.stamp == updates[1].model.header.stamp      # the stored update itself
+        bus.put(topics.DEMO_TRAJECTORY.key(task=TASK, demo=demos[2].demo), demos[2].to_message())
+        assert wait_for(lambda: updates[-1].model.n_demos == 3, 40), [u.revision for u in updates]
+        assert [u.revision for u in updates[n_before:]] == [2, 3], "a restart on unchanged demos made a revision"
     finally:
         if proc.poll() is None:
             proc.terminate()

@@ -22,8 +22,8 @@ class Collector:
         self.tracks: list[ObjectTracks] = []
         self.progress: list[Progress] = []
         self.cv = threading.Condition()
-        bus.subscribe(f"{topics.ROOT}/demo/*/*/objects", self._on, ObjectTracks)
-        bus.subscribe(f"{topics.ROOT}/progress/tracking/**", self._on, Progress)
+        bus.subscribe(topics.DEMO_OBJECTS, self._on)
+        bus.subscribe(topics.PROGRESS.all(service="tracking"), self._on)
 
     def _on(self, key, msg):
         with self.cv:
@@ -43,7 +43,7 @@ class Collector:
 
 def publish(bus, f, batch=3):
     for first in range(0, f.T, batch):
-        bus.put(topics.demo_frames(f.task, f.demo), encode_frames(f, first, min(batch, f.T - first)))
+        bus.put(topics.DEMO_FRAMES.key(task=f.task, demo=f.demo), encode_frames(f, first, min(batch, f.T - first)))
 
 
 def test_frames_in_object_tracks_out_and_bad_frames_refused(make_bus, tmp_path):
@@ -54,7 +54,7 @@ def test_frames_in_object_tracks_out_and_bad_frames_refused(make_bus, tmp_path):
     try:
         bad = encode_frames(two_box_demo(T=3, W=64, H=48, demo="bad")[0], 0, 3)
         bad.depth[1] = b"garbage"
-        client.put(topics.demo_frames("t", "bad"), bad)
+        client.put(topics.DEMO_FRAMES.key(task="t", demo="bad"), bad)
         assert got.wait(lambda: any(p.stage == "failed" for p in got.progress), 20)
         fail = next(p for p in got.progress if p.stage == "failed")
         assert fail.job == "t/bad" and "frame 1: depth is not a decodable" in fail.message

@@ -114,8 +114,8 @@ class Operator:
         self._beat = threading.Event()
         from bikvil_proto.controller import ControllerState
 
-        bus.subscribe(topics.controller_state(robot), lambda k, m: self.states.append(m), ControllerState)
-        self._hb = bus.publisher(topics.controller_heartbeat(robot), block=False)
+        bus.subscribe(topics.CONTROLLER_STATE.key(robot=robot), lambda k, m: self.states.append(m))
+        self._hb = bus.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot), block=False)
         threading.Thread(target=self._beats, daemon=True).start()
 
     def _beats(self) -> None:
@@ -130,7 +130,7 @@ class Operator:
         from bikvil_proto import ErrorReply
         from bikvil_proto.controller import Command
 
-        rep = self.bus.request(topics.controller_cmd(self.robot), Command(op=op, operator="main-job", **kw),
+        rep = self.bus.request(topics.CONTROLLER_CMD.key(robot=self.robot), Command(op=op, operator="main-job", **kw),
                                timeout=30)
         if isinstance(rep, ErrorReply):
             raise RuntimeError(f"controller refused {op}: {rep.message}")
@@ -208,9 +208,10 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
     try:
         bus = Bus("main-job", BusConfig(mode="client", connect=[stack.endpoint]), announce=False)
         updates: list[TaskModelUpdate] = []
-        bus.subscribe(topics.task_model(task), lambda k, m: updates.append(m), TaskModelUpdate)
+        bus.subscribe(topics.TASK_MODEL.key(task=task), lambda k, m: updates.append(m))
         traj_at: dict[str, float] = {}   # demo → when its trajectories reached the bus (upload → trajectories)
-        bus.subscribe(topics.demo_trajectory(task, "*"), lambda k, m: traj_at.setdefault(k.split("/")[3], time.time()),
+        bus.subscribe(topics.DEMO_TRAJECTORY.all(task=task),
+                      lambda k, m: traj_at.setdefault(topics.DEMO_TRAJECTORY.parse(k)["demo"], time.time()),
                       DemoTrajectory)
         url = f"http://127.0.0.1:{http_port}"
         wait_http(url, 120)

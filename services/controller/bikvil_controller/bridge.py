@@ -31,8 +31,8 @@ class BridgePlant:
         self.dq = np.zeros(NQ)
         self.stamp = 0.0
         self.rejected = 0
-        self._pub = bus.publisher(topics.robot_joint_targets(robot), block=True)
-        bus.subscribe(topics.robot_joint_states(robot), self._on_states, JointStates)
+        self._pub = bus.publisher(topics.ROBOT_JOINT_TARGETS.key(robot=robot), block=True)
+        bus.subscribe(topics.ROBOT_JOINT_STATES.key(robot=robot), self._on_states)
 
     def _on_states(self, key: str, msg: JointStates) -> None:
         if tuple(msg.joint_names) != JOINT_NAMES or len(msg.q) != NQ or len(msg.dq) != NQ:
@@ -45,7 +45,7 @@ class BridgePlant:
         age = time.time() - self.stamp
         if self.stamp == 0.0:
             why = f"; {self.rejected} rejected (joint names must be {', '.join(JOINT_NAMES)})" if self.rejected else ""
-            return False, f"no joint states from the bridge on {topics.robot_joint_states(self.robot)}{why}"
+            return False, f"no joint states from the bridge on {topics.ROBOT_JOINT_STATES.key(robot=self.robot)}{why}"
         if age > self.state_timeout:
             return False, f"bridge joint states are {age:.2f} s old (timeout {self.state_timeout} s)"
         return True, ""

@@ -87,7 +87,7 @@ def register(app: typer.Typer) -> None:
         from bikvil_shared import topics
         topics.check_name("robot", robot)
         with bus() as b:
-            return _reply(_request(b, topics.controller_cmd(robot), Command(op=op, operator="cli", **kw)))
+            return _reply(_request(b, topics.CONTROLLER_CMD.key(robot=robot), Command(op=op, operator="cli", **kw)))
 
     @ctl.command("load")
     def load(task: Optional[str] = typer.Option(None, help="fetch this task's model from the bus"),
@@ -121,8 +121,8 @@ def register(app: typer.Typer) -> None:
         from bikvil_shared import topics
         with bus() as b:
             last: list[ControllerState] = []
-            b.subscribe(topics.controller_state(robot), lambda k, m: last.append(m), ControllerState)
-            hb = b.publisher(topics.controller_heartbeat(robot), block=False)
+            b.subscribe(topics.CONTROLLER_STATE.key(robot=robot), lambda k, m: last.append(m))
+            hb = b.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot), block=False)
             stop = threading.Event()
 
             def beat():
@@ -134,7 +134,7 @@ def register(app: typer.Typer) -> None:
             t.start()
             time.sleep(0.15)
             try:
-                r = _reply(_request(b, topics.controller_cmd(robot), Command(op=op, operator="cli")))
+                r = _reply(_request(b, topics.CONTROLLER_CMD.key(robot=robot), Command(op=op, operator="cli")))
                 typer.echo(r.message)
                 t_ack = time.time()
                 end = t_ack + timeout
@@ -156,7 +156,7 @@ def register(app: typer.Typer) -> None:
                 if last:
                     typer.echo(f"{last[-1].state}: {last[-1].message}")
             except KeyboardInterrupt:
-                b.request(topics.controller_cmd(robot), Command(op="pause", operator="cli"), timeout=5)
+                b.request(topics.CONTROLLER_CMD.key(robot=robot), Command(op="pause", operator="cli"), timeout=5)
                 typer.echo("paused")
             finally:
                 stop.set()

@@ -41,8 +41,8 @@ def main(argv=None) -> int:
                 if m.halt:
                     st["target"] = st["q"].copy()
 
-        bus.subscribe(topics.robot_joint_targets(a.robot), on_targets, JointTargets)
-        pub = bus.publisher(topics.robot_joint_states(a.robot), block=False)
+        bus.subscribe(topics.ROBOT_JOINT_TARGETS.key(robot=a.robot), on_targets)
+        pub = bus.publisher(topics.ROBOT_JOINT_STATES.key(robot=a.robot), block=False)
 
         def loop():
             dt = 1.0 / a.rate

@@ -16,6 +16,7 @@ import numpy as np
 from bikvil_proto import Ack, ErrorReply
 from bikvil_proto.controller import Command, ControllerState, Scene
 from bikvil_proto.model import TaskModel
+from bikvil_shared import topics
 
 from .bikac import BiKAC, BiKACSettings
 from .plants import Plant
@@ -145,7 +146,7 @@ class Runner:
     def _cmd_start(self, cmd: Command) -> Ack | ErrorReply:
         if self.settings.watchdog and self.clock() - self.last_heartbeat > self.settings.heartbeat_timeout:
             return refuse("no_heartbeat", f"no operator heartbeat within {self.settings.heartbeat_timeout} s on "
-                                          f"bikvil/controller/{self.robot_name}/heartbeat: start it first")
+                                          f"{topics.CONTROLLER_HEARTBEAT.key(robot=self.robot_name)}: start it first")
         ok, why = self.plant.ready() if hasattr(self.plant, "ready") else (True, "")
         if not ok:
             return refuse("plant_not_ready", why)

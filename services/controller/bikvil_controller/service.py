@@ -73,9 +73,9 @@ class ControllerService:
         self.plant = make_plant(s.plant, self.robot, bus, s.robot, s.bridge_timeout)
         self.runner = Runner(s.robot, self.robot, self.plant, runner_settings, fetch_model=self._fetch_model)
         self._stop = threading.Event()
-        self._state_pub = bus.publisher(topics.controller_state(s.robot), block=False)
-        bus.queryable(topics.controller_cmd(s.robot), self._on_cmd, Command)
-        bus.subscribe(topics.controller_heartbeat(s.robot), self._on_heartbeat, Heartbeat)
+        self._state_pub = bus.publisher(topics.CONTROLLER_STATE.key(robot=s.robot), block=False)
+        bus.queryable(topics.CONTROLLER_CMD.key(robot=s.robot), self._on_cmd)
+        bus.subscribe(topics.CONTROLLER_HEARTBEAT.key(robot=s.robot), self._on_heartbeat)
         self._threads = [threading.Thread(target=self._control_loop, name="control", daemon=True),
                          threading.Thread(target=self._state_loop, name="state", daemon=True)]
         for t in self._threads:
@@ -83,12 +83,13 @@ class ControllerService:
 
     def _fetch_model(self, task: str) -> TaskModel:
         topics.check_name("task", task)
-        msg = self.bus.request(topics.task_model(task), None, None, timeout=self.settings.model_timeout)
+        key = topics.TASK_MODEL.key(task=task)
+        msg = self.bus.request(key, None, None, timeout=self.settings.model_timeout)
         if isinstance(msg, TaskModelUpdate):
             return msg.model
         if isinstance(msg, TaskModel):
             return msg
-        raise ValueError(f"bikvil/task/{task}/model answered with {type(msg).__name__}, not a task model")
+        raise ValueError(f"{key} answered with {type(msg).__name__}, not a task model")
 
     def _on_cmd(self, key: str, cmd: Command):
         reply = self.runner.handle(cmd)

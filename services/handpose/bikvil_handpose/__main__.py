@@ -1,8 +1,8 @@
 """``python -m bikvil_handpose`` (in the handpose environment): FrameBatch in, HandTracks out.
 
-Subscribes ``bikvil/demo/*/*/frames``, collects each demo's frames, runs :func:`estimate_demo` in a worker
-thread once all frames are in and publishes HandTracks on ``bikvil/demo/<task>/<demo>/hands`` with Progress on
-``bikvil/progress/handpose/<demo>`` (stage ``failed`` with the reason when a demo cannot be processed).
+Subscribes ``topics.DEMO_FRAMES``, collects each demo's frames, runs :func:`estimate_demo` in a worker
+thread once all frames are in and publishes HandTracks on ``topics.DEMO_HANDS`` with Progress on
+``topics.PROGRESS`` (``bikvil/progress/handpose/<task>/<demo>``) (stage ``failed`` with the reason when a demo cannot be processed).
 Demos whose hand keypoints came with the bundle (``hands_given``) are left to ingest.
 """
 from __future__ import annotations
@@ -38,15 +38,15 @@ class HandposeService:
 
     def start(self) -> None:
         self.worker.start()
-        self.bus.subscribe("bikvil/demo/*/*/frames", self.on_frames, FrameBatch)
+        self.bus.subscribe(topics.DEMO_FRAMES, self.on_frames)
 
     def stop(self) -> None:
         self.jobs.put(None)
         self.worker.join(timeout=30)
 
-    def _progress(self, demo: str, stage: str, done: float, total: float, message: str = "") -> None:
-        self.bus.put(topics.progress("handpose", demo), Progress(job=demo, stage=stage, done=done, total=total,
-                                                                 message=message), block=False)
+    def _progress(self, task: str, demo: str, stage: str, done: float, total: float, message: str = "") -> None:
+        self.bus.put(topics.PROGRESS.key(service="handpose", task=task, job=demo),
+                     Progress(job=demo, stage=stage, done=done, total=total, message=message), block=False)
 
     def on_frames(self, key: str, fb: FrameBatch) -> None:
         if fb.hands_given:
@@ -70,9 +70,9 @@ class HandposeService:
                     del self.buffers[k]
         except HandposeError as e:
             log.warning("%s", e)
-            self._progress(fb.demo, "failed", 0, fb.total, str(e))
+            self._progress(fb.task, fb.demo, "failed", 0, fb.total, str(e))
             return
-        self._progress(fb.demo, "receiving", n, buf.total)
+        self._progress(fb.task, fb.demo, "receiving", n, buf.total)
         if done:
             self.jobs.put(buf)
 
@@ -85,20 +85,20 @@ class HandposeService:
                 self.process(buf)
             except HandposeError as e:
                 log.warning("%s", e)
-                self._progress(buf.demo, "failed", 0, buf.total, str(e))
+                self._progress(buf.task, buf.demo, "failed", 0, buf.total, str(e))
             except Exception as e:  # never let one demo stop the service
                 log.exception("demo %s/%s failed", buf.task, buf.demo)
-                self._progress(buf.demo, "failed", 0, buf.total, f"{type(e).__name__}: {e}")
+                self._progress(buf.task, buf.demo, "failed", 0, buf.total, f"{type(e).__name__}: {e}")
 
     def process(self, buf: DemoBuffer) -> HandTracks:
         where = f"demo {buf.task}/{buf.demo}"
-        self._progress(buf.demo, "detecting", 0, buf.total)
+        self._progress(buf.task, buf.demo, "detecting", 0, buf.total)
         rgb, depth, masks = buf.decode()
         every = max(1, buf.total // 10)
 
         def report(done: int, total: int) -> None:
             if done % every == 0 or done == total:
-                self._progress(buf.demo, "detecting", done, total)
+                self._progress(buf.task, buf.demo, "detecting", done, total)
 
         res = estimate_demo(rgb, depth, intrinsics(buf.camera, where), self.settings, masks=masks,
                             hands=buf.hands, where=where, progress=report)
@@ -106,9 +106,9 @@ class HandposeService:
         msg = HandTracks(task=buf.task, demo=buf.demo, time=NDArray.from_numpy(t),
                          hands={k: NDArray.from_numpy(v) for k, v in res.hands.items()},
                          score={k: NDArray.from_numpy(v) for k, v in res.score.items()})
-        self.bus.put(topics.demo_hands(buf.task, buf.demo), msg)
+        self.bus.put(topics.DEMO_HANDS.key(task=buf.task, demo=buf.demo), msg)
         seen = {k: int(np.isfinite(v).all(axis=(1, 2)).sum()) for k, v in res.hands.items()}
-        self._progress(buf.demo, "done", buf.total, buf.total, f"hands seen in frames: {seen}")
+        self._progress(buf.task, buf.demo, "done", buf.total, buf.total, f"hands seen in frames: {seen}")
         log.info("%s: hands %s", where, seen)
         return msg
 

@@ -1,8 +1,9 @@
 """Handpose settings: detector thresholds, tracking gate and depth lifting, each with its default."""
 from __future__ import annotations
 
-import os
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+
+from bikvil_shared import settings
 
 #: joints tried as the re-basing anchor, most trusted first: wrist, middle/index/ring/pinky MCP, thumb CMC,
 #: then the remaining finger joints from the palm outwards (fingertips last: thin and most often occluded)
@@ -99,17 +100,6 @@ class HandposeSettings:
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> "HandposeSettings":
-        """Override any setting by ``BIKVIL_HANDPOSE_<NAME>`` (e.g. BIKVIL_HANDPOSE_DEPTH_WINDOW_PX=3)."""
-        e = os.environ if env is None else env
-        s = cls()
-        for f in fields(cls):
-            v = e.get(f"BIKVIL_HANDPOSE_{f.name.upper()}")
-            if v is None or v == "":
-                continue
-            typ = type(getattr(s, f.name))
-            try:
-                val = v.lower() in ("1", "true", "yes", "on") if typ is bool else typ(v)
-            except ValueError:
-                raise ValueError(f"BIKVIL_HANDPOSE_{f.name.upper()}={v!r} is not a valid {typ.__name__}") from None
-            setattr(s, f.name, val)
-        return s
+        """Override any setting by ``BIKVIL_HANDPOSE_<NAME>`` (e.g. BIKVIL_HANDPOSE_DEPTH_WINDOW_PX=3) or a settings
+        file (``BIKVIL_HANDPOSE_SETTINGS``), read by :func:`bikvil_shared.settings.load`."""
+        return settings.load(cls, "handpose", env)

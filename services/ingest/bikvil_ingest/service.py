@@ -51,12 +51,12 @@ class IngestService:
     # -- lifecycle --------------------------------------------------------------------------------
     def start(self) -> None:
         if self.bus is not None:
-            self.bus.subscribe("bikvil/demo/*/*/objects", self._on_objects, ObjectTracks)
-            self.bus.subscribe("bikvil/demo/*/*/hands", self._on_hands, HandTracks)
-            self.bus.subscribe(topics.TASK_MODEL_ALL, self._on_model, TaskModelUpdate)
-            self.bus.subscribe("bikvil/demo/*/*/status", self._on_status, DemoStatus)
+            self.bus.subscribe(topics.DEMO_OBJECTS, self._on_objects)
+            self.bus.subscribe(topics.DEMO_HANDS, self._on_hands)
+            self.bus.subscribe(topics.TASK_MODEL, self._on_model)
+            self.bus.subscribe(topics.DEMO_STATUS, self._on_status)
             for service in pipeline.PERCEPTION_SERVICES:
-                self.bus.subscribe(topics.progress(service, "**"), self._on_progress, Progress)
+                self.bus.subscribe(topics.PROGRESS.all(service=service), self._on_progress)
             self.bus.queryable(topics.INGEST_UPLOAD, self._on_upload_query)
             self.bus.watch_alive(self._on_alive, history=False)
         self._worker.start()
@@ -140,9 +140,9 @@ class IngestService:
         m = self.models.get(task)
         if m is None and self.bus is not None:
             try:
-                m = self.bus.request(topics.task_model(task), None, TaskModelUpdate,
-                                     timeout=self.settings.model_query_timeout_s)
-                self._on_model(topics.task_model(task), m)
+                key = topics.TASK_MODEL.key(task=task)
+                m = self.bus.request(key, None, TaskModelUpdate, timeout=self.settings.model_query_timeout_s)
+                self._on_model(key, m)
             except (TimeoutError, RuntimeError, DecodeError) as e:
                 log.info("no model for %s: %s", task, e)
                 return None
@@ -178,10 +178,11 @@ class IngestService:
         """A perception service that gives up on a demo says so with Progress(stage="failed")."""
         if msg.stage != "failed":
             return
-        rec = self.store.get(msg.job.rsplit("/", 1)[-1])  # job is "<demo>" or "<task>/<demo>"
-        if rec is None or rec.stage in ("learned", "failed"):
+        names = topics.PROGRESS.parse(key)
+        rec = self.store.get(names["job"])
+        if rec is None or rec.task != names["task"] or rec.stage in ("learned", "failed"):
             return
-        service = key.split("/")[2]
+        service = names["service"]
         self._fail(rec.id, f"{service} failed: {msg.message}")
 
     #: stages whose demos are re-sent when a service of that kind (re)appears on the bus
@@ -279,14 +280,15 @@ class IngestService:
             self.store.put_result(rec.id, "hands.msgpack", encode(ht))
             rec = self.store.update(rec.id, done="handpose", message="hand keypoints from the bundle")
             if self.bus is not None:
-                self.bus.put(topics.demo_hands(rec.task, rec.id), ht)
+                self.bus.put(topics.DEMO_HANDS.key(task=rec.task, demo=rec.id), ht)
         stage = pipeline.waiting_stage(rec.stages_done) or "trajectory"
         rec = self.store.update(rec.id, stage=stage, message=f"sending {len(p.indices)} frames "
                                 f"(step {p.step}, {p.camera.width}x{p.camera.height})")
         self._status(rec)
         if self.bus is None:
             return
-        key, prog_key = topics.demo_frames(rec.task, rec.id), topics.progress("ingest", rec.id)
+        key = topics.DEMO_FRAMES.key(task=rec.task, demo=rec.id)
+        prog_key = topics.PROGRESS.key(service="ingest", task=rec.task, job=rec.id)
         sent = 0
         for fb in frames.batches(rec.task, rec.id, p, bundles.iter_frames(b, n, p.step, rec.filename),
                                  bundles.object_names(b), bundles.categories(b), rec.hands, s.batch_frames,
@@ -328,7 +330,7 @@ class IngestService:
                                 message=f"trajectory published ({d.T} steps, objects {sorted(d.points)}, "
                                         f"hands {sorted(d.hands)})")
         if self.bus is not None:
-            self.bus.put(topics.demo_trajectory(rec.task, rec.id), d.to_message())
+            self.bus.put(topics.DEMO_TRAJECTORY.key(task=rec.task, demo=rec.id), d.to_message())
         self._status(rec)
 
     def _status(self, rec: DemoRecord) -> None:
@@ -338,7 +340,7 @@ class IngestService:
                          message=rec.messages[-1] if rec.messages else "", stages_done=list(rec.stages_done),
                          header=Header(source=self.bus.instance))
         try:
-            self.bus.put(topics.demo_status(rec.task, rec.id), msg)
+            self.bus.put(topics.DEMO_STATUS.key(task=rec.task, demo=rec.id), msg)
         except Exception:
             log.exception("status of %s not published", rec.id)
 

@@ -16,10 +16,11 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 from bikvil_shared.config import data_dir
+from bikvil_shared import settings
 
 MB = 1 << 20
 
@@ -77,28 +78,12 @@ class IngestSettings:
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None, **override) -> "IngestSettings":
-        """Settings from ``BIKVIL_INGEST_*`` variables; ``override`` wins. ValueError names a bad variable."""
+        """Settings by :func:`bikvil_shared.settings.load` (``BIKVIL_INGEST_<FIELD>``, a settings file in
+        ``BIKVIL_INGEST_SETTINGS``); ``override`` wins. ValueError names a bad variable."""
         e = os.environ if env is None else env
-        s = cls(data_root=data_dir(e))
-        names = {f.name: f for f in fields(cls)}
-        plain = {"HOST": "host", "PORT": "port", "TOKEN": "token", "READ_TOKEN": "read_token", "AUTH": "auth",
-                 "MAX_CONCURRENT_UPLOADS": "max_concurrent_uploads", "FRAME_STEP": "frame_step",
-                 "MAX_FRAMES": "max_frames", "MAX_WIDTH": "max_width", "BATCH_FRAMES": "batch_frames",
-                 "RGB_ENCODING": "rgb_encoding", "JPEG_QUALITY": "jpeg_quality"}
-        for var, attr in plain.items():
-            v = e.get(f"BIKVIL_INGEST_{var}")
-            if v is not None and v != "":
-                setattr(s, attr, _parse(f"BIKVIL_INGEST_{var}", v, type(getattr(s, attr))))
-        v = e.get("BIKVIL_INGEST_MAX_UPLOAD_MB")
-        if v:
-            s.max_upload_bytes = int(_parse("BIKVIL_INGEST_MAX_UPLOAD_MB", v, float) * MB)
-        v = e.get("BIKVIL_INGEST_REPUBLISH_ON_START")
-        if v:
-            s.republish_on_start = v.lower() in ("1", "true", "yes", "on")
-        for k, val in override.items():
-            if k not in names:
-                raise ValueError(f"unknown ingest setting {k!r}")
-            setattr(s, k, val)
+        override.setdefault("data_root", data_dir(e))
+        s = settings.load(cls, "ingest", e, aliases={
+            "BIKVIL_INGEST_MAX_UPLOAD_MB": ("max_upload_bytes", lambda v: int(float(v) * MB))}, **override)
         s.check()
         return s
 
@@ -111,10 +96,3 @@ class IngestSettings:
                      "max_upload_bytes"):
             if getattr(self, attr) < (0 if attr == "port" else 1):
                 raise ValueError(f"ingest setting {attr} must be positive, got {getattr(self, attr)}")
-
-
-def _parse(var: str, value: str, typ: type):
-    try:
-        return typ(value)
-    except ValueError:
-        raise ValueError(f"{var}={value!r} is not a valid {typ.__name__}") from None

@@ -4,9 +4,15 @@ import sys
 from bikvil_shared.service import run
 
 from .service import start
+from .settings import Settings
 
 
 def main() -> int:
+    try:
+        Settings.load()
+    except ValueError as e:
+        print(f"bikvil learner: {e}", file=sys.stderr)
+        return 2
     return run("learner", start)
 
 

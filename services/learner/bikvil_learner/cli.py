@@ -64,12 +64,18 @@ def register(app: typer.Typer) -> None:
     def learn_cmd(directory: Path = typer.Argument(..., help="folder of trajectory .npz files, one per demo"),
                   out: Path = typer.Option(Path("model.json"), "--out", "-o", help="task model JSON to write"),
                   graph: Path = typer.Option(None, "--graph", help="also draw the HMSR graph here (.svg/.png)"),
-                  quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar")):
+                  quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
+                  settings_file: Path = typer.Option(None, "--settings", help="learner settings (TOML/JSON, e.g. "
+                                                     "'[pce]\np2p_spread = 0.12'); BIKVIL_LEARNER_* variables win")):
         """Learn a task model (HMSR graph, constraints, coordination, VMPs) from demo trajectories."""
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from . import LearnerError, learn, model_to_json
+        from . import LearnerError, Settings, learn, model_to_json
 
+        try:
+            st = Settings.load(file=settings_file)
+        except ValueError as e:
+            _fail(str(e))
         demos = load_demos(directory)
         with Progress(TextColumn("{task.description:<24}"), BarColumn(), TimeElapsedColumn(),
                       disable=quiet, transient=True) as bar:
@@ -79,7 +85,7 @@ def register(app: typer.Typer) -> None:
                 bar.update(job, description=stage, completed=(done / total) if total else 1.0)
 
             try:
-                model = learn(demos, progress=report)
+                model = learn(demos, st, progress=report)
             except LearnerError as e:
                 _fail(f"{directory}: {e}")
             except Exception as e:  # noqa: BLE001 - a learner bug: say so in one line, exit 1

@@ -3,11 +3,11 @@
 Core (:class:`LearnerCore`, no bus): keeps every demo of every task in the durable :class:`DemoStore`, re-learns a
 task, numbers its models (revisions go on counting across restarts) and diffs each model against the previous one.
 
-Adapter (:class:`LearnerService`, thin): subscribes to ``bikvil/demo/*/*/trajectory`` (DemoTrajectory); the
+Adapter (:class:`LearnerService`, thin): subscribes to ``topics.DEMO_TRAJECTORY`` (DemoTrajectory); the
 subscriber only validates and queues, a worker thread stores and learns — demos that arrive during a learn wait in
 the queue, never lost; a burst is learned once. It publishes ``TaskModelUpdate`` on ``bikvil/task/<task>/model``
 (congestion control BLOCK), answers queries on that key with the latest update, reports progress on
-``bikvil/progress/learner/<task>`` and each demo's fate as a DemoStatus (``learned`` or ``failed`` with the reason)
+``bikvil/progress/learner/<task>/model`` and each demo's fate as a DemoStatus (``learned`` or ``failed`` with the reason)
 on ``bikvil/demo/<task>/<demo>/status``. On start-up it reloads the stored demos and republishes every task's
 model. A learner error is reported and the service carries on: a new demo the learner cannot use with the task's
 other demos is moved to the store's ``rejected/`` folder (kept on disk, with the reason) so it does not block the
@@ -19,7 +19,6 @@ import logging
 import queue
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -32,17 +31,10 @@ from bikvil_shared.config import data_dir
 from bikvil_shared.trajectory import Demo, TrajectoryError
 
 from .diff import describe, model_diff
+from .settings import ServiceSettings, Settings
 from .store import Added, DemoStore
 
 log = logging.getLogger("bikvil.learner")
-
-
-@dataclass
-class ServiceSettings:
-    """Settings of the learner service."""
-
-    batch_wait: float = 0.3        #: seconds to wait after a demo for more of a burst before learning once
-    progress_interval: float = 0.1  #: least seconds between two Progress messages of one task
 
 
 class LearnerCore:
@@ -120,8 +112,8 @@ class LearnerService:
                 except ValueError:
                     continue
                 self._status(task, demo, "", "failed", f"stored demo file skipped: {msg}")
-        self.bus.subscribe(topics.DEMO_TRAJECTORY_ALL, self._on_trajectory, DemoTrajectory)
-        self.bus.queryable(topics.TASK_MODEL_ALL, self._on_query)
+        self.bus.subscribe(topics.DEMO_TRAJECTORY, self._on_trajectory)
+        self.bus.queryable(topics.TASK_MODEL, self._on_query)
         self._worker.start()
 
     def stop(self) -> None:
@@ -129,8 +121,8 @@ class LearnerService:
         self._worker.join(timeout=30)
 
     def _on_trajectory(self, key: str, msg: DemoTrajectory) -> None:
-        parts = key.split("/")
-        task, demo = parts[2], parts[3]
+        names = topics.DEMO_TRAJECTORY.parse(key)
+        task, demo = names["task"], names["demo"]
         if (msg.task, msg.demo) != (task, demo):
             self._status(task, demo, "", "failed", f"{key}: message is for {msg.task}/{msg.demo}, not {task}/{demo}")
             return
@@ -142,7 +134,7 @@ class LearnerService:
         self._queue.put(("demo", d))
 
     def _on_query(self, key: str, req) -> object:
-        task = key.split("/")[2]
+        task = topics.TASK_MODEL.parse(key)["task"]
         up = self.core.latest(task)
         if up is None:
             return ErrorReply(code="not_found", message=f"no model of task {task!r} yet (no demo learned)")
@@ -152,14 +144,14 @@ class LearnerService:
         if stage == "failed":
             log.error("%s/%s: %s", task, demo, message)
         try:
-            self.bus.put(topics.demo_status(task, demo),
+            self.bus.put(topics.DEMO_STATUS.key(task=task, demo=demo),
                          DemoStatus(task=task, demo=demo, sha256=sha, stage=stage, kind="trajectory",
                                     message=message, header=Header(source=self.bus.instance)))
         except Exception:  # noqa: BLE001 - reporting must not kill the worker
             log.exception("could not publish the status of %s/%s", task, demo)
 
     def _progress(self, task: str) -> Callable[[str, float, float], None]:
-        key = topics.progress("learner", task)
+        key = topics.PROGRESS.key(service="learner", task=task, job="model")
 
         def report(stage: str, done: float, total: float) -> None:
             now = time.monotonic()
@@ -175,7 +167,7 @@ class LearnerService:
     def _publish(self, up: TaskModelUpdate) -> None:
         task = up.model.task
         if task not in self._pubs:
-            self._pubs[task] = self.bus.publisher(topics.task_model(task), block=True)
+            self._pubs[task] = self.bus.publisher(topics.TASK_MODEL.key(task=task), block=True)
         self._pubs[task].put(up)
 
     # -- worker --------------------------------------------------------------------------------------------
@@ -273,9 +265,15 @@ class LearnerService:
         self._status(task, demo, sha, "failed", msg + (f" (demo kept in {where})" if where else ""))
 
 
-def start(bus, root=None, settings: ServiceSettings | None = None) -> Callable[[], None]:
-    """Start the learner service on ``bus`` (store under ``BIKVIL_DATA_DIR/learner``); returns its stop function."""
-    core = LearnerCore(DemoStore(root or data_dir() / "learner"), source=bus.instance)
-    svc = LearnerService(bus, core, settings)
+def start(bus, root=None, settings: ServiceSettings | None = None,
+          learner_settings: Settings | None = None) -> Callable[[], None]:
+    """Start the learner service on ``bus`` (store under ``BIKVIL_DATA_DIR/learner``); returns its stop function.
+
+    Settings not given are read by ``Settings.load()`` (``BIKVIL_LEARNER_*``, ``BIKVIL_LEARNER_SETTINGS``)."""
+    from .learn import learn
+    st = learner_settings or Settings.load()
+    core = LearnerCore(DemoStore(root or data_dir() / "learner"), source=bus.instance,
+                       learn_fn=lambda demos, progress=None: learn(demos, st, progress=progress))
+    svc = LearnerService(bus, core, settings or st.service)
     svc.start()
     return svc.stop

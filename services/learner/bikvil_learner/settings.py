@@ -2,10 +2,21 @@
 
 Units: metres, resampled steps (``Preprocess.steps`` per demo), radians. ``Settings()`` holds them all;
 ``Settings.flat()`` turns them into ``{"grasp.contact_distance": 0.1, ...}`` for the task model.
+
+At run time: :meth:`Settings.load` reads a settings file (``--settings`` of ``bikvil learn``, or
+``BIKVIL_LEARNER_SETTINGS``; TOML/JSON ``{"pce": {"p2p_spread": 0.12}}``) and the variables
+``BIKVIL_LEARNER_<STEP>_<NAME>`` (e.g. ``BIKVIL_LEARNER_PCE_P2P_SPREAD=0.12``; ``BIKVIL_LEARNER_<NAME>`` when the
+name is unique) through :func:`bikvil_shared.settings.load`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
+from typing import Literal, Mapping
+
+from bikvil_shared import settings as _settings
+
+from .vmp import VMPSettings
 
 
 class LearnerError(ValueError):
@@ -46,7 +57,7 @@ class GraspSettings:
 class InvarianceSettings:
     orientation_weight: float = 1.0   #: weight of r^o (end-orientation spread / π) in the master score
     position_weight: float = 1.0      #: weight of r^p (end-position spread / object diameter)
-    combine: str = "min"              #: "min": paper's argmin over {r^p, r^o}; "sum": both must be invariant
+    combine: Literal["min", "sum"] = "min"  #: "min": paper's argmin over {r^p, r^o}; "sum": both must be invariant
 
 
 @dataclass
@@ -86,8 +97,16 @@ class CoordinationSettings:
 
 
 @dataclass
+class ServiceSettings:
+    """The learner service's own settings (not the model's)."""
+
+    batch_wait: float = 0.3         #: seconds to wait after a demo for more of a burst before learning once
+    progress_interval: float = 0.1  #: least seconds between two Progress messages of one task
+
+
+@dataclass
 class Settings:
-    """All learner settings; pass ``vmp`` through to the movement-primitive fitter (None = its defaults)."""
+    """All learner settings; ``vmp`` goes to the movement-primitive fitter."""
 
     preprocess: PreprocessSettings = field(default_factory=PreprocessSettings)
     saliency: SaliencySettings = field(default_factory=SaliencySettings)
@@ -96,12 +115,20 @@ class Settings:
     frames: FrameSettings = field(default_factory=FrameSettings)
     pce: PCESettings = field(default_factory=PCESettings)
     coordination: CoordinationSettings = field(default_factory=CoordinationSettings)
-    vmp: object | None = None
+    vmp: VMPSettings = field(default_factory=VMPSettings)
+    service: ServiceSettings = field(default_factory=ServiceSettings)   #: the service's, not the model's
+
+    @classmethod
+    def load(cls, env: Mapping[str, str] | None = None, file: str | Path | None = None, **override) -> "Settings":
+        """Defaults < settings file < ``BIKVIL_LEARNER_*`` variables < ``override`` (``"pce.p2p_spread"``)."""
+        return _settings.load(cls, "learner", env, file, **override)
 
     def flat(self) -> dict[str, float]:
         """``{"step.name": value}`` of every numeric setting (what the task model records)."""
         out: dict[str, float] = {}
         for f in fields(self):
+            if f.name == "service":
+                continue
             sub = getattr(self, f.name)
             if is_dataclass(sub):
                 for g in fields(sub):
@@ -109,3 +136,4 @@ class Settings:
                     if isinstance(v, (int, float)) and not isinstance(v, bool):
                         out[f"{f.name}.{g.name}"] = float(v)
         return out
+

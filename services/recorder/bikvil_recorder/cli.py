@@ -21,9 +21,11 @@ def _bus(connect: str):
 
 
 def register(app: typer.Typer) -> None:
+    from bikvil_shared import topics
+
     @app.command()
     def record(out: Path = typer.Option(Path("recordings"), help="directory for MCAP files"),
-               key: str = typer.Option("bikvil/**", help="key expression to record"),
+               key: str = typer.Option(topics.EVERYTHING, help="key expression to record"),
                duration: float = typer.Option(0.0, help="seconds to record (0 = until Ctrl-C)"),
                connect: str = typer.Option("tcp/127.0.0.1:7447", help="router endpoint")):
         """Record the bus to MCAP (LZ4 chunks; files appear complete, never torn)."""

@@ -2,7 +2,7 @@
 
 Subscribes ``bikvil/demo/*/*/frames``; assembles each demo (batches carry first/total); when a demo is complete
 and this replica owns it (:mod:`.sharing`), tracks it on a worker thread and publishes
-``bikvil/demo/<task>/<demo>/objects`` and ``bikvil/progress/tracking/<task>/<demo>``. Bad frames or demos that
+``topics.DEMO_OBJECTS`` and ``topics.PROGRESS`` (``bikvil/progress/tracking/<task>/<demo>``). Bad frames or demos that
 cannot be tracked end with a Progress of stage ``failed`` whose message says why; the service keeps serving.
 """
 from __future__ import annotations
@@ -27,7 +27,6 @@ from .sharing import owner, share_key
 from .store import CanonicalStore
 
 log = logging.getLogger("bikvil.tracking")
-FRAMES_ALL = f"{topics.ROOT}/demo/*/*/frames"
 
 
 class TrackingService:
@@ -50,7 +49,7 @@ class TrackingService:
     def start(self) -> "TrackingService":
         self.bus.watch_alive(self._on_alive)
         self._worker.start()
-        self.bus.subscribe(FRAMES_ALL, self.on_batch, FrameBatch)
+        self.bus.subscribe(topics.DEMO_FRAMES, self.on_batch)
         return self
 
     def stop(self) -> None:
@@ -59,12 +58,11 @@ class TrackingService:
         self._worker.join(10)
 
     def progress(self, task: str, demo: str, stage: str, done: float, total: float, message: str = "") -> None:
-        job = f"{task}/{demo}"
         try:
-            self.bus.put(topics.progress("tracking", job),
-                         Progress(job=job, stage=stage, done=float(done), total=float(total), message=message))
+            self.bus.put(topics.PROGRESS.key(service="tracking", task=task, job=demo),
+                         Progress(job=demo, stage=stage, done=float(done), total=float(total), message=message))
         except Exception:
-            log.exception("could not publish progress of %s", job)
+            log.exception("could not publish progress of %s/%s", task, demo)
 
     def on_batch(self, key: str, b: FrameBatch) -> None:
         try:
@@ -149,7 +147,7 @@ class TrackingService:
         if res.new_refs and self.store.commit(f.task, res.new_refs):
             log.info("demo %s/%s: another replica fixed the canonical points first; re-matching", f.task, f.demo)
             res = track_demo(f, self.s, models, self.store.load(f.task, f.objects), prog, source=self.bus.instance)
-        self.bus.put(topics.demo_objects(f.task, f.demo), res.tracks)
+        self.bus.put(topics.DEMO_OBJECTS.key(task=f.task, demo=f.demo), res.tracks)
         self.processed.append(f"{f.task}/{f.demo}")
         self.progress(f.task, f.demo, "done", 1, 1, f"{len(f.objects)} objects, {f.T} frames")
         log.info("demo %s/%s tracked: %d objects, %d frames", f.task, f.demo, len(f.objects), f.T)

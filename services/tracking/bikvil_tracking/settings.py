@@ -5,8 +5,9 @@ Override from the environment with ``BIKVIL_TRACKING_<FIELD>`` (e.g. ``BIKVIL_TR
 """
 from __future__ import annotations
 
-import os
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
+
+from bikvil_shared import settings
 
 
 @dataclass
@@ -95,25 +96,9 @@ class TrackingSettings:
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> "TrackingSettings":
-        """Defaults overridden by ``BIKVIL_TRACKING_<FIELD>`` (field of any group, upper case)."""
-        e = os.environ if env is None else env
-        s = cls()
-        for group in (s, s.masks, s.flow, s.lift, s.don):
-            for f in fields(group):
-                if f.name in ("masks", "flow", "lift", "don"):
-                    continue
-                v = e.get(f"BIKVIL_TRACKING_{f.name.upper()}")
-                if v is None:
-                    continue
-                cur = getattr(group, f.name)
-                try:
-                    if isinstance(cur, bool):
-                        val = v.lower() in ("1", "true", "yes", "on")
-                    else:
-                        val = type(cur)(v)
-                except ValueError:
-                    raise ValueError(f"BIKVIL_TRACKING_{f.name.upper()}={v!r} is not a {type(cur).__name__}")
-                setattr(group, f.name, val)
+        """Defaults overridden by ``BIKVIL_TRACKING_<FIELD>`` (a field of any group, upper case, when its name is
+        unique; ``BIKVIL_TRACKING_<GROUP>_<FIELD>`` always) or a settings file (``BIKVIL_TRACKING_SETTINGS``)."""
+        s = settings.load(cls, "tracking", env)
         if s.share_by not in ("demo", "task"):
             raise ValueError(f"BIKVIL_TRACKING_SHARE_BY must be demo or task, not {s.share_by!r}")
         if s.flow.backend not in ("dis", "raft"):
