@@ -40,9 +40,14 @@ def test_core_numbers_diffs_and_survives_restart(tmp_path):
     again = LearnerCore(DemoStore(tmp_path))                            # a restart
     assert again.start() == [TASK]
     assert again.latest(TASK).revision == 5
+    up = again.relearn(TASK)                                            # same demos, same model:
+    assert up is again.latest(TASK) and up.revision == 5               # no new revision
+    again.store.reject(TASK, demos[4].demo, "test")                     # the model changes: the next number
     up = again.relearn(TASK)
-    assert up.revision == 6 and up.model.n_demos == 5
-    assert not (up.diff.edges_appeared or up.diff.edges_vanished)      # same demos, same graph
+    assert up.revision == 6 and up.model.n_demos == 4
+    third = LearnerCore(DemoStore(tmp_path))
+    third.start()
+    assert third.latest(TASK).revision == 6 and third.relearn(TASK) is third.latest(TASK)
 
 
 def test_core_reports_learner_errors(tmp_path):
@@ -130,10 +135,11 @@ def test_service_end_to_end(bus_env, make_bus, tmp_path):
         (stored / "demo02.npz").write_bytes(b"torn")  # a corrupt file: reported and skipped, never a crash
         n_before = len(updates)
         proc = _start(bus_env)
-        assert wait_for(lambda: len(updates) > n_before, 40), "no republish after restart"
+        assert wait_for(lambda: len(updates) > n_before, 40), "no update after restart"
         with lock:
             up = updates[-1]
-        assert up.revision == 4 and up.model.n_demos == 2   # bad moved aside, the copy kept once, demo02 corrupt
+        assert [u.revision for u in updates[n_before:]] == [4]    # the model changed: only the new revision
+        assert up.model.n_demos == 2   # bad moved aside, the copy kept once, demo02 corrupt
         assert (tmp_path / "data" / "learner" / TASK / "rejected" / "bad.npz").exists()
         assert wait_for(lambda: any(s.demo == "demo02" and s.stage == "failed" and "skipped" in s.message
                                     for s in statuses), 10)

@@ -8,10 +8,11 @@ subscriber only validates and queues, a worker thread stores and learns — demo
 the queue, never lost; a burst is learned once. It publishes ``TaskModelUpdate`` on ``bikvil/task/<task>/model``
 (congestion control BLOCK), answers queries on that key with the latest update, reports progress on
 ``bikvil/progress/learner/<task>/model`` and each demo's fate as a DemoStatus (``learned`` or ``failed`` with the reason)
-on ``bikvil/demo/<task>/<demo>/status``. On start-up it reloads the stored demos and republishes every task's
-model. A learner error is reported and the service carries on: a new demo the learner cannot use with the task's
-other demos is moved to the store's ``rejected/`` folder (kept on disk, with the reason) so it does not block the
-task's later demos.
+on ``bikvil/demo/<task>/<demo>/status``. On start-up it reloads the stored demos and re-learns every task: a new
+revision only when the model changed, else it re-announces the stored latest update as it is (same revision). A
+learner error is reported and the service carries on: a new demo the learner cannot use with the task's other demos
+is moved to the store's ``rejected/`` folder (kept on disk, with the reason) so it does not block the task's later
+demos.
 """
 from __future__ import annotations
 
@@ -22,7 +23,9 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from bikvil_proto import Progress
+import msgspec
+
+from bikvil_proto import Progress, encode
 from bikvil_proto.common import ErrorReply, Header
 from bikvil_proto.demo import DemoStatus, DemoTrajectory
 from bikvil_proto.model import TaskModel, TaskModelUpdate
@@ -35,6 +38,12 @@ from .settings import ServiceSettings, Settings
 from .store import Added, DemoStore
 
 log = logging.getLogger("bikvil.learner")
+
+
+def same_model(a: TaskModel, b: TaskModel) -> bool:
+    """True when two models are equal in everything but their headers (who learned them, when)."""
+    blank = Header(stamp=0.0)
+    return encode(msgspec.structs.replace(a, header=blank)) == encode(msgspec.structs.replace(b, header=blank))
 
 
 class LearnerCore:
@@ -69,14 +78,16 @@ class LearnerCore:
 
     def relearn(self, task: str, progress: Callable | None = None, exclude=()) -> TaskModelUpdate:
         """Learn ``task`` from its demos (but those named in ``exclude``); the update carries the next revision and
-        the diff to the last model. Raises whatever the learner raises (LearnerError for unusable demos); nothing
-        is stored then.
+        the diff to the last model — or is the last update itself when the model did not change. Raises whatever
+        the learner raises (LearnerError for unusable demos); nothing is stored then.
         """
         demos = [d for d in self.store.demos(task) if d.demo not in set(exclude)]
         if not demos:
             raise ValueError(f"task {task!r} has no demos")
         model: TaskModel = self.learn_fn(demos, progress=progress)
         prev = self.latest(task)
+        if prev is not None and same_model(prev.model, model):
+            return prev          # nothing changed: no new revision, nothing stored, nothing to publish
         up = TaskModelUpdate(model=model, revision=(prev.revision + 1) if prev else 1,
                              diff=model_diff(prev.model if prev else None, model),
                              header=Header(source=self.source))
@@ -216,21 +227,28 @@ class LearnerService:
 
     def _learn_once(self, task: str, exclude=()) -> TaskModelUpdate:
         t0 = time.perf_counter()
+        before = self.core.latest(task)
         up = self.core.relearn(task, progress=self._progress(task), exclude=exclude)
+        if up is before:               # published only when the model changed
+            log.info("%s unchanged after re-learning from %d demos in %.2f s: revision %d kept", task,
+                     up.model.n_demos, time.perf_counter() - t0, up.revision)
+            return up
         self._publish(up)
         log.info("%s revision %d from %d demos in %.2f s: %s", task, up.revision, up.model.n_demos,
                  time.perf_counter() - t0, describe(up.diff))
         return up
 
     def _learn_stored(self, task: str) -> None:
-        """Start-up: re-learn from the stored demos; if that fails, republish the stored model."""
+        """Start-up: re-learn from the stored demos. A changed model (e.g. a stored demo became unreadable) is a new
+        revision; an unchanged one — or a failed re-learn — re-announces the stored latest update as it is."""
+        stored = self.core.latest(task)
         try:
-            self._learn_once(task)
+            up = self._learn_once(task)
         except Exception as e:  # noqa: BLE001
             log.error("re-learning %s from its stored demos failed: %s", task, e)
-            up = self.core.latest(task)
-            if up is not None:
-                self._publish(up)
+            up = stored
+        if up is not None and up is stored:
+            self._publish(up)
 
     def _learn_new(self, task: str, new: list[tuple[str, str, str]]) -> None:
         """Learn with the new demos; if that fails, add them one at a time and reject (move to ``rejected/``)
