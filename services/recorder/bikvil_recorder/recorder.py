@@ -1,4 +1,5 @@
-"""The recorder adapter: every sample under ``bikvil/**`` into rotating MCAP files."""
+"""The recorder adapter: every sample under ``bikvil/**`` into rotating MCAP files, readable while written
+(see :mod:`.mcapio`), old files deleted by the retention policy (:mod:`.retention`)."""
 from __future__ import annotations
 
 import logging
@@ -13,6 +14,7 @@ from bikvil_shared import topics
 from bikvil_shared.bus import Bus
 
 from .mcapio import Record, RotatingWriter, RotationSettings, message_type
+from .retention import RetentionSettings
 
 log = logging.getLogger("bikvil.recorder")
 
@@ -32,8 +34,9 @@ class Recorder:
     """Subscribes to ``key`` and writes each sample (on a writer thread, so the bus is never blocked)."""
 
     def __init__(self, bus: Bus, directory: str | Path, key: str = topics.EVERYTHING,
-                 settings: RotationSettings | None = None, prefix: str = "bikvil"):
-        self.writer = RotatingWriter(directory, prefix, settings)
+                 settings: RotationSettings | None = None, prefix: str = "bikvil",
+                 retention: RetentionSettings | None = None):
+        self.writer = RotatingWriter(directory, prefix, settings, retention)
         self.count = 0
         self._q: queue.Queue[Record | None] = queue.Queue()
         self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
@@ -46,8 +49,16 @@ class Recorder:
                            log_time=time.time_ns(), publish_time=sample_time_ns(sample)))
 
     def _run(self) -> None:
+        wait = max(0.05, min(1.0, self.writer.settings.flush_s))   # idle: flush, rotate and retain on time
         while True:
-            rec = self._q.get()
+            try:
+                rec = self._q.get(timeout=wait)
+            except queue.Empty:
+                try:
+                    self.writer.tick()
+                except Exception:
+                    log.exception("recorder housekeeping failed")
+                continue
             if rec is None:
                 return
             try:
