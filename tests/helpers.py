@@ -7,13 +7,32 @@ import time
 
 
 def wait_for(cond, timeout=5.0, interval=0.02):
-    """Poll ``cond()`` until it is truthy; return whether it became so within ``timeout`` seconds."""
-    end = time.time() + timeout
-    while time.time() < end:
+    """Poll ``cond()`` until it is truthy; return whether it became so within ``timeout`` seconds (monotonic)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
         if cond():
             return True
         time.sleep(interval)
     return bool(cond())
+
+
+def wait_subscribed(bus, key: str, timeout: float = 10.0) -> bool:
+    """Wait until a subscriber matching ``key`` is known to ``bus``'s session (Zenoh matching status): a message
+    put after this is delivered. Replaces a fixed sleep after declaring a subscriber elsewhere."""
+    pub = bus.session.declare_publisher(key)
+    try:
+        return wait_for(lambda: pub.matching_status.matching, timeout)
+    finally:
+        pub.undeclare()
+
+
+def wait_queryable(bus, key: str, timeout: float = 10.0) -> bool:
+    """Wait until a queryable answering ``key`` is known to ``bus``'s session (a querier's matching status)."""
+    q = bus.session.declare_querier(key)
+    try:
+        return wait_for(lambda: q.matching_status.matching, timeout)
+    finally:
+        q.undeclare()
 
 
 def free_port() -> int:
@@ -23,8 +42,8 @@ def free_port() -> int:
 
 
 def wait_port(port: int, timeout: float = 10.0) -> None:
-    end = time.time() + timeout
-    while time.time() < end:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
         with socket.socket() as s:
             if s.connect_ex(("127.0.0.1", port)) == 0:
                 return

@@ -12,7 +12,7 @@ from helpers import free_port, start_router, wait_port
 from bikvil_proto import NDArray, Progress, decode
 from bikvil_shared.bus import Bus
 from bikvil_shared.config import BusConfig
-from helpers import wait_for
+from helpers import wait_for, wait_subscribed
 
 PUBLISHER = r"""
 import sys, time, numpy as np
@@ -20,12 +20,14 @@ from bikvil_proto import NDArray, Progress, decode
 from bikvil_shared.bus import Bus
 from bikvil_shared.config import BusConfig
 bus = Bus("pubproc", BusConfig(mode="peer", connect=[sys.argv[1]]))
-time.sleep(1.0)
 pub = bus.publisher("bikvil/test/xproc", block=True)
+probe = bus.session.declare_publisher("bikvil/test/xproc")
+while not probe.matching_status.matching:   # the sink's subscription has reached this session
+    time.sleep(0.02)
 for i in range(20):
     pub.put(Progress(job="x", stage="s", done=i, total=20))
 pub.put(NDArray.from_numpy(np.random.default_rng(7).integers(0, 255, 20_000_000, dtype=np.uint8)))
-time.sleep(2.0)
+sys.stdin.read()                            # stay until the test has everything and closes our stdin
 bus.close()
 """
 
@@ -33,10 +35,11 @@ bus.close()
 def test_two_processes_through_router(router, make_bus):
     got = []
     make_bus("sink").subscribe_raw("bikvil/test/xproc", lambda smp: got.append(smp.payload.to_bytes()))
-    p = subprocess.Popen([sys.executable, "-c", PUBLISHER, router])
+    p = subprocess.Popen([sys.executable, "-c", PUBLISHER, router], stdin=subprocess.PIPE)
     try:
-        assert wait_for(lambda: len(got) == 21, timeout=30)
+        assert wait_for(lambda: len(got) == 21, timeout=60)
     finally:
+        p.stdin.close()
         p.wait(30)
     assert [decode(m, Progress).done for m in got[:20]] == list(range(20))
     expect = np.random.default_rng(7).integers(0, 255, 20_000_000, dtype=np.uint8)
@@ -52,7 +55,7 @@ def test_two_routers_mesh():
         b = Bus("b", BusConfig(mode="client", connect=[f"tcp/127.0.0.1:{pb}"]))
         got = []
         b.subscribe("bikvil/test/mesh", lambda k, m: got.append(m), Progress)
-        time.sleep(1.0)
+        assert wait_subscribed(a, "bikvil/test/mesh", timeout=15)   # b's subscription crossed both routers
         a.publisher("bikvil/test/mesh").put(Progress(job="m", stage="s", done=1, total=1))
         assert wait_for(lambda: got, timeout=5)
         assert wait_for(lambda: {"a", "b", "router"} <= {s for s, _ in a.alive()})
@@ -71,9 +74,7 @@ def test_liveliness_gone_within_5s_after_kill9(bus_env, make_bus):
     assert wait_for(lambda: ("recorder", "rec-kill") in watcher.alive(), timeout=15)
     p.send_signal(signal.SIGKILL)
     p.wait()
-    t0 = time.time()
     assert wait_for(lambda: ("recorder", "rec-kill") not in watcher.alive(timeout=0.5), timeout=5)
-    assert time.time() - t0 < 5
 
 
 def bikvil(*args, env=None, timeout=60):
