@@ -1,8 +1,10 @@
 """Convert a msgpack recording into one Foxglove can open: JSON channels with JSON Schema.
 
-Every known message becomes JSON (``msgspec.json``: bytes and arrays' raw data as base64, as the
-schema says); the RGB images of FrameBatch messages become extra ``foxglove.CompressedImage``
-channels ``<key>/rgb``. Payloads that do not decode are carried over as ``{"raw_base64": ...}``.
+The channels and schemas are those of :mod:`bikvil_shared.foxglove` (the live bridge uses the same): every
+known message as JSON on its key (bytes and arrays' raw data as base64, as the schema says), the RGB images of
+FrameBatch messages as ``foxglove.CompressedImage`` on ``<key>/rgb``, the robot's transforms, scene entities and
+description from ControllerState, the model graph from TaskModelUpdate. Payloads that do not decode are carried
+over as ``{"raw_base64": ...}``.
 """
 from __future__ import annotations
 
@@ -11,30 +13,19 @@ import json
 from pathlib import Path
 from typing import Callable
 
-import msgspec
 from mcap.writer import CompressionType, Writer
 
 from bikvil_proto import decode
 from bikvil_proto.codec import DecodeError, all_messages
+from bikvil_shared.foxglove import RAW_SCHEMA, FoxgloveChannels, Out
 
 from .mcapio import read, recordings
-
-COMPRESSED_IMAGE_SCHEMA = {
-    "title": "foxglove.CompressedImage", "type": "object",
-    "properties": {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
-        "frame_id": {"type": "string"},
-        "data": {"type": "string", "contentEncoding": "base64"},
-        "format": {"type": "string"},
-    },
-}
-RAW_SCHEMA = {"title": "bikvil.raw", "type": "object",
-              "properties": {"raw_base64": {"type": "string", "contentEncoding": "base64"}}}
 
 
 def export(src: str | Path, dst: str | Path, on_message: Callable[[int], None] | None = None) -> int:
     """Write ``dst`` (MCAP, JSON encoding) from the recording(s) at ``src``; returns the message count."""
     by_tag = {c.__struct_config__.tag: c for c in all_messages()}
+    conv = FoxgloveChannels()
     n = 0
     with open(dst, "wb") as fh:
         w = Writer(fh, compression=CompressionType.LZ4)
@@ -42,13 +33,14 @@ def export(src: str | Path, dst: str | Path, on_message: Callable[[int], None] |
         schemas: dict[str, int] = {}
         channels: dict[tuple[str, str], int] = {}
 
-        def channel(topic: str, name: str, schema: dict) -> int:
-            if name not in schemas:
-                schemas[name] = w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
-            if (topic, name) not in channels:
-                channels[(topic, name)] = w.register_channel(topic=topic, message_encoding="json",
-                                                             schema_id=schemas[name])
-            return channels[(topic, name)]
+        def write(o: Out, publish_time: int) -> None:
+            if o.name not in schemas:
+                schemas[o.name] = w.register_schema(name=o.name, encoding="jsonschema",
+                                                    data=json.dumps(o.schema).encode())
+            if (o.topic, o.name) not in channels:
+                channels[(o.topic, o.name)] = w.register_channel(topic=o.topic, message_encoding="json",
+                                                                 schema_id=schemas[o.name])
+            w.add_message(channels[(o.topic, o.name)], log_time=o.time_ns, publish_time=publish_time, data=o.data)
 
         for f in recordings(src):
             for rec in read(f):
@@ -60,22 +52,13 @@ def export(src: str | Path, dst: str | Path, on_message: Callable[[int], None] |
                     except DecodeError:
                         msg = None
                 if msg is None:
-                    cid = channel(rec.key, "bikvil.raw", RAW_SCHEMA)
-                    data = json.dumps({"raw_base64": base64.b64encode(rec.data).decode()}).encode()
+                    outs = [Out(rec.key, "bikvil.raw", RAW_SCHEMA,
+                                json.dumps({"raw_base64": base64.b64encode(rec.data).decode()}).encode(), rec.log_time)]
                 else:
-                    cid = channel(rec.key, rec.type, msgspec.json.schema(cls))
-                    data = msgspec.json.encode(msg)
-                w.add_message(cid, log_time=rec.log_time, publish_time=rec.publish_time, data=data)
-                n += 1
-                if rec.type == "perception.frames.v1" and msg is not None:
-                    icid = channel(rec.key + "/rgb", "foxglove.CompressedImage", COMPRESSED_IMAGE_SCHEMA)
-                    for i, img in enumerate(msg.rgb):
-                        t = rec.log_time + i  # keep frames of one batch ordered
-                        w.add_message(icid, log_time=t, publish_time=t, data=json.dumps({
-                            "timestamp": {"sec": t // 1_000_000_000, "nsec": t % 1_000_000_000},
-                            "frame_id": f"{msg.demo}/camera", "format": msg.rgb_encoding,
-                            "data": base64.b64encode(img).decode()}).encode())
-                        n += 1
+                    outs = conv.convert(rec.key, msg, rec.log_time)
+                for o in outs:
+                    write(o, rec.publish_time if o.time_ns == rec.log_time else o.time_ns)
+                    n += 1
                 if on_message:
                     on_message(n)
         w.finish()
