@@ -1,0 +1,353 @@
+"""Scene perception (pure core): one RGB-D snapshot of a new scene → each object of the task model, its pose and
+the model's keypoints on it, as a :class:`bikvil_proto.controller.Scene` in the robot base frame.
+
+Inputs: rgb (H, W, 3), depth (H, W) metres (NaN or 0 = unknown), intrinsics K, ``base_from_camera`` (4×4, the
+camera's pose in the robot base frame, from the robot's kinematics), the model's objects (name, category) and
+each object's canonical reference (:class:`.pipeline.CanonicalRef`: the candidate points the task's first demo
+fixed, in that demo's camera frame, with its table normal).
+
+1. **Segment**: table plane (RANSAC) and 3-D clusters above it (:class:`.masks.DepthSegmenter`, with
+   ``min_height_m`` low enough for a 3 mm table mat); clusters touching the border are arms, not objects.
+2. **Register** every reference onto every cluster with tracking's registration (:func:`.register.register`:
+   turned on the table when the object has a footprint axis, then trimmed ICP), the reference first scaled by
+   s = the geometric mean ratio of the footprint widths (another instance of the category is a little larger or
+   smaller; clipped to 1 ± ``scale_range``). It gives x_snapshot ≈ s R x_ref + t (camera frames).
+3. **Fit cost** of a pair: c = d̄ / ``fit_tol_m`` + Σₖ |ln((fₖ + ε) / (fₖʳᵉᶠ + ε))| / ``size_tol``, where d̄ is
+   the trimmed mean distance of the cluster's points to the registered reference (a seen surface lies on the
+   object) and f = (largest, smallest footprint width on the table, height extent), ε = 1 cm.
+4. **Assignment** (the rule for two objects of one category): the injective object → cluster map minimising
+   Σ c + ``layout_weight`` · Σ_pairs |‖cᵢ − cⱼ‖ − ‖cᵢʳᵉᶠ − cⱼʳᵉᶠ‖| / ``layout_scale_m`` — the shapes fit and the
+   objects keep the first demo's layout (centroid distances) as closely as possible; clusters left over are
+   distractors. An object whose best pair costs more than ``max_cost`` is missing: :class:`SceneError` names it.
+5. **Keypoints**: the reference points moved by (R, t); each one within ``DonSettings.fallback_max_m`` of the
+   seen surface snaps to it, the others (hidden) keep the registered place.
+
+Output frames: the object frame has its origin at the reference points' centroid and the axes of the first
+demo's table frame (z = table normal), so the keypoints in the object frame are the same for every scene;
+poses are object → robot base. The Scene's ``base_from_world`` is the identity (its world is the base frame).
+"""
+from __future__ import annotations
+
+import itertools
+import os
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from bikvil_proto.common import NDArray
+from bikvil_proto.controller import Scene, SceneObject
+
+from .lift import masked_cloud
+from .masks import DepthSegmenter, MaskError
+from .pipeline import CanonicalRef
+from .register import register, table_frame
+from .settings import TrackingSettings
+
+IDENTITY = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+
+
+class SceneError(ValueError):
+    """The snapshot cannot give the scene; the message names the object or input that is wrong."""
+
+
+@dataclass
+class SceneSettings:
+    """Scene perception thresholds (tuned on the synthetic head-camera snapshots, bench/bench_scene.py).
+    Override with ``BIKVIL_SCENE_<FIELD>``."""
+
+    min_height_m: float = 0.002      #: object pixels lie this far above the table (a table mat is 3 mm thick)
+    plane_inlier_m: float = 0.0015   #: table plane RANSAC inlier distance (m); below the mat's thickness
+    min_cluster_pixels: int = 150    #: smaller clusters above the table are noise (pixels)
+    max_points: int = 3000           #: points of a cluster used to register and score (subsampled)
+    fit_tol_m: float = 0.005         #: distance scale of the fit cost (m)
+    size_tol: float = 0.25           #: log-ratio scale of the size term of the fit cost (≈ 28 % larger)
+    max_cost: float = 8.0            #: a pair costing more is no match: the object is missing
+    layout_weight: float = 0.3       #: weight of the first demo's layout in the assignment
+    layout_scale_m: float = 0.1      #: distance scale of the layout term (m)
+    scale_range: float = 0.2         #: instances differ in size: the reference is scaled by the ratio of the
+                                     #: footprint widths, clipped to 1 ± this (0 = never scaled)
+    yaw_starts: int = 0              #: > 0: refine by the upright ICP (:func:`yaw_icp`) from this many turns;
+                                     #: 0 = off (on the synthetic snapshots it did not lower the keypoint error)
+
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None) -> "SceneSettings":
+        e = os.environ if env is None else env
+        s = cls()
+        for f in fields(s):
+            v = e.get(f"BIKVIL_SCENE_{f.name.upper()}")
+            if v is not None:
+                try:
+                    setattr(s, f.name, type(getattr(s, f.name))(v))
+                except ValueError:
+                    raise ValueError(f"BIKVIL_SCENE_{f.name.upper()}={v!r} is not a "
+                                     f"{type(getattr(s, f.name)).__name__}") from None
+        return s
+
+
+@dataclass
+class Found:
+    """One object found: its cluster, fit cost, (R, t) from the reference camera to the snapshot camera,
+    keypoints in the snapshot camera (P, 3) and the object → base pose with the keypoints in the object frame."""
+
+    name: str
+    category: str
+    cluster: int
+    cost: float
+    R: np.ndarray          #: rotation × the instance's scale estimate
+    t: np.ndarray
+    keypoints_cam: np.ndarray
+    pose_base: np.ndarray
+    points_obj: np.ndarray
+
+
+@dataclass
+class ScenePerception:
+    found: dict[str, Found]
+    costs: dict[str, list[float]]          #: object → fit cost of every cluster (inf: not registered)
+    n_clusters: int
+    masks: list[np.ndarray] = field(default_factory=list)
+
+    def scene(self) -> Scene:
+        return to_scene(self)
+
+
+def _features(pts: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """(largest, smallest footprint width, height extent) of points in a table frame (rows x, y, n), 2–98 %."""
+    q = (pts - pts.mean(axis=0)) @ frame.T
+    xy = q[:, :2] - q[:, :2].mean(axis=0)
+    _, _, Vt = np.linalg.svd(xy, full_matrices=False)
+    p = xy @ Vt.T
+    lo, hi = np.percentile(p, [2, 98], axis=0)
+    zl, zh = np.percentile(q[:, 2], [2, 98])
+    w = np.sort(hi - lo)[::-1]
+    return np.array([w[0], w[1], zh - zl])
+
+
+def segment_snapshot(depth: np.ndarray, K: np.ndarray, s: TrackingSettings, ss: SceneSettings
+                     ) -> tuple[list[np.ndarray], tuple[np.ndarray, float]]:
+    """(cluster masks, table plane (n, d): n·x + d = 0, n (3,) in the camera frame towards the camera)."""
+    ms = type(s.masks)(**{**s.masks.__dict__, "min_height_m": ss.min_height_m, "plane_inlier_m": ss.plane_inlier_m,
+                          "min_cluster_pixels": ss.min_cluster_pixels, "sam_checkpoint": ""})
+    seg = DepthSegmenter(K, [], ms)
+    try:
+        _, clusters = seg._clusters(depth)
+    except MaskError as e:
+        raise SceneError(f"snapshot: no table plane found in the depth ({e})") from None
+    return clusters, seg.plane
+
+
+def yaw_icp(src: np.ndarray, view: np.ndarray, yaw0: float, t0: np.ndarray, iters: int, trim: float
+            ) -> tuple[float, np.ndarray, float]:
+    """Yaw ψ (about z) and translation t with view ≈ Rz(ψ) src + t, both in table coordinates (z = height above
+    the table): objects stand upright on it, so only a turn on the table and a shift along it are free (t_z
+    stays ``t0``'s). Every view point is matched to its
+    nearest reference point (a partial view lies on the object) and the closest ``trim`` of the pairs kept;
+    each step is a 2-D Kabsch in the table plane and a mean shift. Returns (ψ, t, trimmed mean residual m)."""
+    tree = cKDTree(src)
+    keep = max(3, int(trim * len(view)))
+    psi, t = yaw0, np.asarray(t0, float).copy()
+    for _ in range(iters):
+        c, s_ = np.cos(psi), np.sin(psi)
+        Rz = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
+        _, j = tree.query((view - t) @ Rz)
+        d = np.linalg.norm((view - t) @ Rz - src[j], axis=1)
+        sel = np.argsort(d)[:keep]
+        a, b = src[j[sel]], view[sel]
+        am, bm = a.mean(axis=0), b.mean(axis=0)
+        H = (a[:, :2] - am[:2]).T @ (b[:, :2] - bm[:2])
+        psi = float(np.arctan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1]))
+        c, s_ = np.cos(psi), np.sin(psi)
+        Rz = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
+        t = np.r_[(bm - Rz @ am)[:2], t[2]]             # the height is fixed: the object stands on the table
+    c, s_ = np.cos(psi), np.sin(psi)
+    Rz = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
+    d, _ = tree.query((view - t) @ Rz)
+    return psi, t, float(np.sort(d)[:keep].mean())
+
+
+def _rz(psi: float) -> np.ndarray:
+    c, s_ = np.cos(psi), np.sin(psi)
+    return np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
+
+
+def _register(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, plane: tuple[np.ndarray, float],
+              scale: float, s: TrackingSettings, ss: "SceneSettings") -> tuple[np.ndarray, np.ndarray]:
+    """(M, t) with x_snapshot ≈ M x_ref + t, M = R·scale (scaled about the reference centroid): tracking's
+    registration, then :func:`yaw_icp` in table coordinates (x, y on the table, z = height above it; the
+    reference's height is counted from its lowest points, 1st percentile, since it stood on the table too),
+    started from it and from ``yaw_starts`` turns; the lowest residual wins."""
+    up, dplane = plane
+    c = src.mean(axis=0)
+    sc = c + scale * (src - c)
+    R0, t0 = register(sc, ref.up, cloud, up, s.lift, s.don)
+    if ref.up is None or ss.yaw_starts <= 0:
+        return R0 * scale, t0 + R0 @ (c - scale * c)
+    A, Bf = table_frame(ref.up), table_frame(up)
+    qa, qb = sc @ A.T, cloud @ Bf.T
+    o_s = np.r_[qa[:, :2].mean(axis=0), np.percentile(qa[:, 2], 1)]
+    o_d = np.r_[qb[:, :2].mean(axis=0), -dplane]
+    s_t, d_t = qa - o_s, qb - o_d                        # table coordinates, z = height above the table
+    Rt = Bf @ R0 @ A.T                                   # the registration's turn in table coordinates
+    yaw_r = float(np.arctan2(Rt[1, 0], Rt[0, 0]))
+    best = None
+    starts = [yaw_r + 2 * np.pi * i / max(1, ss.yaw_starts) for i in range(max(1, ss.yaw_starts))]
+    for y0 in starts:
+        t0_ = np.r_[d_t[:, :2].mean(axis=0) - (s_t @ _rz(y0).T)[:, :2].mean(axis=0), 0.0]
+        psi, t, res = yaw_icp(s_t, d_t, y0, t0_, s.lift.icp_iterations, s.lift.icp_trim)
+        if best is None or res < best[0] - 1e-6:
+            best = (res, psi, t)
+    _, psi, t = best
+    R = Bf.T @ _rz(psi) @ A                             # x_snap = Bᵀ (Rz (A x − o_s) + t + o_d)
+    t_cam = Bf.T @ (t + o_d - _rz(psi) @ o_s)
+    return R * scale, t_cam + R @ (c - scale * c)
+
+
+def _fit_cost(ref_pts: np.ndarray, ref_feat: np.ndarray, moved: np.ndarray, cloud: np.ndarray,
+              s: TrackingSettings, ss: SceneSettings, cloud_feat: np.ndarray) -> float:
+    d, _ = cKDTree(moved).query(cloud)
+    keep = max(3, int(s.lift.icp_trim * len(d)))
+    on = float(np.sort(d)[:keep].mean()) / ss.fit_tol_m
+    size = float(np.abs(np.log((cloud_feat + 0.01) / (ref_feat + 0.01))).sum()) / ss.size_tol
+    return on + size
+
+
+def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, base_from_camera: np.ndarray,
+             objects: list[tuple[str, str]], refs: dict[str, CanonicalRef], s: TrackingSettings | None = None,
+             ss: SceneSettings | None = None, carry: dict[str, np.ndarray] | None = None) -> ScenePerception:
+    """Find every (name, category) of ``objects`` in the snapshot (see the module). ``carry``: object → (P, 3)
+    points in the reference camera to move onto the scene instead of the reference points (no snapping).
+    Raises SceneError naming what is missing or wrong."""
+    s, ss = s or TrackingSettings(), ss or SceneSettings()
+    if depth is None or depth.ndim != 2 or not np.any(np.nan_to_num(depth) > s.lift.min_depth_m):
+        raise SceneError("snapshot: no depth (scene perception needs registered depth with the colour image)")
+    if not objects:
+        raise SceneError("the task model has no objects to find")
+    B = np.asarray(base_from_camera, float)
+    if B.shape != (4, 4) or not np.isfinite(B).all():
+        raise SceneError("snapshot: base_from_camera must be a finite 4×4 transform")
+    for name, cat in objects:
+        if name not in refs:
+            raise SceneError(f"object {name!r} (category {cat!r}): the task has no canonical reference for it "
+                             "(no demo of the task has been tracked yet)")
+    d = np.nan_to_num(depth.astype(np.float32), nan=0.0)
+    clusters, plane = segment_snapshot(d, K, s, ss)
+    up = plane[0]
+    if not clusters:
+        raise SceneError(f"object {objects[0][0]!r} (category {objects[0][1]!r}) not found: nothing stands on the "
+                         "table in the snapshot")
+    snap_frame = table_frame(up)
+    clouds = [masked_cloud(d, c, K, s.lift, ss.max_points) for c in clusters]
+    feats = [None if c is None else _features(c, snap_frame) for c in clouds]
+    names = [n for n, _ in objects]
+    costs = {n: [np.inf] * len(clusters) for n in names}
+    reg: dict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = {}
+    for n, _ in objects:
+        ref = refs[n]
+        src = ref.canonical.astype(np.float64)
+        src = src[np.isfinite(src).all(axis=1)]
+        rf = _features(src, table_frame(ref.up) if ref.up is not None else np.eye(3))
+        for k, cloud in enumerate(clouds):
+            if cloud is None:
+                continue
+            size = float(np.abs(np.log((feats[k] + 0.01) / (rf + 0.01))).sum()) / ss.size_tol
+            if size > ss.max_cost:     # far too big or too small: not worth registering
+                continue
+            ratio = (feats[k][:2] + 0.01) / (rf[:2] + 0.01)
+            scale = float(np.clip(np.exp(np.log(ratio).mean()), 1 - ss.scale_range, 1 + ss.scale_range))
+            R, t = _register(src, ref, cloud, plane, scale, s, ss)
+            reg[(n, k)] = (R, t)
+            costs[n][k] = _fit_cost(src, rf, src @ R.T + t, cloud, s, ss, feats[k])
+    best = _assign(names, refs, clusters, costs, reg, ss)
+    missing = [n for n in names if best.get(n) is None]
+    if missing:
+        n = missing[0]
+        c = min(costs[n]) if costs[n] else np.inf
+        why = (f"none fits it (best fit cost {c:.1f} > max_cost {ss.max_cost})" if c > ss.max_cost else
+               "the ones that fit it fit the other objects better")
+        raise SceneError(f"object {n!r} (category {dict(objects)[n]!r}) not found in the snapshot: "
+                         f"{len(clusters)} objects stand on the table, {why}")
+    full = {}
+    found = {}
+    for n, cat in objects:
+        k = best[n]
+        R, t = reg[(n, k)]
+        ref = refs[n]
+        pts = (carry or {}).get(n)
+        if pts is None:
+            src = ref.canonical.astype(np.float64)
+            moved = src @ R.T + t
+            if k not in full:
+                full[k] = masked_cloud(d, clusters[k], K, s.lift, max_points=200000)
+            dist, j = cKDTree(full[k]).query(moved)
+            snap = (dist <= s.don.fallback_max_m)[:, None]
+            kp = np.where(snap, full[k][j], moved)
+        else:
+            src = ref.canonical.astype(np.float64)
+            kp = np.asarray(pts, float) @ R.T + t
+        # object frame: origin at the reference centroid, axes of the first demo's table frame
+        A = table_frame(ref.up) if ref.up is not None else np.eye(3)
+        c_ref = np.nanmean(src, axis=0)
+        T_oc = np.eye(4)
+        T_oc[:3, :3], T_oc[:3, 3] = R @ A.T / np.cbrt(np.linalg.det(R)), R @ c_ref + t
+        pose = B @ T_oc
+        pts_obj = (kp - T_oc[:3, 3]) @ T_oc[:3, :3]
+        found[n] = Found(n, cat, k, float(costs[n][k]), R, t, kp, pose, pts_obj)
+    return ScenePerception(found, costs, len(clusters), clusters)
+
+
+def _assign(names: list[str], refs: dict[str, CanonicalRef], clusters: list, costs: dict[str, list[float]],
+            reg: dict, ss: SceneSettings) -> dict[str, int | None]:
+    """The object → cluster map of the module's step 4 (None: missing)."""
+    cand = {n: [k for k, c in enumerate(costs[n]) if c <= ss.max_cost] for n in names}
+    ref_c = {n: np.nanmean(refs[n].canonical.astype(np.float64), axis=0) for n in names}
+    best, best_total = {n: None for n in names}, np.inf
+    options = [cand[n] + [None] for n in names]
+    for combo in itertools.product(*options):
+        used = [k for k in combo if k is not None]
+        if len(used) != len(set(used)):
+            continue
+        total = sum(costs[n][k] if k is not None else 10 * ss.max_cost for n, k in zip(names, combo))
+        if total >= best_total:
+            continue
+        cen = {n: ref_c[n] @ reg[(n, k)][0].T + reg[(n, k)][1] for n, k in zip(names, combo) if k is not None}
+        for a, b in itertools.combinations(cen, 2):
+            total += ss.layout_weight * abs(np.linalg.norm(cen[a] - cen[b]) -
+                                            np.linalg.norm(ref_c[a] - ref_c[b])) / ss.layout_scale_m
+        if total < best_total:
+            best, best_total = dict(zip(names, combo)), total
+    return best
+
+
+def answer(req, refs: dict[str, CanonicalRef], s: TrackingSettings | None = None,
+           ss: SceneSettings | None = None) -> Scene:
+    """A :class:`bikvil_proto.perception.SceneRequest` → its Scene: the snapshot decoded and checked, every
+    object of the task (those whose canonical reference a demo fixed) perceived. SceneError / FrameError say why
+    not."""
+    from .frames import FrameError, decode_batch
+
+    if not refs:
+        raise SceneError(f"task {req.task!r}: no canonical references (no demo of the task has been tracked yet)")
+    if len(req.frame.rgb) != 1:
+        raise SceneError(f"snapshot: {len(req.frame.rgb)} frames; a snapshot is one frame")
+    if len(req.frame.depth) != 1:
+        raise SceneError("snapshot: no depth (scene perception needs registered depth with the colour image)")
+    try:
+        rgb, depth, _ = decode_batch(req.frame)
+    except FrameError as e:
+        raise SceneError(f"snapshot: {e}") from None
+    B = np.asarray(req.base_from_camera, float).reshape(4, 4)
+    objects = sorted((n, r.category) for n, r in refs.items())
+    p = perceive(rgb[0], depth[0], _K(req.frame.camera), B, objects, refs, s, ss)
+    return p.scene()
+
+
+def _K(c) -> np.ndarray:
+    return np.array([[c.fx, 0, c.cx], [0, c.fy, c.cy], [0, 0, 1.0]])
+
+
+def to_scene(p: ScenePerception) -> Scene:
+    """The controller's Scene: every found object with its pose (object → base) and keypoints (object frame)."""
+    return Scene(objects=[SceneObject(name=f.name, category=f.category, pose=[float(x) for x in f.pose_base.ravel()],
+                                      points=NDArray.from_numpy(f.points_obj.astype(np.float64)))
+                          for f in p.found.values()], base_from_world=list(IDENTITY))
