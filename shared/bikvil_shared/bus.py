@@ -60,22 +60,26 @@ def check_type(key: Any, msg: Any) -> None:
     raise TypeError(f"{key}: {t.pattern} carries {t.type.__name__}, not {type(msg).__name__}")
 
 
-def zenoh_config(cfg: BusConfig) -> zenoh.Config:
-    """A Zenoh config: mode, endpoints, scouting, large-message limits, timestamps."""
+def zenoh_config(cfg: BusConfig, role: str = "") -> zenoh.Config:
+    """A Zenoh config: mode, endpoints, scouting, large-message limits, timestamps; TLS with mutual
+    authentication as ``role`` when ``BIKVIL_TLS_DIR`` is set (:mod:`bikvil_shared.tls`)."""
+    from . import tls
     if cfg.config_file:
         c = zenoh.Config.from_file(cfg.config_file)
     else:
         c = zenoh.Config()
     c.insert_json5("mode", json.dumps(cfg.mode))
     c.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast))
+    listen = list(cfg.listen or (["tcp/0.0.0.0:7447"] if cfg.mode == "router" else []))
+    connect, listen = tls.apply(c, cfg.mode, list(cfg.connect), listen, tls.TlsSettings.from_env(role))
     if cfg.mode == "router":
-        c.insert_json5("listen/endpoints", json.dumps(cfg.listen or ["tcp/0.0.0.0:7447"]))
-        if cfg.connect:  # other routers to mesh with
-            c.insert_json5("connect/endpoints", json.dumps(cfg.connect))
+        c.insert_json5("listen/endpoints", json.dumps(listen))
+        if connect:  # other routers to mesh with
+            c.insert_json5("connect/endpoints", json.dumps(connect))
     else:
-        c.insert_json5("connect/endpoints", json.dumps(cfg.connect))
-        if cfg.listen:
-            c.insert_json5("listen/endpoints", json.dumps(cfg.listen))
+        c.insert_json5("connect/endpoints", json.dumps(connect))
+        if listen:
+            c.insert_json5("listen/endpoints", json.dumps(listen))
     c.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_SIZE))
     c.insert_json5("timestamping/enabled", json.dumps({"router": True, "peer": True, "client": True}))
     return c
@@ -106,7 +110,7 @@ class Bus:
         self.config = config or BusConfig.from_env()
         self.instance = instance or os.environ.get("BIKVIL_INSTANCE") or f"{service}-{os.getpid()}"
         topics.check_name("instance", self.instance)
-        self.session = zenoh.open(zenoh_config(self.config))
+        self.session = zenoh.open(zenoh_config(self.config, service))
         self.rejected: Counter[str] = Counter()
         self._entities: list[Any] = []
         self._lock = threading.Lock()

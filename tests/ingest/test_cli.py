@@ -25,6 +25,8 @@ def test_upload_command(ingest_server, make_bundle, bundle_parts, tmp_path):
     r = _bikvil("upload", str(f), "--task", "pour", "--url", srv.url, "--token", "tok")
     assert r.exit_code == 0 and f"already stored: demo {demo}" in r.output
     r = _bikvil("demo-status", demo, "--url", srv.url)
+    assert r.exit_code == 1 and "401" in r.output       # reading needs the token too
+    r = _bikvil("demo-status", demo, "--url", srv.url, "--token", "tok")
     assert r.exit_code == 0 and f"demo {demo} task pour" in r.output
     # a bundle directory is zipped on the fly, the same way each time
     folder = tmp_path / "bundle_dir"

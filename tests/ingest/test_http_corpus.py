@@ -115,11 +115,12 @@ def test_corpus_rejected_and_server_keeps_serving(ingest_server, bundle_parts, z
     # still serving: a valid upload works, earlier demos are listed, nothing else was stored
     ok = srv.upload(zipper(bundle_parts(seed=2)), token=TOKEN)
     assert ok.status_code == 201, ok.text
-    tasks = httpx.get(f"{srv.url}/v1/tasks").json()
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    tasks = httpx.get(f"{srv.url}/v1/tasks", headers=auth).json()
     ids = {d["id"] for t in tasks for d in t["demos"]}
     assert ids == {first.json()["id"], t1.json()["id"], ok.json()["id"]}
-    assert httpx.get(f"{srv.url}/v1/demos/{first.json()['id']}").json()["task"] == "pour"
-    r = httpx.get(f"{srv.url}/v1/demos/nope")
+    assert httpx.get(f"{srv.url}/v1/demos/{first.json()['id']}", headers=auth).json()["task"] == "pour"
+    r = httpx.get(f"{srv.url}/v1/demos/nope", headers=auth)
     assert r.status_code == 404 and "nope" in r.json()["message"]
     assert httpx.get(f"{srv.url}/healthz").json()["demos"] == 3
     blobs = list((srv.env_path() / "ingest" / "blobs").glob("*"))

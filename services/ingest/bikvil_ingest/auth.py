@@ -135,6 +135,19 @@ def _stored_or_new(path: Path) -> str:
     return token
 
 
+def local_token(env=None) -> str:
+    """A client's token: BIKVIL_INGEST_TOKEN, else the one a local ingest generated under BIKVIL_DATA_DIR
+    (readable by the same user), else ""."""
+    from bikvil_shared.config import data_dir
+    e = os.environ if env is None else env
+    if e.get("BIKVIL_INGEST_TOKEN"):
+        return e["BIKVIL_INGEST_TOKEN"]
+    try:
+        return (data_dir(e) / "ingest" / TOKEN_FILE).read_text().strip()
+    except OSError:
+        return ""
+
+
 def require(scope: str):
     """A FastAPI dependency refusing (401/403) a request whose Bearer token does not grant ``scope``.
 

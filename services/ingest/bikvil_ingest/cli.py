@@ -41,12 +41,23 @@ def _message(r) -> str:
         return f"{r.status_code}: {r.text[:300]}"
 
 
+def _headers(token: str) -> dict:
+    """The Authorization header: ``--token``, else BIKVIL_INGEST_TOKEN, else the token a local ingest generated
+    in ``$BIKVIL_DATA_DIR/ingest/token`` (when readable)."""
+    from .auth import local_token
+    token = token or local_token()
+    return {"Authorization": f"Bearer {token}"} if token else {}
+
+
+TOKEN_HELP = "bearer token (default: BIKVIL_INGEST_TOKEN, else $BIKVIL_DATA_DIR/ingest/token)"
+
+
 def register(app: typer.Typer) -> None:
     @app.command("upload")
     def upload(file: Path = typer.Argument(..., help="a demo bundle (.zip or its directory) or a trajectory .npz"),
                task: str = typer.Option(..., "--task", "-t", help="the task this demo shows"),
                url: str = typer.Option(os.environ.get("BIKVIL_INGEST_URL", DEFAULT_URL), help="ingest server"),
-               token: str = typer.Option(os.environ.get("BIKVIL_INGEST_TOKEN", ""), help="upload token"),
+               token: str = typer.Option(os.environ.get("BIKVIL_INGEST_TOKEN", ""), help=TOKEN_HELP),
                wait: bool = typer.Option(False, help="follow the demo's status until learned or failed"),
                timeout: float = typer.Option(600.0, help="seconds to wait with --wait")) -> None:
         """Upload a demo to the ingest service over HTTP."""
@@ -55,7 +66,7 @@ def register(app: typer.Typer) -> None:
 
         if not file.exists():
             _fail(f"{file}: no such file")
-        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        headers = _headers(token)
         with tempfile.TemporaryDirectory() as tmp:
             path = _zip_dir(file, Path(tmp)) if file.is_dir() else file
             size = path.stat().st_size
@@ -74,19 +85,20 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"{'already stored' if j['duplicate'] else 'accepted'}: demo {j['id']} "
                    f"(task {j['task']}, {j['kind']}, sha256 {j['sha256'][:16]}…), stage {j['stage']}")
         if wait:
-            _follow(url, j["id"], timeout)
+            _follow(url, j["id"], timeout, headers)
 
     @app.command("demo-status")
     def demo(demo_id: str = typer.Argument(..., help="demo id as printed by upload"),
              url: str = typer.Option(os.environ.get("BIKVIL_INGEST_URL", DEFAULT_URL), help="ingest server"),
+             token: str = typer.Option(os.environ.get("BIKVIL_INGEST_TOKEN", ""), help=TOKEN_HELP),
              follow: bool = typer.Option(False, help="keep following until learned or failed")) -> None:
         """Show a demo's stage in the pipeline."""
         if follow:
-            _follow(url, demo_id, 600.0)
+            _follow(url, demo_id, 600.0, _headers(token))
             return
         import httpx
         try:
-            r = httpx.get(f"{url.rstrip('/')}/v1/demos/{demo_id}", timeout=10)
+            r = httpx.get(f"{url.rstrip('/')}/v1/demos/{demo_id}", timeout=10, headers=_headers(token))
         except httpx.HTTPError as e:
             _fail(f"cannot reach {url}: {e}")
         if r.status_code >= 400:
@@ -111,12 +123,12 @@ def _zip_dir(folder: Path, tmp: Path) -> Path:
     return out
 
 
-def _follow(url: str, demo_id: str, timeout: float) -> None:
+def _follow(url: str, demo_id: str, timeout: float, headers: dict) -> None:
     import httpx
     end, last = time.time() + timeout, None
     while time.time() < end:
         try:
-            j = httpx.get(f"{url.rstrip('/')}/v1/demos/{demo_id}", timeout=10).json()
+            j = httpx.get(f"{url.rstrip('/')}/v1/demos/{demo_id}", timeout=10, headers=headers).json()
         except (httpx.HTTPError, ValueError) as e:
             _fail(f"cannot follow demo {demo_id}: {e}")
         if j.get("stage") != last:

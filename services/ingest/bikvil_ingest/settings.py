@@ -8,6 +8,7 @@
 | BIKVIL_INGEST_AUTH | ``auto`` (token unless open loopback), ``token`` (always) or ``off`` (loopback only) |
 | BIKVIL_INGEST_MAX_CONCURRENT_UPLOADS | uploads read at the same time; more get 429 |
 | BIKVIL_INGEST_MAX_UPLOAD_MB | largest accepted upload |
+| BIKVIL_INGEST_MAX_FORM_EXTRA_BYTES | bytes of a multipart body beyond the file (headers, fields) |
 | BIKVIL_INGEST_FRAME_STEP / _MAX_FRAMES / _MAX_WIDTH | downsampling of the frames sent to perception |
 | BIKVIL_INGEST_BATCH_FRAMES / _RGB_ENCODING / _JPEG_QUALITY | how frames travel (frames per message, png/jpeg) |
 | BIKVIL_INGEST_REPUBLISH_ON_START | re-send demos still waiting when the service starts (1/0) |
@@ -19,8 +20,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from bikvil_shared.config import data_dir
 from bikvil_shared import settings
+from bikvil_shared.config import data_dir
 
 MB = 1 << 20
 
@@ -45,6 +46,9 @@ class IngestSettings:
     """Uploads read at the same time; one more is answered 429 (each may buffer up to max_upload_bytes)."""
     max_upload_bytes: int = 512 * MB
     """Largest upload (zip or npz) accepted, in bytes."""
+    max_form_extra_bytes: int = 64 << 10
+    """Bytes an HTTP upload's body may carry beyond the file (part headers, boundaries, the task field);
+    the body is read no further than ``max_upload_bytes + max_form_extra_bytes``."""
     max_unpacked_bytes: int = 4096 * MB
     """Largest total uncompressed size of an archive's members (decompression-bomb defence)."""
     max_member_ratio: float = 200.0
@@ -67,6 +71,9 @@ class IngestSettings:
     """Frames per FrameBatch message."""
     republish_on_start: bool = True
     """On start, re-publish demos still waiting for perception or the learner."""
+    max_revision_step: int = 1000
+    """Largest step from the stored model revision to an accepted one (updates missed while ingest was down);
+    a forged far-ahead revision is refused (see trust.py)."""
     model_query_timeout_s: float = 1.0
     """How long GET /v1/tasks/{task}/model waits for the learner's answer when no model was seen yet."""
     data_root: Path = Path("data")

@@ -10,9 +10,16 @@ Layout under ``<data>/ingest/``::
 
 Every write goes to a temporary file in the same folder, is fsynced and renamed over the target, so a crash
 leaves either the old or the new file, never half of one. On start the index is reloaded.
+
+A full disk (ENOSPC, a quota, a file size limit) is :class:`StorageFull` (HTTP 507): the write that failed
+leaves nothing behind (the temporary file is removed, a new blob is deleted again) and the record or change
+is undone in memory as on disk, so a retry later is taken as new. Names that become path components (task,
+demo id, result name) are checked with :func:`bikvil_shared.topics.check_name` first.
 """
 from __future__ import annotations
 
+import copy
+import errno
 import json
 import os
 import threading
@@ -21,8 +28,25 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from bikvil_shared.files import atomic_write
+from bikvil_shared.topics import check_name
+
+from .errors import IngestError
 
 STAGES = ("accepted", "tracking", "handpose", "trajectory", "learned", "failed")
+#: errors meaning "no room": a full disk, a quota, the process's file size limit (RLIMIT_FSIZE)
+FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+class StorageFull(IngestError):
+    """The data volume is full: 507, nothing of the failed write kept, the message names no server path."""
+
+    def __init__(self, what: str):
+        super().__init__(507, "insufficient_storage", f"the server has no room to store {what}; nothing was "
+                         "stored, try again once space is freed", "")
+
+
+def _full(e: OSError) -> bool:
+    return e.errno in FULL
 
 
 @dataclass
@@ -105,13 +129,24 @@ class DemoStore:
             return self.demos.get(sha256[:12])
 
     def add(self, rec: DemoRecord, data: bytes) -> DemoRecord:
-        """Store the blob (once per content) and the record; returns the stored record."""
+        """Store the blob (once per content) and the record; returns the stored record. StorageFull when the
+        disk is full: then neither the blob nor the record is kept."""
+        check_name("demo", rec.id)
         with self.lock:
             blob = self.root / "blobs" / rec.blob_name
-            if not blob.exists():
-                atomic_write(blob, data)
-            self.demos[rec.id] = rec
-            self._save()
+            new_blob = not blob.exists()
+            try:
+                if new_blob:
+                    atomic_write(blob, data)
+                self.demos[rec.id] = rec
+                self._save()
+            except OSError as e:
+                self.demos.pop(rec.id, None)
+                if new_blob:
+                    blob.unlink(missing_ok=True)
+                if _full(e):
+                    raise StorageFull(f"the upload ({len(data)} bytes)") from None
+                raise
             return rec
 
     def get(self, demo_id: str) -> DemoRecord | None:
@@ -123,6 +158,7 @@ class DemoStore:
         """Change a demo's stage, add a done stage and/or a message, and persist."""
         with self.lock:
             r = self.demos[demo_id]
+            before = copy.deepcopy(r)
             if stage is not None:
                 if stage not in STAGES:
                     raise ValueError(f"unknown stage {stage!r}")
@@ -133,7 +169,13 @@ class DemoStore:
                 r.messages.append(message)
                 del r.messages[:-50]
             r.updated = time.time()
-            self._save()
+            try:
+                self._save()
+            except OSError as e:   # undo in memory what could not be kept on disk
+                self.demos[demo_id] = before
+                if _full(e):
+                    raise StorageFull(f"the state of demo {demo_id}") from None
+                raise
             return r
 
     def blob(self, rec: DemoRecord) -> bytes:
@@ -151,10 +193,15 @@ class DemoStore:
 
     # -- results ----------------------------------------------------------------------------------
     def result_path(self, demo_id: str, name: str) -> Path:
-        return self.root / "results" / demo_id / name
+        return self.root / "results" / check_name("demo", demo_id) / check_name("result", name)
 
     def put_result(self, demo_id: str, name: str, data: bytes) -> None:
-        atomic_write(self.result_path(demo_id, name), data)
+        try:
+            atomic_write(self.result_path(demo_id, name), data)
+        except OSError as e:
+            if _full(e):
+                raise StorageFull(f"the {name} of demo {demo_id}") from None
+            raise
 
     def get_result(self, demo_id: str, name: str) -> bytes | None:
         p = self.result_path(demo_id, name)
@@ -171,7 +218,13 @@ class DemoStore:
 
     # -- models -----------------------------------------------------------------------------------
     def put_model(self, task: str, data: bytes) -> None:
-        atomic_write(self.root / "models" / f"{task}.msgpack", data)
+        """Keep a task's latest model as ``models/<task>.msgpack`` (``task`` checked: it names the file)."""
+        try:
+            atomic_write(self.root / "models" / f"{check_name('task', task)}.msgpack", data)
+        except OSError as e:
+            if _full(e):
+                raise StorageFull(f"the model of task {task}") from None
+            raise
 
     def models(self) -> dict[str, bytes]:
         return {p.stem: p.read_bytes() for p in sorted((self.root / "models").glob("*.msgpack"))}
