@@ -13,7 +13,7 @@ import msgspec
 from .common import Header, Message, NDArray
 from .model import TaskModel
 
-CommandOp = Literal["load", "set_scene", "start", "pause", "resume", "stop", "estop", "status"]
+CommandOp = Literal["load", "set_scene", "start", "pause", "resume", "stop", "estop", "reset", "status"]
 RunState = Literal["idle", "loaded", "ready", "running", "paused", "done", "stopped", "estopped", "failed"]
 
 
@@ -48,18 +48,19 @@ class Scene(Message, tag="controller.scene.v1"):
     header: Header = msgspec.field(default_factory=Header)
 
 
-class Command(Message, tag="controller.command.v1"):
-    """A remote-operation command on ``bikvil/controller/<robot>/cmd``; answered by Ack or ErrorReply.
+class Command(Message, tag="controller.command.v2"):
+    """A remote-operation command on ``bikvil/controller/<robot>/cmd/<operator>``; answered by Ack or ErrorReply.
 
     ``load``: ``model`` (a TaskModel) or ``task`` (fetched from ``bikvil/task/<task>/model``);
-    ``set_scene``: ``scene``; the others take no argument. ``operator`` names who sends it.
+    ``set_scene``: ``scene``; ``reset`` releases a latched emergency stop; the others take no argument.
+    Who sends it is the key's last chunk, which the router's access control ties to the sender's certificate
+    (v2: the free-text ``operator`` field of v1 is gone).
     """
 
     op: CommandOp
     model: Optional[TaskModel] = None
     task: str = ""
     scene: Optional[Scene] = None
-    operator: str = ""
     header: Header = msgspec.field(default_factory=Header)
 
 
@@ -68,7 +69,8 @@ class ControllerState(Message, tag="controller.state.v1"):
 
     ``tcp``: side → TCP pose (16 numbers) in the robot base frame; ``phase``: side → Bi-KAC phase;
     ``errors``: constraint / reach errors (m, rad for ``:rot``); ``halted_at``: when the watchdog or an
-    estop halted the arms (0: not halted); ``last_heartbeat``: the operator's last heartbeat (service clock).
+    estop halted the arms (0: not halted); ``last_heartbeat``: the run's operator's last heartbeat; both on the
+    service's monotonic clock (compare them with each other only). ``operator``: who started the run.
     """
 
     robot: str
@@ -88,13 +90,14 @@ class ControllerState(Message, tag="controller.state.v1"):
     halted_at: float = 0.0
     last_heartbeat: float = 0.0
     objects: dict[str, list[float]] = {}
+    operator: str = ""
     header: Header = msgspec.field(default_factory=Header)
 
 
-class Heartbeat(Message, tag="controller.heartbeat.v1"):
-    """The operator is watching; sent at ~50 Hz on ``bikvil/controller/<robot>/heartbeat``."""
+class Heartbeat(Message, tag="controller.heartbeat.v2"):
+    """An operator is watching; sent at ~50 Hz on ``bikvil/controller/<robot>/heartbeat/<operator>`` (the
+    operator is the key's last chunk, as for commands; v2: no ``operator`` field)."""
 
-    operator: str = ""
     header: Header = msgspec.field(default_factory=Header)
 
 

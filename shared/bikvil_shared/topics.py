@@ -120,12 +120,15 @@ TASK_MODEL: Topic[TaskModelUpdate] = Topic(f"{ROOT}/task/{{task}}/model", TaskMo
                                            reply=TaskModelUpdate | ErrorReply)
 PROGRESS: Topic[Progress] = Topic(f"{ROOT}/progress/{{service}}/{{task}}/{{job}}", Progress,
                                   "progress of long work of a service on a task (job: the demo, or 'model')")
-CONTROLLER_CMD: Topic[Command] = Topic(f"{ROOT}/controller/{{robot}}/cmd", Command,
-                                       "query: a remote-operation command", reply=Ack | ErrorReply)
+CONTROLLER_CMD: Topic[Command] = Topic(f"{ROOT}/controller/{{robot}}/cmd/{{operator}}", Command,
+                                       "query: a remote-operation command; the operator is the key's last chunk "
+                                       "(the router's access control lets a certificate use only its own name)",
+                                       reply=Ack | ErrorReply)
 CONTROLLER_STATE: Topic[ControllerState] = Topic(f"{ROOT}/controller/{{robot}}/state", ControllerState,
                                                  "the controller's state at >= 50 Hz")
-CONTROLLER_HEARTBEAT: Topic[Heartbeat] = Topic(f"{ROOT}/controller/{{robot}}/heartbeat", Heartbeat,
-                                               "the operator's heartbeat; the watchdog halts the arms without it")
+CONTROLLER_HEARTBEAT: Topic[Heartbeat] = Topic(f"{ROOT}/controller/{{robot}}/heartbeat/{{operator}}", Heartbeat,
+                                               "an operator's heartbeat (operator from the key, as for commands); "
+                                               "the watchdog halts the arms without the run's operator's")
 CONTROLLER_SCENE: Topic[Scene] = Topic(f"{ROOT}/controller/{{robot}}/scene", Scene,
                                        "the scene the controller accepted, on every set_scene (for live views)")
 ROBOT_JOINT_TARGETS: Topic[JointTargets] = Topic(f"{ROOT}/robot/{{robot}}/joint_targets", JointTargets,
@@ -169,16 +172,16 @@ def task_model(task: str) -> Key:
     return TASK_MODEL.key(task=task)
 
 
-def controller_cmd(robot: str) -> Key:
-    return CONTROLLER_CMD.key(robot=robot)
+def controller_cmd(robot: str, operator: str) -> Key:
+    return CONTROLLER_CMD.key(robot=robot, operator=operator)
 
 
 def controller_state(robot: str) -> Key:
     return CONTROLLER_STATE.key(robot=robot)
 
 
-def controller_heartbeat(robot: str) -> Key:
-    return CONTROLLER_HEARTBEAT.key(robot=robot)
+def controller_heartbeat(robot: str, operator: str) -> Key:
+    return CONTROLLER_HEARTBEAT.key(robot=robot, operator=operator)
 
 
 def robot_joint_targets(robot: str) -> Key:

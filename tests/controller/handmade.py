@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from bikvil_proto.common import NDArray
-from bikvil_proto.model import VMP, Constraint, Coordination, Edge, LocalFrame, ObjectNode, TaskModel
+from bikvil_proto.model import VMP, Constraint, Coordination, Edge, LocalFrame, ObjectNode, TaskModel, make_geometry
 from bikvil_controller.world import TrackedObject, World
 
 
@@ -48,10 +48,10 @@ def unimanual(ctype: str, geometry: dict, side: str = "left", bump: float = 0.05
     frames = [frame_on("plate", plate)]
     hand = f"{side}_hand"
     goal = geometry.get("target", geometry.get("point", [0, 0, 0.1]))
-    c = Constraint(type=ctype, priority=0, keypoint=0, frame=0, geometry=geometry,
+    c = Constraint(priority=0, keypoint=0, frame=0, geometry=make_geometry(ctype, geometry),
                    vmp=simple_vmp([0, 0, 0], goal, bump=bump))
     model = TaskModel(
-        task=f"handmade_{ctype}", n_demos=0,
+        task=f"handmade_{ctype}", n_demos=1,
         objects=[ObjectNode(name="plate", kind="object", static=True), ObjectNode(name="cube", kind="object", level=1),
                  ObjectNode(name=hand, kind="hand", level=2)],
         edges=[Edge(master="cube", slave=hand, kind="grasp"),
@@ -71,11 +71,11 @@ def pose_model():
     cube = box_points(0.05, seed=1)
     frames = [frame_on("cube_virtual", cube)]
     R = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])  # 90° about z
-    c = Constraint(type="pose", priority=0, keypoint=0, frame=0,
-                   geometry={"position": [0.0, -0.12, 0.05], "rotation": list(R.ravel())},
+    c = Constraint(priority=0, keypoint=0, frame=0,
+                   geometry=make_geometry("pose", {"position": [0.0, -0.12, 0.05], "rotation": R.ravel().tolist()}),
                    vmp=simple_vmp([0, 0, 0], [0.0, -0.12, 0.05]))
     model = TaskModel(
-        task="handmade_pose", n_demos=0,
+        task="handmade_pose", n_demos=1,
         objects=[ObjectNode(name="cube_virtual", kind="virtual", static=True),
                  ObjectNode(name="cube", kind="object", level=1), ObjectNode(name="left_hand", kind="hand", level=2)],
         edges=[Edge(master="cube", slave="left_hand", kind="grasp"),
@@ -90,13 +90,14 @@ def coordinated():
     cube, plate = box_points(0.05, seed=1), box_points(0.2, seed=2)
     plate[:, 2] *= 0.1
     frames = [frame_on("plate", plate, 0), frame_on("plate_virtual", plate, 1)]
-    c_cube = Constraint(type="p2p", priority=0, keypoint=0, frame=0, geometry={"target": [0, 0, 0.1]},
+    c_cube = Constraint(priority=0, keypoint=0, frame=0, geometry=make_geometry("p2p", {"target": [0, 0, 0.1]}),
                         vmp=simple_vmp([0, 0, 0], [0, 0, 0.1]))
-    c_plate = Constraint(type="pose", priority=0, keypoint=0, frame=1,
-                         geometry={"position": [0.0, 0.15, 0.0], "rotation": list(np.eye(3).ravel())},
+    c_plate = Constraint(priority=0, keypoint=0, frame=1,
+                         geometry=make_geometry("pose", {"position": [0.0, 0.15, 0.0],
+                                                         "rotation": np.eye(3).ravel().tolist()}),
                          vmp=simple_vmp([0, 0, 0], [0.0, 0.15, 0.0]))
     model = TaskModel(
-        task="handmade_coordinated", n_demos=0,
+        task="handmade_coordinated", n_demos=1,
         objects=[ObjectNode(name="plate_virtual", kind="virtual", static=True),
                  ObjectNode(name="plate", kind="object", level=1), ObjectNode(name="cube", kind="object", level=2),
                  ObjectNode(name="left_hand", kind="hand", level=3),

@@ -10,7 +10,7 @@ from bikvil_controller.robot import Robot
 from bikvil_controller.runner import run_offline
 from bikvil_controller.taskplan import PlanError
 from bikvil_controller.vmp import VMPEval
-from bikvil_proto.model import Constraint
+from bikvil_proto.model import Constraint, make_geometry
 
 
 CURVE = [[-0.1, 0.0, 0.1], [0.0, 0.05, 0.13], [0.1, 0.0, 0.1]]
@@ -100,9 +100,8 @@ def test_plan_errors_are_clear(robot):
     model.edges[1].constraints[0].frame = 5
     with pytest.raises(PlanError, match="frame 5"):
         BiKAC(robot, model, world)
-    model, world = hm.unimanual("p2l", {"point": [0, 0, 0.1]})
-    with pytest.raises(PlanError, match="direction"):
-        BiKAC(robot, model, world)
+    with pytest.raises(ValueError, match="direction"):   # typed geometry: refused when the message is built
+        hm.unimanual("p2l", {"point": [0, 0, 0.1]})
     model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
     model.edges[1].constraints[0].vmp = hm.simple_vmp([0, 0], [0, 0], dim=2)
     with pytest.raises(PlanError, match=r"vmp.weights shape \[20, 2\]"):
@@ -123,11 +122,12 @@ def test_vmp_hits_new_start_and_goal():
 
 
 def test_curve_and_surface_residuals():
-    c = LocalConstraint(Constraint(type="p2c", priority=2, keypoint=0, frame=0,
-                                   geometry={"curve": [[0, 0, 0], [1, 0, 0], [1, 1, 0]]}))
+    c = LocalConstraint(Constraint(priority=2, keypoint=0, frame=0,
+                                   geometry=make_geometry("p2c", {"curve": [[0, 0, 0], [1, 0, 0], [1, 1, 0]]})))
     assert c.residual(np.array([0.5, 0.3, 0.0])) == pytest.approx([0, 0.3, 0])
     assert closest_on_polyline(np.array([1.4, 0.5, 0]), c.curve) == pytest.approx([1, 0.5, 0])
     g = np.stack(np.meshgrid(np.linspace(0, 1, 3), np.linspace(0, 1, 3), indexing="ij"), -1).reshape(-1, 2)
-    s = LocalConstraint(Constraint(type="p2S", priority=2, keypoint=0, frame=0,
-                                   geometry={"surface": np.c_[g, np.zeros(9)].tolist(), "grid": [3, 3]}))
+    s = LocalConstraint(Constraint(priority=2, keypoint=0, frame=0,
+                                   geometry=make_geometry("p2S", {"surface": np.c_[g, np.zeros(9)].tolist(),
+                                                                  "grid": [3, 3]})))
     assert s.residual(np.array([0.3, 0.6, 0.2])) == pytest.approx([0, 0, 0.2])

@@ -66,3 +66,38 @@ def test_bridge_plant_with_fake_bridge(controller, bus_env, make_bus):
             bridge.terminate()
             bridge.wait(10)
         op.close()
+
+
+def test_bridge_plant_never_publishes_non_finite_or_out_of_limit_targets(make_bus):
+    from bikvil_controller.bridge import BridgePlant
+    from bikvil_controller.robot import HOME_Q, JOINT_NAMES, NQ, Robot
+    from bikvil_proto.controller import JointTargets
+
+    robot, name = Robot(), "armar6n"
+    got: list[JointTargets] = []
+    probe = make_bus("probe")
+    probe.subscribe(topics.ROBOT_JOINT_TARGETS.key(robot=name), lambda k, m: got.append(m), JointTargets)
+    plant = BridgePlant(make_bus("controller"), name, limits=(robot.lower, robot.upper))
+    states = probe.publisher(topics.ROBOT_JOINT_STATES.key(robot=name))
+    end = time.time() + 20
+    while plant.stamp == 0.0 and time.time() < end:
+        states.put(JointStates(joint_names=list(JOINT_NAMES), q=HOME_Q.tolist(), dq=[0.0] * NQ))
+        time.sleep(0.05)
+    plant.command(np.full(NQ, 0.1), 0.01, {})                 # a good target
+    broken = HOME_Q.copy()
+    broken[4] = np.nan
+    while not np.isnan(plant.read()[0][4]) and time.time() < end:
+        states.put(JointStates(joint_names=list(JOINT_NAMES), q=broken.tolist(), dq=[0.0] * NQ))
+        time.sleep(0.05)
+    plant.command(np.full(NQ, np.nan), 0.01, {})              # NaN command → a hold of the last good target
+    plant.command(np.full(NQ, 100.0), 1.0, {})                # absurd command → clipped to the joint limits
+    plant.halt()                                              # NaN measurement → hold of the last good target
+    while len(got) < 4 and time.time() < end:
+        time.sleep(0.05)
+    assert len(got) == 4 and plant.refused == 1
+    for m in got:
+        q = np.asarray(m.q)
+        assert np.isfinite(q).all() and np.isfinite(m.dq).all()
+        assert np.all(q >= robot.lower - 1e-12) and np.all(q <= robot.upper + 1e-12)
+    assert got[1].halt and got[3].halt and np.asarray(got[2].q) == pytest.approx(np.clip(
+        np.asarray(got[1].q) + 100.0, robot.lower, robot.upper))

@@ -45,8 +45,8 @@ def test_control_commands(app, service, bus_env, tmp_path):
     sfile.write_bytes(msgspec.json.encode(hm.scene_of(world)))
     (tmp_path / "bad.json").write_text("{not json")
 
-    def call(*args):
-        return run.invoke(app, ["control", *args, "--robot", ROBOT], env=env)
+    def call(*args, operator="alice"):
+        return run.invoke(app, ["control", "--operator", operator, *args, "--robot", ROBOT], env=env)
 
     r = call("status")
     for _ in range(40):  # the service may still be starting
@@ -56,7 +56,9 @@ def test_control_commands(app, service, bus_env, tmp_path):
         r = call("status")
     assert r.exit_code == 0 and json.loads(r.stdout)["state"] == "idle"
     r = call("start")
-    assert r.exit_code == 1 and "refused (wrong_state)" in r.output
+    assert r.exit_code == 1 and "refused (no_model)" in r.output
+    r = call("status", operator="no/slash")
+    assert r.exit_code == 2 and "operator name" in r.output
     r = call("load", "--file", str(tmp_path / "bad.json"))
     assert r.exit_code != 0 and "bad.json" in r.output and "Traceback" not in r.output
     assert call("load", "--file", str(mfile)).exit_code == 0
@@ -65,8 +67,13 @@ def test_control_commands(app, service, bus_env, tmp_path):
     r = call("start", "--timeout", "60")
     assert r.exit_code == 0 and r.output.strip().splitlines()[-1].startswith("done:"), r.output
     assert json.loads(call("status").stdout)["state"] == "done"
-    r = call("estop")
-    assert r.exit_code == 0 and "emergency stop" in r.output
+    assert json.loads(call("status").stdout)["operator"] == "alice"   # from the key the CLI sent on
+    r = call("estop", operator="bob")
+    assert r.exit_code == 0 and "emergency stop by bob" in r.output
+    r = call("scene", "--file", str(sfile))
+    assert r.exit_code == 1 and "refused (estopped)" in r.output
+    r = call("reset")
+    assert r.exit_code == 0 and "reset by alice" in r.output
 
 
 def test_object_specs():

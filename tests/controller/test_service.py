@@ -35,28 +35,30 @@ def service(bus_env):
 class Operator:
     """Sends commands, keeps a heartbeat, records the state stream."""
 
-    def __init__(self, bus, robot=ROBOT):
+    def __init__(self, bus, robot=ROBOT, name="test"):
         self.bus = bus
         self.robot = robot
+        self.name = name
         self.states: list[tuple[float, ControllerState]] = []
         self.beating = threading.Event()
         self.last_beat = 0.0
         self._stop = threading.Event()
         bus.subscribe(topics.CONTROLLER_STATE.key(robot=robot), lambda k, m: self.states.append((time.time(), m)),
                       ControllerState)
-        self._hb = bus.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot), block=False)
+        self._hb = bus.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot, operator=name), block=False)
         self._t = threading.Thread(target=self._beat, daemon=True)
         self._t.start()
 
     def _beat(self):
         while not self._stop.is_set():
             if self.beating.is_set():
-                self._hb.put(Heartbeat(operator="test"))
+                self._hb.put(Heartbeat())
                 self.last_beat = time.time()
             time.sleep(0.02)
 
     def cmd(self, op, **kw):
-        return self.bus.request(topics.CONTROLLER_CMD.key(robot=self.robot), Command(op=op, operator="test", **kw), timeout=10)
+        return self.bus.request(topics.CONTROLLER_CMD.key(robot=self.robot, operator=self.name), Command(op=op, **kw),
+                                timeout=10)
 
     def cmd_beating(self, op, tries=5, **kw):
         """A command that needs a fresh heartbeat: retried when a scheduling gap on a loaded machine made the
@@ -101,7 +103,7 @@ def test_command_sequence_and_refusals(operator, make_bus):
     op = operator
     model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
     r = op.cmd("start")
-    assert isinstance(r, ErrorReply) and r.code == "wrong_state" and "idle" in r.message and "load" in r.message
+    assert isinstance(r, ErrorReply) and r.code == "no_model" and "idle" in r.message and "load" in r.message
     r = op.cmd("load")
     assert isinstance(r, ErrorReply) and "model or a task name" in r.message
     # load by task name: a learner stand-in answers bikvil/task/<task>/model
@@ -139,15 +141,19 @@ def test_command_sequence_and_refusals(operator, make_bus):
 
 
 def test_bad_payloads(operator):
-    key = topics.CONTROLLER_CMD.key(robot=ROBOT)
+    key = topics.CONTROLLER_CMD.key(robot=ROBOT, operator="test")
     r = operator.bus.request(key, b"\x93\x01\x02", timeout=10)
     assert isinstance(r, ErrorReply) and r.code == "bad_request"
     r = operator.bus.request(key, Heartbeat(), timeout=10)
     assert isinstance(r, ErrorReply)
     import msgspec
-    raw = msgspec.msgpack.encode({"type": "controller.command.v1", "op": "fly"})
+    raw = msgspec.msgpack.encode({"type": "controller.command.v2", "op": "fly"})
     r = operator.bus.request(key, raw, timeout=10)
     assert isinstance(r, ErrorReply) and "op" in r.message
+    # v1 carried the operator as free text: refused (the operator comes from the key only)
+    raw = msgspec.msgpack.encode({"type": "controller.command.v1", "op": "estop", "operator": "mallory"})
+    r = operator.bus.request(key, raw, timeout=10)
+    assert isinstance(r, ErrorReply) and r.code == "bad_request" and "controller.command.v1" in r.message
 
 
 def _start(op):
@@ -160,15 +166,23 @@ def _start(op):
     op.wait_state(lambda s: s.state == "running" and any(abs(v) > 1e-3 for v in s.dq))
 
 
-def test_estop_halts(operator):
+def test_estop_halts_is_latched_and_operators_come_from_the_key(operator, make_bus):
     _start(operator)
+    st = operator.wait_state(lambda s: s.state == "running")
+    assert st.operator == "test"                       # the operator of the key that started it
     r = operator.cmd("estop")
-    assert isinstance(r, Ack)
-    st = operator.wait_state(lambda s: s.state == "estopped")
-    assert all(v == 0.0 for v in st.dq)
+    assert isinstance(r, Ack) and "by test" in r.message
+    st = operator.wait_state(lambda s: s.state == "estopped" and all(v == 0.0 for v in s.dq))  # braked to a stop
     time.sleep(0.2)
     assert operator.states[-1][1].q == pytest.approx(st.q, abs=1e-12)
-    assert isinstance(operator.cmd("start"), ErrorReply)
+    r = operator.cmd("start")
+    assert isinstance(r, ErrorReply) and r.code == "estopped"
+    other = Operator(operator.bus, ROBOT, name="bob")   # a second operator resets: its name is in the reply
+    try:
+        r = other.cmd("reset")
+        assert isinstance(r, Ack) and "by bob" in r.message
+    finally:
+        other.close()
 
 
 def test_watchdog_halts_within_100ms(bus_env, make_bus):

@@ -105,6 +105,10 @@ def judge(task: str, poses: dict[str, list[float]], insts: dict) -> tuple[bool |
     return None, d
 
 
+#: the main job's operator name (in the command and heartbeat keys; a certificate's CN on a secured bus)
+OPERATOR = "operator"
+
+
 class Operator:
     """Remote operation of the controller over the bus, with a heartbeat thread while it runs."""
 
@@ -115,7 +119,7 @@ class Operator:
         from bikvil_proto.controller import ControllerState
 
         bus.subscribe(topics.CONTROLLER_STATE.key(robot=robot), lambda k, m: self.states.append(m))
-        self._hb = bus.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot), block=False)
+        self._hb = bus.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot, operator=OPERATOR), block=False)
         threading.Thread(target=self._beats, daemon=True).start()
 
     def _beats(self) -> None:
@@ -123,14 +127,14 @@ class Operator:
 
         while True:
             self._beat.wait()
-            self._hb.put(Heartbeat(operator="main-job"))
+            self._hb.put(Heartbeat())
             time.sleep(0.02)
 
     def cmd(self, op: str, **kw):
         from bikvil_proto import ErrorReply
         from bikvil_proto.controller import Command
 
-        rep = self.bus.request(topics.CONTROLLER_CMD.key(robot=self.robot), Command(op=op, operator="main-job", **kw),
+        rep = self.bus.request(topics.CONTROLLER_CMD.key(robot=self.robot, operator=OPERATOR), Command(op=op, **kw),
                                timeout=30)
         if isinstance(rep, ErrorReply):
             raise RuntimeError(f"controller refused {op}: {rep.message}")

@@ -16,6 +16,7 @@ Phases per hand: approach → grasp → transport → release → retreat → do
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,10 +25,10 @@ import pinocchio as pin
 from bikvil_proto.model import TaskModel
 
 from .constraints import frame_pose
-from .qp import QPSettings, TaskStack
+from .qp import QPSettings, TaskStack, velocity_bounds
 from .robot import SIDES, Robot
 from .taskplan import HandPlan, KeypointTask, compile_plan
-from .vmp import VMPEval
+from .vmp_table import FastVMP, ShapeTable
 from .world import World, inverse
 
 PHASES = ("approach", "grasp", "transport", "release", "retreat", "done")
@@ -104,6 +105,10 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
 
 
+def _norm(v: np.ndarray) -> float:
+    return math.sqrt(float(v @ v))
+
+
 def _slerp(Ra: np.ndarray, Rb: np.ndarray, a: float) -> np.ndarray:
     return Ra @ pin.exp3(a * pin.log3(Ra.T @ Rb))
 
@@ -127,9 +132,24 @@ class BiKAC:
         self.transport_t0: float | None = None
         durations = [t.msg.vmp.duration for p in self.plans.values() for t in p.tasks if t.msg.vmp is not None]
         self.duration = max(self.s.min_duration, self.s.time_scale * max(durations, default=0.0))
-        self._vmps: dict[int, VMPEval] = {}
-        self._static_frames: dict = {}
+        self._vmps: dict[int, FastVMP] = {}
+        self._static_frames: dict = {}       # virtual masters: (R, o) in the base frame, once
+        self._object_frames: dict = {}       # (R, o) of a frame in its object's own frame, once (rigid objects)
         self._cycle_frames: dict = {}
+        self._stack = TaskStack(robot.model.nv)
+        #: the joint velocities commanded the cycle before (acceleration limits); the runner may overwrite it
+        self.v_prev = np.zeros(robot.model.nv)
+        # every VMP's shape term sampled once here, not in the control cycle (vmp_table)
+        self._tables: dict[int, ShapeTable] = {}
+        for p in self.plans.values():
+            for t in p.tasks:
+                vm = t.msg.vmp
+                if t.constraint.type == "pose":
+                    dim = len(vm.start) if vm is not None and len(vm.start) in (3, 6) else 3
+                    ok = vm is not None and dim == len(vm.start)
+                    self._tables[id(t)] = ShapeTable(vm if ok else None, dim)
+                else:
+                    self._tables[id(t)] = ShapeTable(vm, 3)
         self._pose_start: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.kp_tcp: dict[tuple[str, int], np.ndarray] = {}
         self.failed = ""
@@ -142,22 +162,36 @@ class BiKAC:
         """Canonical phase s ∈ [0, 1] of the transport (1 before it starts)."""
         if self.transport_t0 is None:
             return 1.0
-        return float(np.clip(1.0 - (self.t - self.transport_t0) / self.duration, 0.0, 1.0))
+        return min(1.0, max(0.0, 1.0 - (self.t - self.transport_t0) / self.duration))
 
-    def _frame(self, task: KeypointTask, points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    def _object_frame(self, frame, obj: str, coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(R, o) in the base frame of a local frame on the current points of ``obj``. The world's objects are
+        rigid point sets (points = pose · object-frame points) and Kabsch commutes with a rigid motion, so the
+        frame is fitted once in the object's own frame and then only moved with the object's pose."""
+        key = (id(frame), obj)
+        f = self._object_frames.get(key)
+        if f is None:
+            f = self._object_frames[key] = frame_pose(frame, self.world.objects[obj].points, coords)
+        P = self.world.objects[obj].pose
+        Rp = P[:3, :3]
+        return Rp @ f[0], Rp @ f[1] + P[:3, 3]
+
+    def _frame(self, task: KeypointTask) -> tuple[np.ndarray, np.ndarray]:
         """(R, o) of the task's master frame: virtual masters' frames once, the others once per cycle."""
         key = (id(task.frame), task.master, task.master_virtual)
         cache = self._static_frames if task.master_virtual else self._cycle_frames
         if key not in cache:
-            pts = self.world.initial[task.master] if task.master_virtual else points[task.master]
-            cache[key] = frame_pose(task.frame, pts, task.frame_coords)
+            if task.master_virtual:
+                cache[key] = frame_pose(task.frame, self.world.initial[task.master], task.frame_coords)
+            else:
+                cache[key] = self._object_frame(task.frame, task.master, task.frame_coords)
         return cache[key]
 
     def _grasp_target(self, side: str) -> np.ndarray:
         plan = self.plans[side]
         o = self.world.objects[plan.obj]
         if plan.grasp_local is not None and self.s.use_learned_grasp:
-            R, org = frame_pose(plan.grasp_frame, o.world_points(), plan.grasp_coords)
+            R, org = self._object_frame(plan.grasp_frame, plan.obj, plan.grasp_coords)
             return R @ plan.grasp_local + org
         return o.pose[:3, :3] @ o.grasp_point + o.pose[:3, 3]
 
@@ -169,11 +203,11 @@ class BiKAC:
     def _reach(self, stack: TaskStack, side: str, target: np.ndarray, J: np.ndarray, T: np.ndarray) -> float:
         e = target - T[:3, 3]
         v = self.s.k_p * e
-        n = np.linalg.norm(v)
+        n = _norm(v)
         if n > self.s.reach_speed:
             v *= self.s.reach_speed / n
         stack.add(J[:3], v, self.s.w_reach)
-        return float(np.linalg.norm(e))
+        return _norm(e)
 
     def _hold(self, stack: TaskStack, side: str, J: np.ndarray, T: np.ndarray) -> None:
         H = self.hold_pose.setdefault(side, T.copy())
@@ -190,41 +224,46 @@ class BiKAC:
 
     # -- keypoint tasks --------------------------------------------------------------------------
     def _keypoint_tasks(self, stack: TaskStack, side: str, J: np.ndarray, T: np.ndarray,
-                        points: dict[str, np.ndarray], errors: dict[str, float]) -> None:
+                        errors: dict[str, float]) -> None:
         s = self.transport_phase()
         sdot = -1.0 / self.duration if 0.0 < s < 1.0 or (s == 1.0 and self.transport_t0 is not None) else 0.0
         obj = self.plans[side].obj
         for i, task in enumerate(self.plans[side].tasks):
-            R, o = self._frame(task, points)
+            R, o = self._frame(task)
             w_p = self.s.priority_decay ** task.priority
             if task.constraint.type == "pose":
-                self._pose_task(stack, i, task, R, o, s, w_p, J, T, points[obj], errors)
+                self._pose_task(stack, i, task, R, o, s, w_p, J, T, obj, errors)
                 continue
             key = (obj, task.keypoint)
             if key not in self.kp_tcp:
                 p_obj = self.world.objects[obj].points[task.keypoint]
                 self.kp_tcp[key] = self.world.objects[obj].tcp_to_object[:3, :3] @ p_obj \
                     + self.world.objects[obj].tcp_to_object[:3, 3]
-            x = T[:3, :3] @ self.kp_tcp[key] + T[:3, 3]
+            r = T[:3, :3] @ self.kp_tcp[key]           # keypoint from the TCP (world axes)
+            x = r + T[:3, 3]
             xl = R.T @ (x - o)
             vmp = self._vmps.get(id(task))
             if vmp is None:
                 goal_hint = np.asarray(task.msg.vmp.goal, float) if task.msg.vmp is not None and \
                     len(task.msg.vmp.goal) == 3 else xl
                 goal = task.constraint.closest(goal_hint)
-                vmp = self._vmps[id(task)] = VMPEval(task.msg.vmp, xl, goal)
-            Jk = J[:3] - _skew(x - T[:3, 3]) @ J[3:]
-            y = R @ vmp(s) + o
-            ff = R @ vmp.ds(s) * sdot
-            stack.add(Jk, ff - self.s.k_p * (x - y), w_p * self.s.w_track)
-            e_c = R @ task.constraint.residual(xl)
-            stack.add(Jk, -self.s.k_p * e_c, w_p * self.s.w_manifold * (1.0 - s) ** 2)
-            errors[task.name] = float(np.linalg.norm(e_c))
+                vmp = self._vmps[id(task)] = FastVMP(self._tables[id(task)], xl, goal)
+            Jk = J[:3] - _skew(r) @ J[3:]
+            yl, dyl = vmp.eval(s)
+            e_l = task.constraint.residual(xl)
+            # tracking b1 = R ẏ ṡ − k_p (x − y) = R (ẏ ṡ − k_p (x̄ − ȳ)) and manifold b2 = −k_p R e (local frame) share
+            # J_k: w1‖J_k v − b1‖² + w2‖J_k v − b2‖² has the minimiser of (w1 + w2)‖J_k v − (w1 b1 + w2 b2)/(w1 + w2)‖²
+            w1 = w_p * self.s.w_track
+            w2 = w_p * self.s.w_manifold * (1.0 - s) ** 2
+            if w1 + w2 > 0:
+                k = self.s.k_p
+                stack.add(Jk, R @ ((w1 * (dyl * sdot - k * (xl - yl)) - w2 * k * e_l) / (w1 + w2)), w1 + w2)
+            errors[task.name] = _norm(e_l)
 
     def _pose_task(self, stack: TaskStack, i: int, task: KeypointTask, R: np.ndarray, o: np.ndarray, s: float,
-                   w_p: float, J: np.ndarray, T: np.ndarray, slave_pts: np.ndarray,
+                   w_p: float, J: np.ndarray, T: np.ndarray, slave: str,
                    errors: dict[str, float]) -> None:
-        Rs, os_ = frame_pose(task.frame, slave_pts, task.frame_coords)      # slave's frame now (world)
+        Rs, os_ = self._object_frame(task.frame, slave, task.frame_coords)  # slave's frame now (world)
         rel_R, rel_p = R.T @ Rs, R.T @ (os_ - o)                            # ... in the master frame
         Rgoal = task.constraint.rotation
         if id(task) not in self._vmps:
@@ -233,33 +272,37 @@ class BiKAC:
             dim = len(vm.start) if vm is not None and len(vm.start) in (3, 6) else 3
             y0 = rel_p if dim == 3 else np.r_[rel_p, pin.log3(Rgoal.T @ rel_R)]
             g = task.constraint.anchor if dim == 3 else np.r_[task.constraint.anchor, np.zeros(3)]
-            self._vmps[id(task)] = VMPEval(vm if dim == len(vm.start if vm else []) else None, y0, g)
+            self._vmps[id(task)] = FastVMP(self._tables[id(task)], y0, g)
             self._pose_start[id(task)] = (rel_R, inverse(np.block([[Rs, os_[:, None]], [np.zeros((1, 3)), 1]])) @ T)
         vmp = self._vmps[id(task)]
         R0, frame_to_tcp = self._pose_start[id(task)]
-        y = vmp(s)
+        y, _ = vmp.eval(s)
         Rg = Rgoal @ pin.exp3(y[3:]) if len(y) == 6 else _slerp(R0, Rgoal, 1.0 - s)
         F_des = np.eye(4)
         F_des[:3, :3], F_des[:3, 3] = R @ Rg, R @ y[:3] + o
         T_des = F_des @ frame_to_tcp
         err = np.r_[T_des[:3, 3] - T[:3, 3], pin.log3(T_des[:3, :3] @ T[:3, :3].T)]
         stack.add(J, self.s.k_p * err, w_p * self.s.w_track)
-        errors[task.name] = float(np.linalg.norm(rel_p - task.constraint.anchor))
-        errors[task.name + ":rot"] = float(np.linalg.norm(pin.log3(rel_R.T @ task.constraint.rotation)))
+        errors[task.name] = _norm(rel_p - task.constraint.anchor)
+        errors[task.name + ":rot"] = _norm(pin.log3(rel_R.T @ task.constraint.rotation))
 
     # -- the cycle -------------------------------------------------------------------------------
-    def step(self, q: np.ndarray, dt: float) -> StepResult:
-        """One control cycle at joint positions ``q``: joint velocities for the next ``dt`` seconds."""
+    def step(self, q: np.ndarray, dt: float, v_prev: np.ndarray | None = None) -> StepResult:
+        """One control cycle at joint positions ``q``: joint velocities for the next ``dt`` seconds, within the
+        position, velocity and acceleration limits (``v_prev``: the velocities commanded the period before;
+        default: this controller's last output)."""
         st = self.s
         rb = self.robot
+        if v_prev is not None:
+            self.v_prev = np.asarray(v_prev, dtype=float)
         rb.update(q)
         Ts = {sd: rb.tcp_pose(sd) for sd in SIDES}
         self.world.follow(Ts)
-        points = {n: o.world_points() for n, o in self.world.objects.items()}
         self._cycle_frames = {}
-        stack = TaskStack(rb.model.nv)
+        stack = self._stack
+        stack.reset()
         w_free = min(self._free_weight(sd) for sd in SIDES)
-        stack.add(np.eye(rb.model.nv), st.k_p * (rb.home - q), st.w_posture * w_free)
+        stack.add_diagonal(st.k_p * (rb.home - q), st.w_posture * w_free)
         errors: dict[str, float] = {}
         events: list[str] = []
         for side in SIDES:
@@ -295,9 +338,9 @@ class BiKAC:
                     T_des = obj.pose @ inverse(obj.followers[side])
                     err = np.r_[T_des[:3, 3] - T[:3, 3], pin.log3(T_des[:3, :3] @ T[:3, :3].T)]
                     stack.add(J, st.k_p * err, st.w_follow)
-                    errors[f"{side}:follow"] = float(np.linalg.norm(err[:3]))
+                    errors[f"{side}:follow"] = _norm(err[:3])
                 else:
-                    self._keypoint_tasks(stack, side, J, T, points, errors)
+                    self._keypoint_tasks(stack, side, J, T, errors)
                     if not self.plans[side].tasks:
                         self._hold(stack, side, J, T)
                     else:  # a weak preference for the grasp-time orientation where constraints leave it free
@@ -323,7 +366,9 @@ class BiKAC:
             else:  # done / idle
                 self._hold(stack, side, J, T)
         self._advance_transport(errors, events)
-        dq = stack.solve(q, rb.lower, rb.upper, rb.vmax, dt, st.qp)
+        lb, ub = velocity_bounds(q, self.v_prev, rb.lower, rb.upper, rb.vmax, rb.amax, dt)
+        dq = stack.solve(lb, ub, st.qp)
+        self.v_prev = dq
         self.t += dt
         done = all(p == "done" for p in self.phase.values())
         return StepResult(dq=dq, hands_closed=dict(self.closed), phase=dict(self.phase), errors=errors,

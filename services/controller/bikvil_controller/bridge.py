@@ -2,6 +2,10 @@
 ``bikvil/robot/<robot>/joint_targets`` every cycle and reads :class:`JointStates` from
 ``bikvil/robot/<robot>/joint_states``; a bridge process next to the robot (ArmarX, ROS 2) turns targets into
 its joint controllers' commands and publishes the measured state (docs/controller.md describes the contract).
+
+Nothing non-finite or outside the joint limits is ever published: a target is built from the measured joints
+when they are finite (else from the last published target), clipped to the limits, and a command that is still
+not finite is replaced by a hold of the last good target (counted in ``refused``). Stamps use a monotonic clock.
 """
 from __future__ import annotations
 
@@ -31,6 +35,8 @@ class BridgePlant:
         self.dq = np.zeros(NQ)
         self.stamp = 0.0
         self.rejected = 0
+        self.refused = 0                 # commands replaced by a hold (non-finite)
+        self.last_target: np.ndarray | None = None
         self._pub = bus.publisher(topics.ROBOT_JOINT_TARGETS.key(robot=robot), block=True)
         bus.subscribe(topics.ROBOT_JOINT_STATES.key(robot=robot), self._on_states)
 
@@ -39,10 +45,10 @@ class BridgePlant:
             self.rejected += 1  # a bridge with another joint order or size: ignore, it never becomes ready
             return
         with self._lock:
-            self.q, self.dq, self.stamp = np.asarray(msg.q, float), np.asarray(msg.dq, float), time.time()
+            self.q, self.dq, self.stamp = np.asarray(msg.q, float), np.asarray(msg.dq, float), time.monotonic()
 
     def ready(self) -> tuple[bool, str]:
-        age = time.time() - self.stamp
+        age = time.monotonic() - self.stamp
         if self.stamp == 0.0:
             why = f"; {self.rejected} rejected (joint names must be {', '.join(JOINT_NAMES)})" if self.rejected else ""
             return False, f"no joint states from the bridge on {topics.ROBOT_JOINT_STATES.key(robot=self.robot)}{why}"
@@ -57,16 +63,37 @@ class BridgePlant:
         with self._lock:
             return self.q.copy(), self.dq.copy()
 
-    def command(self, dq: np.ndarray, dt: float, hands_closed: dict[str, bool], grasped=None) -> None:
+    def _base(self) -> np.ndarray | None:
+        """Where targets start from: the measured joints if finite, else the last published target."""
         q, _ = self.read()
-        target = q + np.asarray(dq, float) * dt
+        if np.isfinite(q).all():
+            return np.clip(q, *self.limits) if self.limits is not None else q
+        return self.last_target
+
+    def command(self, dq: np.ndarray, dt: float, hands_closed: dict[str, bool], grasped=None) -> None:
+        base = self._base()
+        dq = np.asarray(dq, float)
+        if base is None or not np.isfinite(dq).all() or not np.isfinite(dt):
+            self.refused += 1
+            self.halt()
+            return
+        target = base + dq * dt
         if self.limits is not None:
             target = np.clip(target, *self.limits)
-        self._pub.put(JointTargets(joint_names=list(JOINT_NAMES), q=target.tolist(), dq=list(map(float, dq)),
-                                   dt=dt, hands_closed=dict(hands_closed)))
+        if not np.isfinite(target).all():
+            self.refused += 1
+            self.halt()
+            return
+        self.last_target = target
+        self._pub.put(JointTargets(joint_names=list(JOINT_NAMES), q=target.tolist(), dq=dq.tolist(),
+                                   dt=float(dt), hands_closed=dict(hands_closed)))
 
     def halt(self) -> None:
-        q, _ = self.read()
+        """Hold: the measured joints (or the last good target when they are not finite), zero velocity."""
+        q = self._base()
+        if q is None:
+            return  # nothing finite ever measured or sent: nothing safe to publish (the bridge holds on silence)
+        self.last_target = q
         self._pub.put(JointTargets(joint_names=list(JOINT_NAMES), q=q.tolist(), dq=[0.0] * NQ, dt=0.0, halt=True))
 
     def close(self) -> None:

@@ -1,7 +1,10 @@
-"""``bikvil control load|scene|start|pause|resume|stop|estop|status`` — remote operation of the controller.
+"""``bikvil control [--operator NAME] load|scene|start|pause|resume|stop|estop|reset|status`` — remote operation
+of the controller.
 
-``start`` and ``resume`` keep a heartbeat going while they watch the state stream (the controller halts
-the arms when it stops); Ctrl-C pauses the controller.
+Commands go to ``bikvil/controller/<robot>/cmd/<operator>`` and heartbeats to ``…/heartbeat/<operator>``: the
+operator name is part of the key, and on a secured bus the router lets a certificate use only its own common
+name there. ``start`` and ``resume`` keep a heartbeat going while they watch the state stream (the controller
+halts the arms when it stops); Ctrl-C pauses the controller. ``reset`` releases a latched emergency stop.
 """
 from __future__ import annotations
 
@@ -47,7 +50,7 @@ def read_model(path: Path) -> TaskModel:
     if isinstance(data, dict) and "model" in data and "revision" in data:
         data = data["model"]
     if isinstance(data, dict):
-        data.setdefault("type", "task.model.v1")
+        data.setdefault("type", TaskModel.__struct_config__.tag)
     try:
         return msgspec.json.decode(json.dumps(_arrays(data)).encode(), type=TaskModel)
     except (msgspec.ValidationError, msgspec.DecodeError, ValueError, TypeError) as e:
@@ -78,6 +81,18 @@ def register(app: typer.Typer) -> None:
     ctl = typer.Typer(help="Remote-operate the Bi-KAC controller (bikvil/controller/<robot>/...).",
                       no_args_is_help=True)
     app.add_typer(ctl, name="control")
+    who = {"operator": "operator"}
+
+    @ctl.callback()
+    def options(operator: str = typer.Option(
+            "operator", envvar="BIKVIL_OPERATOR",
+            help="your operator name: the common name of your certificate (the router refuses another)")):
+        """Remote-operate the Bi-KAC controller."""
+        from bikvil_shared import topics
+        try:
+            who["operator"] = topics.check_name("operator", operator)
+        except ValueError as e:
+            raise typer.BadParameter(str(e)) from None
 
     def bus():
         from bikvil_shared.bus import Bus
@@ -87,7 +102,8 @@ def register(app: typer.Typer) -> None:
         from bikvil_shared import topics
         topics.check_name("robot", robot)
         with bus() as b:
-            return _reply(_request(b, topics.CONTROLLER_CMD.key(robot=robot), Command(op=op, operator="cli", **kw)))
+            return _reply(_request(b, topics.CONTROLLER_CMD.key(robot=robot, operator=who["operator"]),
+                                   Command(op=op, **kw)))
 
     @ctl.command("load")
     def load(task: Optional[str] = typer.Option(None, help="fetch this task's model from the bus"),
@@ -102,9 +118,31 @@ def register(app: typer.Typer) -> None:
     @ctl.command("scene")
     def scene(file: Optional[Path] = typer.Option(None, help="a Scene JSON file (controller.scene.v1)"),
               obj: list[str] = typer.Option([], "--object", help="name:category:x,y,z[,yaw_deg]:seed (repeat)"),
+              snapshot: Optional[Path] = typer.Option(None, help="a one-frame RGB-D bundle of the new scene (its "
+                                                      "camera.json with base_from_camera): perceived on the bus"),
+              task: Optional[str] = typer.Option(None, help="with --snapshot: the task whose objects to find"),
               robot: str = typer.Option("armar6")):
-        """Set the scene to reproduce the task in."""
-        if file is not None:
+        """Set the scene to reproduce the task in (from a file, objects, or a perceived snapshot)."""
+        if snapshot is not None:
+            from bikvil_shared import topics
+            from bikvil_shared.snapshot import SnapshotError, from_bundle
+            if not task:
+                raise typer.BadParameter("--snapshot needs --task (whose objects to find)")
+            try:
+                req = from_bundle(task, str(snapshot))
+            except SnapshotError as e:
+                raise typer.BadParameter(f"{snapshot}: {e}") from None
+            with bus() as b:
+                try:
+                    sc = b.request(topics.SCENE_PERCEIVE.key(task=task), req, timeout=120)
+                except TimeoutError as e:
+                    typer.echo(f"scene perception did not answer: {e}", err=True)
+                    raise typer.Exit(1)
+            if isinstance(sc, ErrorReply):
+                typer.echo(f"scene perception refused ({sc.code}): {sc.message}", err=True)
+                raise typer.Exit(1)
+            typer.echo("perceived: " + ", ".join(o.name for o in sc.objects))
+        elif file is not None:
             try:
                 sc = msgspec.json.decode(file.read_bytes(), type=Scene)
             except (OSError, msgspec.DecodeError, msgspec.ValidationError) as e:
@@ -112,7 +150,7 @@ def register(app: typer.Typer) -> None:
         elif obj:
             sc = Scene(objects=[parse_object(o) for o in obj])
         else:
-            raise typer.BadParameter("give --file or at least one --object")
+            raise typer.BadParameter("give --file, --snapshot or at least one --object")
         typer.echo(send("set_scene", robot, scene=sc).message)
 
     def watch(op: str, robot: str, timeout: float) -> None:
@@ -122,19 +160,20 @@ def register(app: typer.Typer) -> None:
         with bus() as b:
             last: list[ControllerState] = []
             b.subscribe(topics.CONTROLLER_STATE.key(robot=robot), lambda k, m: last.append(m))
-            hb = b.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot), block=False)
+            hb = b.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot, operator=who["operator"]), block=False)
+            cmd_key = topics.CONTROLLER_CMD.key(robot=robot, operator=who["operator"])
             stop = threading.Event()
 
             def beat():
                 while not stop.is_set():
-                    hb.put(Heartbeat(operator="cli"))
+                    hb.put(Heartbeat())
                     time.sleep(0.02)
 
             t = threading.Thread(target=beat, daemon=True)
             t.start()
             time.sleep(0.15)
             try:
-                r = _reply(_request(b, topics.CONTROLLER_CMD.key(robot=robot), Command(op=op, operator="cli")))
+                r = _reply(_request(b, cmd_key, Command(op=op)))
                 typer.echo(r.message)
                 t_ack = time.time()
                 end = t_ack + timeout
@@ -156,7 +195,7 @@ def register(app: typer.Typer) -> None:
                 if last:
                     typer.echo(f"{last[-1].state}: {last[-1].message}")
             except KeyboardInterrupt:
-                b.request(topics.CONTROLLER_CMD.key(robot=robot), Command(op="pause", operator="cli"), timeout=5)
+                b.request(cmd_key, Command(op="pause"), timeout=5)
                 typer.echo("paused")
             finally:
                 stop.set()
@@ -173,7 +212,8 @@ def register(app: typer.Typer) -> None:
         watch("resume", robot, timeout)
 
     for name, doc in (("pause", "Pause (arms hold)."), ("stop", "Stop the reproduction."),
-                      ("estop", "Emergency stop: halt the arms now.")):
+                      ("estop", "Emergency stop: brake the arms now; latched until reset."),
+                      ("reset", "Release a latched emergency stop (then set the scene again).")):
         def cmd(robot: str = typer.Option("armar6"), _op: str = typer.Option(name, hidden=True)):
             typer.echo(send(_op, robot).message)
         cmd.__doc__ = doc

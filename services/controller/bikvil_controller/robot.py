@@ -54,6 +54,12 @@ class RobotSettings:
     tcp_offset: tuple[float, float, float] = (0.0, 0.0, 0.03)
     #: fraction of the URDF velocity limits the controller may use
     velocity_scale: float = 0.8
+    #: joint acceleration limit, rad/s² (torso: m/s²). The ``armar`` URDF gives position, velocity and effort
+    #: limits but no accelerations; 15 for every ARMAR-6 joint is what the URDF's authors use with it
+    #: (github.com/translearn/safeMotions, robot_scene/robot_scene_base.py, ``MAX_ACCELERATIONS_ARMAR``)
+    acceleration_limit: float = 15.0
+    #: fraction of the acceleration limit the controller may use (QP bounds and halts)
+    acceleration_scale: float = 0.8
     #: home joint configuration (controller joint order)
     home: tuple[float, ...] = field(default_factory=lambda: tuple(HOME_Q))
 
@@ -123,6 +129,7 @@ class Robot:
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
         self.vmax = self.model.velocityLimit.copy() * self.settings.velocity_scale
+        self.amax = np.full(NQ, self.settings.acceleration_limit * self.settings.acceleration_scale)
         self.home = np.asarray(self.settings.home, dtype=float)
         self._q = None
 
@@ -156,6 +163,7 @@ class Robot:
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
 
     def describe(self) -> list[dict]:
-        """Joint table: name, URDF name, lower, upper, max velocity."""
+        """Joint table: name, URDF name, lower, upper, max velocity, max acceleration."""
         return [dict(name=n, urdf=u, lower=float(self.lower[i]), upper=float(self.upper[i]),
-                     velocity=float(self.vmax[i])) for i, (n, u) in enumerate(zip(JOINT_NAMES, URDF_JOINT_NAMES))]
+                     velocity=float(self.vmax[i]), acceleration=float(self.amax[i]))
+                for i, (n, u) in enumerate(zip(JOINT_NAMES, URDF_JOINT_NAMES))]

@@ -1,7 +1,8 @@
 """The controller service: the :class:`.runner.Runner` bound to the bus.
 
-- queryable ``bikvil/controller/<robot>/cmd``: Command → Ack / ErrorReply;
-- subscriber ``bikvil/controller/<robot>/heartbeat``: the operator's heartbeat (watchdog);
+- queryable ``bikvil/controller/<robot>/cmd/*``: Command → Ack / ErrorReply; the operator is the key's last
+  chunk (``…/cmd/<operator>``), which the router's access control ties to the sender's certificate;
+- subscriber ``bikvil/controller/<robot>/heartbeat/*``: operators' heartbeats (watchdog of the run's operator);
 - publisher ``bikvil/controller/<robot>/state``: ControllerState at ``state_rate`` Hz (congestion DROP);
 - a control thread at 1/dt Hz (Bi-KAC step, plant command, watchdog).
 
@@ -14,6 +15,7 @@ import threading
 import time
 from dataclasses import dataclass
 
+from bikvil_proto import Ack, ErrorReply
 from bikvil_proto.controller import Command, Heartbeat
 from bikvil_proto.model import TaskModel, TaskModelUpdate
 from bikvil_shared import topics
@@ -74,8 +76,8 @@ class ControllerService:
         self.runner = Runner(s.robot, self.robot, self.plant, runner_settings, fetch_model=self._fetch_model)
         self._stop = threading.Event()
         self._state_pub = bus.publisher(topics.CONTROLLER_STATE.key(robot=s.robot), block=False)
-        bus.queryable(topics.CONTROLLER_CMD.key(robot=s.robot), self._on_cmd)
-        bus.subscribe(topics.CONTROLLER_HEARTBEAT.key(robot=s.robot), self._on_heartbeat)
+        bus.queryable(topics.CONTROLLER_CMD.all(robot=s.robot), self._on_cmd)
+        bus.subscribe(topics.CONTROLLER_HEARTBEAT.all(robot=s.robot), self._on_heartbeat)
         self._threads = [threading.Thread(target=self._control_loop, name="control", daemon=True),
                          threading.Thread(target=self._state_loop, name="state", daemon=True)]
         for t in self._threads:
@@ -92,12 +94,23 @@ class ControllerService:
         raise ValueError(f"{key} answered with {type(msg).__name__}, not a task model")
 
     def _on_cmd(self, key: str, cmd: Command):
-        reply = self.runner.handle(cmd)
-        log.info("command %s -> %s", cmd.op if cmd else None, getattr(reply, "message", reply))
+        try:
+            operator = topics.CONTROLLER_CMD.parse(key)["operator"]
+        except ValueError as e:
+            return ErrorReply(code="bad_request", message=f"command key: {e}")
+        reply = self.runner.handle(cmd, operator)
+        log.info("command %s from %s -> %s", cmd.op if cmd else None, operator, getattr(reply, "message", reply))
+        if cmd is not None and cmd.op == "set_scene" and isinstance(reply, Ack) and cmd.scene is not None:
+            self.bus.put(topics.CONTROLLER_SCENE.key(robot=self.settings.robot), cmd.scene)  # for live views
         return reply
 
     def _on_heartbeat(self, key: str, hb: Heartbeat) -> None:
-        self.runner.heartbeat()
+        try:
+            operator = topics.CONTROLLER_HEARTBEAT.parse(key)["operator"]
+        except ValueError:
+            log.warning("heartbeat on %s ignored: not a %s key", key, topics.CONTROLLER_HEARTBEAT.pattern)
+            return
+        self.runner.heartbeat(operator)
 
     def _control_loop(self) -> None:
         dt = self.runner.settings.dt
@@ -108,7 +121,8 @@ class ControllerService:
             except Exception as e:  # never leave the arms moving on a bug
                 log.exception("control cycle failed")
                 with self.runner.lock:
-                    self.plant.halt()
+                    self.plant.halt()     # the cycle itself is broken: no braking ramp to rely on
+                    self.runner.v_cmd[:] = 0.0
                     self.runner.state, self.runner.message = "failed", f"control cycle failed: {e}"
             nxt = _sleep_until(nxt + dt)
 
