@@ -9,7 +9,8 @@ import time
 from typing import Any
 
 import msgspec
-import numpy as np
+
+# numpy is imported where arrays are converted, so a process that only routes messages (the router) needs none
 
 SCHEMA_VERSION = 1
 
@@ -30,6 +31,8 @@ class NDArray(msgspec.Struct, frozen=True, tag="ndarray.v1"):
 
     @classmethod
     def from_numpy(cls, a: Any) -> "NDArray":
+        import numpy as np
+
         a = np.ascontiguousarray(a)
         if a.dtype.byteorder == ">":
             a = a.astype(a.dtype.newbyteorder("<"))
@@ -40,6 +43,8 @@ class NDArray(msgspec.Struct, frozen=True, tag="ndarray.v1"):
 
     def to_numpy(self) -> np.ndarray:
         """Decode and validate: dtype allowed, size of ``data`` matches ``shape``."""
+        import numpy as np
+
         if self.dtype not in ALLOWED_DTYPES:
             raise ValueError(f"dtype {self.dtype!r} is not allowed")
         if any(d < 0 for d in self.shape):
