@@ -1,127 +1,59 @@
-# bikvil service images, one target per service, built air-gapped from ./wheelhouse (make wheelhouse).
+# bikvil service images: one Dockerfile, the service chosen by the SERVICE build argument, built air-gapped from
+# ./wheelhouse (make wheelhouse).
 #
-#   docker build -f deploy/Dockerfile --target tracking -t bikvil/tracking:0.1.0 \
-#       --build-arg BASE_IMAGE=bikvil/base:bookworm .
+#   docker build -f deploy/Dockerfile --build-arg SERVICE=tracking --build-arg BASE_IMAGE=bikvil/base:bookworm \
+#       -t bikvil/tracking:0.1.0 .
 #
-# BASE_IMAGE: any Debian-based image with Python 3.11 (the wheelhouse's Python): python:3.11-slim (default,
-# from a registry) or bikvil/base:bookworm (deploy/base/make-base-image.sh, no registry). The bikvil base
-# already has the shared libraries; on another base they are installed with apt (the only network use).
-# Layers, from the most to the least stable: base + venv, third-party wheels, each service's pinned
-# dependencies, then the bikvil code (so a code change rebuilds only the last, small layer of each image).
+# Every stage here is one the image needs (runtime → deps → final): the legacy builder, which builds every stage
+# up to the target, builds nothing of the other services (a file with one target per service made it build all
+# seven dependency stages for the first image). The stages' first layers are the same for every service, so the
+# build cache shares them.
+#
+# BASE_IMAGE: any Debian-based image with Python 3.11 (the wheelhouse's Python): python:3.11-slim (default, from a
+# registry) or bikvil/base:bookworm (deploy/base/make-base-image.sh, no registry). APT_LIBS: the Debian libraries the
+# service's wheels need beyond the base (handpose: libgl1 libglib2.0-0 for MediaPipe's OpenCV), installed with apt
+# from the base image's mirror when missing.
+# Layers, from the most to the least stable: base + user, the service's pinned third-party wheels (rebuilt only when
+# its closure changes), the bikvil code (a code change rebuilds only this last, small layer).
+# The image runs as the unprivileged user bikvil (uid 10001), with /data (its volume) the only place it writes.
 ARG BASE_IMAGE=python:3.11-slim
 
-# ---- runtime: base + libraries + entrypoint/healthcheck (the venv comes whole from a deps stage) --------------------------------------
+# ---- runtime: base + libraries + user + entrypoint/healthcheck ------------------------------------------------------
 FROM ${BASE_IMAGE} AS runtime
-ENV LANG=C.UTF-8 PYTHONUNBUFFERED=1 VIRTUAL_ENV=/opt/venv \
+ARG APT_LIBS=""
+ENV LANG=C.UTF-8 PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 VIRTUAL_ENV=/opt/venv \
     PATH=/opt/venv/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
-    MUJOCO_GL=egl PYOPENGL_PLATFORM=egl \
     BIKVIL_DATA_DIR=/data BIKVIL_ZENOH_MODE=client BIKVIL_ZENOH_CONNECT=tcp/router:7447
-RUN set -e; libs="libusb-1.0-0 libgl1 libegl1 libglib2.0-0 libgomp1"; \
-    if ! dpkg -s $libs >/dev/null 2>&1; then \
-        apt-get update && apt-get install -y --no-install-recommends $libs && rm -rf /var/lib/apt/lists/*; \
+RUN set -e; \
+    if [ -n "$APT_LIBS" ] && ! dpkg -s $APT_LIBS >/dev/null 2>&1; then \
+        apt-get update && apt-get install -y --no-install-recommends $APT_LIBS && rm -rf /var/lib/apt/lists/*; \
     fi; \
-    mkdir -p /data
+    groupadd --system --gid 10001 bikvil; \
+    useradd --system --uid 10001 --gid 10001 --home-dir /data --no-create-home --shell /usr/sbin/nologin bikvil; \
+    mkdir -p /data && chown bikvil:bikvil /data && chmod 0750 /data
 COPY deploy/entrypoint.sh deploy/healthcheck.py deploy/router_mesh.py /opt/bikvil/
 WORKDIR /data
 ENTRYPOINT ["/opt/bikvil/entrypoint.sh"]
 
-# ---- venv: an empty virtual environment, the start of every dependency stage -----------------------------
-FROM runtime AS venv
+# ---- deps: the service's pinned third-party closure into a venv (only this service's wheels are in its context) ----
+FROM runtime AS deps
 ENV PIP_NO_INDEX=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
 RUN python3 -m venv /opt/venv
+ARG SERVICE
+COPY wheelhouse/img/${SERVICE}/ /wheels/
+RUN test -s /wheels/req.txt || { echo "no wheelhouse/img/${SERVICE}: make wheelhouse (SERVICE=${SERVICE})" >&2; exit 2; }; \
+    pip install --no-index --find-links /wheels -r /wheels/req.txt
 
-# ---- one dependency stage per service: its pinned third-party closure, into the venv --------------------------
-FROM venv AS deps-router
-COPY wheelhouse/img/router/ /wheels/
-RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
-
-FROM venv AS deps-ingest
-COPY wheelhouse/img/ingest/ /wheels/
-RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
-
-FROM venv AS deps-tracking
-COPY wheelhouse/img/tracking/ /wheels/
-RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
-
-FROM venv AS deps-handpose
-COPY wheelhouse/img/handpose/ /wheels/
-RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
-
-FROM venv AS deps-learner
-COPY wheelhouse/img/learner/ /wheels/
-RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
-
-FROM venv AS deps-controller
-COPY wheelhouse/img/controller/ /wheels/
-RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
-
-FROM venv AS deps-recorder
-COPY wheelhouse/img/recorder/ /wheels/
-RUN pip install --no-index --find-links /wheels -r /wheels/req.txt
-
-# ---- final images: runtime + that service's dependencies (cached) + the bikvil code (small last layer) ----------
-FROM runtime AS router
-COPY --from=deps-router /opt/venv /opt/venv
-COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_router-*.whl /tmp/wheels/
-RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
-    && rm -rf /tmp/wheels
-ENV BIKVIL_SERVICE=router BIKVIL_ZENOH_CONNECT=
-EXPOSE 7447
-HEALTHCHECK --interval=10s --timeout=8s --start-period=20s --retries=3 \
-    CMD ["python", "-m", "bikvil_router.health", "tcp/127.0.0.1:7447"]
-CMD ["python", "-m", "bikvil_router", "--listen", "tcp/0.0.0.0:7447"]
-
-FROM runtime AS ingest
-COPY --from=deps-ingest /opt/venv /opt/venv
-COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_ingest-*.whl /tmp/wheels/
-RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
-    && rm -rf /tmp/wheels
-ENV BIKVIL_SERVICE=ingest
-EXPOSE 8080
+# ---- the image: runtime + the service's venv + the bikvil code (small last layer) ---------------------------------
+FROM runtime
+ARG SERVICE
+COPY --from=deps /opt/venv /opt/venv
+COPY wheelhouse/code/${SERVICE}/ /tmp/wheels/
+RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl \
+    && pip check && rm -rf /tmp/wheels \
+    && if [ "$SERVICE" = handpose ]; then ! pip show -q opencv-python-headless 2>/dev/null; fi
+ENV BIKVIL_SERVICE=${SERVICE}
+USER 10001:10001
+# router: 7447 (Zenoh), ingest: 8080 (HTTP); published by the compose file / Services, not here
 HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
-CMD ["python", "-m", "bikvil_ingest"]
-
-FROM runtime AS tracking
-COPY --from=deps-tracking /opt/venv /opt/venv
-COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_tracking-*.whl /tmp/wheels/
-RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
-    && rm -rf /tmp/wheels
-ENV BIKVIL_SERVICE=tracking
-HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
-CMD ["python", "-m", "bikvil_tracking"]
-
-FROM runtime AS handpose
-COPY --from=deps-handpose /opt/venv /opt/venv
-COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_handpose-*.whl /tmp/wheels/
-RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check && ! pip show -q opencv-python-headless 2>/dev/null \
-    && rm -rf /tmp/wheels
-ENV BIKVIL_SERVICE=handpose
-HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
-CMD ["python", "-m", "bikvil_handpose"]
-
-FROM runtime AS learner
-COPY --from=deps-learner /opt/venv /opt/venv
-COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_learner-*.whl /tmp/wheels/
-RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
-    && rm -rf /tmp/wheels
-ENV BIKVIL_SERVICE=learner
-HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
-CMD ["python", "-m", "bikvil_learner"]
-
-FROM runtime AS controller
-COPY --from=deps-controller /opt/venv /opt/venv
-COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_controller-*.whl /tmp/wheels/
-RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
-    && rm -rf /tmp/wheels
-ENV BIKVIL_SERVICE=controller
-HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
-CMD ["python", "-m", "bikvil_controller", "--robot", "armar6"]
-
-FROM runtime AS recorder
-COPY --from=deps-recorder /opt/venv /opt/venv
-COPY wheelhouse/bikvil/bikvil_proto-*.whl wheelhouse/bikvil/bikvil_shared-*.whl wheelhouse/bikvil/bikvil_recorder-*.whl /tmp/wheels/
-RUN pip install --no-index --no-deps --no-cache-dir --disable-pip-version-check /tmp/wheels/*.whl && pip check \
-    && rm -rf /tmp/wheels
-ENV BIKVIL_SERVICE=recorder
-HEALTHCHECK --interval=10s --timeout=8s --start-period=30s --retries=3 CMD ["python", "/opt/bikvil/healthcheck.py"]
-CMD ["python", "-m", "bikvil_recorder"]
+# no CMD: the entrypoint runs `python -m bikvil_$BIKVIL_SERVICE` when no command is given

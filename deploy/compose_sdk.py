@@ -4,10 +4,11 @@
     python deploy/compose_sdk.py down               remove containers, network (and volumes with --volumes)
 
 Understands the subset of the compose file bikvil uses: image, build (context, dockerfile, target, args),
-command, environment (map), ports ("HOST:CONTAINER"), named volumes ("NAME:/path"), healthcheck (test,
-interval, timeout, retries, start_period), restart, depends_on (start order); ``${VAR:-default}``
-interpolation from an environment mapping. Containers join one network with the service name as alias,
-so ``tcp/router:7447`` resolves as under compose.
+command, environment (map), ports ("[IP:]HOST:CONTAINER"), named volumes ("NAME:/path"), healthcheck (test,
+interval, timeout, retries, start_period), restart, depends_on (start order), and the hardening keys
+read_only, tmpfs ("/path[:options]"), cap_drop, security_opt, mem_limit; ``${VAR:-default}`` interpolation
+from an environment mapping; YAML merge keys (``<<: *anchor``). Containers join one network with the service
+name as alias, so ``tcp/router:7447`` resolves as under compose.
 """
 from __future__ import annotations
 
@@ -25,6 +26,11 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::?-([^}]*))?\}")
 _UNITS = {"us": 1e-6, "ms": 1e-3, "s": 1.0, "m": 60.0, "h": 3600.0}
+
+
+#: the service keys this runner understands (anything else is refused, naming the service and key)
+SUPPORTED = ("image", "build", "command", "environment", "ports", "volumes", "healthcheck", "restart", "depends_on",
+             "read_only", "tmpfs", "cap_drop", "security_opt", "mem_limit")
 
 
 class ComposeError(ValueError):
@@ -50,6 +56,31 @@ def duration_s(text: str | int | float) -> float:
     if not parts or "".join(a + b for a, b in parts) != text.replace(" ", ""):
         raise ComposeError(f"bad duration {text!r}")
     return sum(float(a) * _UNITS[b] for a, b in parts)
+
+
+def port_binding(text: str) -> tuple[str, object]:
+    """A compose port "[IP:]HOST:CONTAINER" → (container port, host binding for the SDK: port or (IP, port))."""
+    parts = str(text).split(":")
+    if len(parts) not in (2, 3) or not all(x.isdigit() for x in parts[-2:]):
+        raise ComposeError(f"port {text!r}: expected [IP:]HOST:CONTAINER")
+    host = int(parts[-2])
+    return parts[-1], ((parts[0], host) if len(parts) == 3 else host)
+
+
+def hardening(spec: dict) -> dict:
+    """The Docker SDK keyword arguments of a service's read_only, tmpfs, cap_drop, security_opt and mem_limit."""
+    out: dict = {}
+    if spec.get("read_only"):
+        out["read_only"] = True
+    if spec.get("tmpfs"):
+        tmpfs = spec["tmpfs"] if isinstance(spec["tmpfs"], list) else [spec["tmpfs"]]
+        out["tmpfs"] = {t.split(":", 1)[0]: (t.split(":", 1)[1] if ":" in t else "") for t in tmpfs}
+    for key in ("cap_drop", "security_opt"):
+        if spec.get(key):
+            out[key] = list(spec[key])
+    if spec.get("mem_limit"):
+        out["mem_limit"] = str(spec["mem_limit"])
+    return out
 
 
 @dataclass
@@ -84,8 +115,7 @@ class Project:
         services = {n: Service(n, s) for n, s in doc.get("services", {}).items()}
         for s in services.values():
             for key in s.spec:
-                if key not in ("image", "build", "command", "environment", "ports", "volumes", "healthcheck",
-                               "restart", "depends_on"):
+                if key not in SUPPORTED:
                     raise ComposeError(f"service {s.name}: key {key!r} is not supported by compose_sdk")
         return cls(name, services, list((doc.get("volumes") or {}).keys()), file)
 
@@ -119,17 +149,24 @@ class Project:
     def container(self, service: str) -> str:
         return f"{self.name}_{service}_1"
 
-    def build(self, client, service: str, log: Callable[[str], None] = print) -> float:
-        """Build one service's image (if it has ``build``); seconds taken."""
+    def build(self, client, service: str, log: Callable[[str], None] = print, cache_tag: str = "") -> float:
+        """Build one service's image (if it has ``build``); seconds taken. ``cache_tag``: also tag the Dockerfile's
+        ``deps`` stage as ``<cache_tag>:<service>`` (kept, so a code change rebuilds only the code layer)."""
         spec = self.services[service].spec
         b = spec.get("build")
         if not b:
             return 0.0
         t0 = time.monotonic()
         ctx = (self.file.parent / b.get("context", ".")).resolve()
-        client.images.build(path=str(ctx), dockerfile=b.get("dockerfile", "Dockerfile"), target=b.get("target"),
-                            buildargs={k: str(v) for k, v in (b.get("args") or {}).items()}, tag=spec["image"],
-                            rm=True, forcerm=True)
+        kw = dict(path=str(ctx), dockerfile=b.get("dockerfile", "Dockerfile"), rm=True, forcerm=True,
+                  buildargs={k: str(v) for k, v in (b.get("args") or {}).items()})
+        try:
+            if cache_tag:
+                client.images.build(target="deps", tag=f"{cache_tag}:{service}", **kw)
+            client.images.build(target=b.get("target"), tag=spec["image"], **kw)
+        except Exception as e:  # docker.errors.BuildError: the failing step's output is in its build log
+            lines = [c.get("stream", "") or c.get("error", "") for c in getattr(e, "build_log", [])]
+            raise ComposeError(f"service {service}: build failed: {e}\n" + "".join(lines)[-3000:]) from None
         took = time.monotonic() - t0
         log(f"built {spec['image']} in {took:.1f} s")
         return took
@@ -142,9 +179,10 @@ class Project:
                 "start_period": int(duration_s(hc.get("start_period", "0s")) * 1e9)}
 
     def up(self, client, services: list[str] | None = None, build: bool = True,
-           log: Callable[[str], None] = print) -> dict[str, float]:
-        """Create network, volumes and containers (dependency order); returns build seconds per image."""
-        names = self.order(services)
+           log: Callable[[str], None] = print, deps: bool = True) -> dict[str, float]:
+        """Create network, volumes and containers (dependency order; ``deps=False``: only ``services``, e.g. to
+        recreate one with other settings); returns build seconds per image."""
+        names = self.order(services) if deps or not services else list(services)
         times = {n: self.build(client, n, log) for n in names} if build else {}
         nets = client.networks.list(names=[self.network])
         net = nets[0] if nets else client.networks.create(self.network, driver="bridge",
@@ -156,10 +194,7 @@ class Project:
                 client.volumes.create(self.volume(v), labels={"com.docker.compose.project": self.name})
         for n in names:
             spec = self.services[n].spec
-            ports = {}
-            for p in spec.get("ports", []):
-                host, _, cont = str(p).rpartition(":")
-                ports[f"{cont}/tcp"] = int(host) if host else None
+            ports = {f"{cont}/tcp": host for cont, host in map(port_binding, spec.get("ports", []))}
             mounts = {}
             for v in spec.get("volumes", []):
                 src, dst = v.split(":")[:2]
@@ -173,7 +208,8 @@ class Project:
                 environment={k: "" if v is None else str(v) for k, v in (spec.get("environment") or {}).items()},
                 ports=ports, volumes=mounts, healthcheck=self._healthcheck(spec.get("healthcheck")),
                 restart_policy={"Name": restart} if restart != "no" else None,
-                labels={"com.docker.compose.project": self.name, "com.docker.compose.service": n})
+                labels={"com.docker.compose.project": self.name, "com.docker.compose.service": n},
+                **hardening(spec))
             net.connect(c, aliases=[n])
             c.start()
             self.created.append(c.name)
@@ -229,17 +265,23 @@ def main(argv: list[str] | None = None) -> int:
     import docker
 
     ap = argparse.ArgumentParser(prog="compose_sdk", description=__doc__.splitlines()[0])
-    ap.add_argument("action", choices=["up", "down"])
+    ap.add_argument("action", choices=["up", "down", "build"])
     ap.add_argument("services", nargs="*")
     ap.add_argument("-f", "--file", default=str(ROOT / "docker-compose.yml"))
     ap.add_argument("-p", "--project", default="bikvil")
     ap.add_argument("--no-build", action="store_true")
     ap.add_argument("--volumes", action="store_true", help="down: remove the named volumes too")
+    ap.add_argument("--cache-tag", default="", help="build: keep each deps stage tagged <CACHE_TAG>:<service>")
     a = ap.parse_args(argv)
-    client = docker.from_env()
+    client = docker.from_env(timeout=3600)
     try:
         proj = Project.load(a.file, a.project)
-        if a.action == "up":
+        if a.action == "build":
+            for n in a.services or [n for n in proj.order() if proj.services[n].spec.get("build")]:
+                took = proj.build(client, n, log=lambda m: None, cache_tag=a.cache_tag)
+                size = client.images.get(proj.services[n].image).attrs["Size"]
+                print(f"image {proj.services[n].image}: {took:.0f} s, {size / 1e6:.0f} MB", flush=True)
+        elif a.action == "up":
             proj.up(client, a.services or None, build=not a.no_build)
             for n, s in proj.wait_healthy(client, proj.order(a.services or None)).items():
                 print(f"{n} healthy after {s:.1f} s")

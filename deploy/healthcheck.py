@@ -2,7 +2,8 @@
 
     python /opt/bikvil/healthcheck.py [SERVICE]      exit 0 healthy, 1 not
 
-The service is ``SERVICE`` or ``$BIKVIL_SERVICE``; the instance is ``$BIKVIL_INSTANCE`` or
+The router is checked by ``bikvil_router.health`` on ``$BIKVIL_ROUTER_HEALTH`` (``tcp/127.0.0.1:7447``).
+Any other service is ``SERVICE`` or ``$BIKVIL_SERVICE``; the instance is ``$BIKVIL_INSTANCE`` or
 ``<service>-<hostname>`` (what ``deploy/entrypoint.sh`` gives the service). The check joins the bus
 as a Zenoh client of the same router the service uses (``BIKVIL_ZENOH_CONNECT``), without announcing
 itself, and looks for ``bikvil/alive/<service>/<instance>``. A service that is up but has lost its
@@ -58,6 +59,10 @@ def main(argv: list[str] | None = None) -> int:
     if not service:
         print("healthcheck: name the service (argument or BIKVIL_SERVICE)")
         return 1
+    if service == "router":           # the router is healthy when it answers on its own port
+        from bikvil_router.health import main as router_health
+
+        return router_health([os.environ.get("BIKVIL_ROUTER_HEALTH", "tcp/127.0.0.1:7447")])
     ok, msg = check(service)
     print(msg)
     return 0 if ok else 1

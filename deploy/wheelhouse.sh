@@ -6,6 +6,7 @@
 #   wheelhouse/req/<s>.txt  the pinned third-party closure of image <s> (installed before the code)
 #   wheelhouse/img/<s>/     hard links of exactly the wheels of image <s> + req.txt (its build context part, so a
 #                           new dependency of one service rebuilds only that service's dependency layer)
+#   wheelhouse/code/<s>/    hard links of the bikvil wheels image <s> installs (proto, shared, <s>): its code layer
 #   wheelhouse/constraints-{main,handpose}.txt  the pins used (the host's tested .venv / .venv-handpose)
 #
 # The wheels are resolved by the host's Python, which must be the image's Python (3.11 on bookworm,
@@ -34,6 +35,10 @@ iso="--no-build-isolation"; "$PY" -c 'import setuptools' 2>/dev/null || iso=""
 for d in $dirs; do rm -rf "$d/build"; done
 "$PY" -m pip wheel -q --no-deps $iso -w "$WH/bikvil" $dirs
 for d in $dirs; do rm -rf "$d/build"; done
+for s in $MAIN_SERVICES handpose; do
+    rm -rf "$WH/code/$s"; mkdir -p "$WH/code/$s"
+    ln "$WH"/bikvil/bikvil_proto-*.whl "$WH"/bikvil/bikvil_shared-*.whl "$WH"/bikvil/bikvil_"$s"-*.whl "$WH/code/$s/"
+done
 
 # 2. pins: what the host environments run and the tests pass with (editable bikvil lines dropped)
 pins() { "$1" -m pip freeze --exclude-editable | grep -vE '^(#|-e |bikvil)' | grep -v ' @ ' || true; }

@@ -5,15 +5,16 @@
 #
 # Environment: BIKVIL_DEBIAN_MIRROR (default http://deb.debian.org/debian), BIKVIL_DEBIAN_SUITE (bookworm),
 # BIKVIL_BASE_FORCE=1 rebuilds even when the image exists.
-# The image carries Python 3.11 (Debian bookworm's python3, matching the wheelhouse), python3-venv, pip and the
-# shared libraries the services' wheels need: libusb-1.0-0 (open3d), libgl1/libegl1/libglib2.0-0 (OpenCV,
-# MediaPipe, MuJoCo), libgomp1 (OpenMP of torch/scikit-learn).
+# The image carries only Python 3.11 (Debian bookworm's python3, matching the wheelhouse), python3-venv, pip and
+# CA certificates: what every service needs. The wheels bring their own native libraries (numpy.libs, torch/lib,
+# opencv_python_headless.libs, ...); an image that needs more Debian libraries names them in its APT_LIBS build
+# argument (handpose: libgl1 libglib2.0-0 for MediaPipe's OpenCV), installed from the same mirror at build time.
 set -euo pipefail
 
 TAG="${1:-bikvil/base:bookworm}"
 MIRROR="${BIKVIL_DEBIAN_MIRROR:-http://deb.debian.org/debian}"
 SUITE="${BIKVIL_DEBIAN_SUITE:-bookworm}"
-PACKAGES="python3,python3-venv,python3-pip,ca-certificates,libusb-1.0-0,libgl1,libegl1,libglib2.0-0,libgomp1,tini"
+PACKAGES="python3,python3-venv,python3-pip,ca-certificates"
 
 if [ "${BIKVIL_BASE_FORCE:-0}" != 1 ] && docker image inspect "$TAG" >/dev/null 2>&1; then
     echo "base image $TAG exists (BIKVIL_BASE_FORCE=1 rebuilds it)"

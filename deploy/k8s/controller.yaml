@@ -13,10 +13,24 @@ spec:
     metadata:
       labels: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: controller}
     spec:
+      # the image's unprivileged user; files on the volumes belong to its group
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile: {type: RuntimeDefault}
       containers:
         - name: controller
           image: bikvil/controller:0.1.0
           imagePullPolicy: IfNotPresent
+          securityContext:
+            readOnlyRootFilesystem: true
+            allowPrivilegeEscalation: false
+            capabilities: {drop: [ALL]}
+          resources:
+            requests: {cpu: 500m, memory: 512Mi}
+            limits: {memory: 1Gi}
           args: ["python", "-m", "bikvil_controller", "--robot", "armar6"]
           env:
             - {name: BIKVIL_SERVICE, value: controller}
@@ -26,6 +40,9 @@ spec:
             - {name: BIKVIL_DATA_DIR, value: /data}
             - {name: BIKVIL_LOG_LEVEL, value: INFO}
             - {name: MUJOCO_GL, value: egl}
+            # the arms' plant (kinematic, mujoco, bridge) and the operator-heartbeat watchdog (s), as in compose
+            - {name: BIKVIL_PLANT, value: kinematic}
+            - {name: BIKVIL_HEARTBEAT_TIMEOUT, value: "0.08"}
           readinessProbe:
             exec: {command: ["python", "/opt/bikvil/healthcheck.py"]}
             initialDelaySeconds: 10
@@ -37,8 +54,9 @@ spec:
             periodSeconds: 30
             timeoutSeconds: 8
             failureThreshold: 4
+          # nothing kept: the controller's runs are on the bus (state) and in the recorder's MCAP
           volumeMounts:
-            - {name: data, mountPath: /data}
+            - {name: tmp, mountPath: /tmp}
       volumes:
-        - name: data
-          persistentVolumeClaim: {claimName: runs}
+        - name: tmp
+          emptyDir: {medium: Memory, sizeLimit: 256Mi}

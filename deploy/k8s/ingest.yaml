@@ -13,10 +13,24 @@ spec:
     metadata:
       labels: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: ingest}
     spec:
+      # the image's unprivileged user; files on the volumes belong to its group
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile: {type: RuntimeDefault}
       containers:
         - name: ingest
           image: bikvil/ingest:0.1.0
           imagePullPolicy: IfNotPresent
+          securityContext:
+            readOnlyRootFilesystem: true
+            allowPrivilegeEscalation: false
+            capabilities: {drop: [ALL]}
+          resources:
+            requests: {cpu: 100m, memory: 256Mi}
+            limits: {memory: 1Gi}
           args: ["python", "-m", "bikvil_ingest"]
           env:
             - {name: BIKVIL_SERVICE, value: ingest}
@@ -40,8 +54,11 @@ spec:
             timeoutSeconds: 8
             failureThreshold: 4
           volumeMounts:
+            - {name: tmp, mountPath: /tmp}
             - {name: data, mountPath: /data}
       volumes:
+        - name: tmp
+          emptyDir: {medium: Memory, sizeLimit: 256Mi}
         - name: data
           persistentVolumeClaim: {claimName: demos}
 ---

@@ -13,10 +13,24 @@ spec:
     metadata:
       labels: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: learner}
     spec:
+      # the image's unprivileged user; files on the volumes belong to its group
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile: {type: RuntimeDefault}
       containers:
         - name: learner
           image: bikvil/learner:0.1.0
           imagePullPolicy: IfNotPresent
+          securityContext:
+            readOnlyRootFilesystem: true
+            allowPrivilegeEscalation: false
+            capabilities: {drop: [ALL]}
+          resources:
+            requests: {cpu: 250m, memory: 512Mi}
+            limits: {memory: 2Gi}
           args: ["python", "-m", "bikvil_learner"]
           env:
             - {name: BIKVIL_SERVICE, value: learner}
@@ -37,7 +51,10 @@ spec:
             timeoutSeconds: 8
             failureThreshold: 4
           volumeMounts:
+            - {name: tmp, mountPath: /tmp}
             - {name: data, mountPath: /data}
       volumes:
+        - name: tmp
+          emptyDir: {medium: Memory, sizeLimit: 256Mi}
         - name: data
           persistentVolumeClaim: {claimName: models}

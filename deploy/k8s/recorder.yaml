@@ -13,10 +13,24 @@ spec:
     metadata:
       labels: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: recorder}
     spec:
+      # the image's unprivileged user; files on the volumes belong to its group
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile: {type: RuntimeDefault}
       containers:
         - name: recorder
           image: bikvil/recorder:0.1.0
           imagePullPolicy: IfNotPresent
+          securityContext:
+            readOnlyRootFilesystem: true
+            allowPrivilegeEscalation: false
+            capabilities: {drop: [ALL]}
+          resources:
+            requests: {cpu: 100m, memory: 128Mi}
+            limits: {memory: 256Mi}
           args: ["python", "-m", "bikvil_recorder"]
           env:
             - {name: BIKVIL_SERVICE, value: recorder}
@@ -25,6 +39,12 @@ spec:
             - {name: BIKVIL_ZENOH_CONNECT, value: "tcp/bikvil-router.bikvil.svc.cluster.local:7447"}
             - {name: BIKVIL_DATA_DIR, value: /data}
             - {name: BIKVIL_LOG_LEVEL, value: INFO}
+            # rotation, readers' lag and retention (oldest first beyond 4 GiB or 7 days), as in compose
+            - {name: BIKVIL_RECORD_MAX_MB, value: "512"}
+            - {name: BIKVIL_RECORD_MAX_AGE_S, value: "3600"}
+            - {name: BIKVIL_RECORD_FLUSH_S, value: "2"}
+            - {name: BIKVIL_RECORD_KEEP_MB, value: "4096"}
+            - {name: BIKVIL_RECORD_KEEP_AGE_S, value: "604800"}
           readinessProbe:
             exec: {command: ["python", "/opt/bikvil/healthcheck.py"]}
             initialDelaySeconds: 10
@@ -37,7 +57,10 @@ spec:
             timeoutSeconds: 8
             failureThreshold: 4
           volumeMounts:
+            - {name: tmp, mountPath: /tmp}
             - {name: data, mountPath: /data}
       volumes:
+        - name: tmp
+          emptyDir: {medium: Memory, sizeLimit: 256Mi}
         - name: data
           persistentVolumeClaim: {claimName: mcap}

@@ -16,10 +16,24 @@ spec:
     metadata:
       labels: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: router}
     spec:
+      # the image's unprivileged user; files on the volumes belong to its group
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile: {type: RuntimeDefault}
       containers:
         - name: router
           image: bikvil/router:0.1.0
           imagePullPolicy: IfNotPresent
+          securityContext:
+            readOnlyRootFilesystem: true
+            allowPrivilegeEscalation: false
+            capabilities: {drop: [ALL]}
+          resources:
+            requests: {cpu: 100m, memory: 128Mi}
+            limits: {memory: 256Mi}
           command: ["/opt/bikvil/entrypoint.sh", "python", "/opt/bikvil/router_mesh.py"]
           env:
             - {name: BIKVIL_SERVICE, value: router}
@@ -38,8 +52,11 @@ spec:
             initialDelaySeconds: 20
             periodSeconds: 20
             timeoutSeconds: 8
-          resources:
-            requests: {cpu: 100m, memory: 128Mi}
+          volumeMounts:
+            - {name: tmp, mountPath: /tmp}
+      volumes:
+        - name: tmp
+          emptyDir: {medium: Memory, sizeLimit: 256Mi}
 ---
 apiVersion: v1
 kind: Service

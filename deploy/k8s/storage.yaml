@@ -1,4 +1,4 @@
-# Persistent data: demos (ingest), task models (learner), MCAP recordings (recorder), controller runs.
+# Persistent data: demos (ingest), task models (learner), MCAP recordings (recorder).
 # ReadWriteOnce: each claim is written by one single-replica Deployment (strategy Recreate).
 apiVersion: v1
 kind: PersistentVolumeClaim
@@ -29,13 +29,3 @@ metadata:
 spec:
   accessModes: [ReadWriteOnce]
   resources: {requests: {storage: 50Gi}}
----
-apiVersion: v1
-kind: PersistentVolumeClaim
-metadata:
-  name: runs
-  namespace: bikvil
-  labels: {app.kubernetes.io/part-of: bikvil}
-spec:
-  accessModes: [ReadWriteOnce]
-  resources: {requests: {storage: 10Gi}}

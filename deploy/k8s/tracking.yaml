@@ -13,6 +13,13 @@ spec:
     metadata:
       labels: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: tracking}
     spec:
+      # the image's unprivileged user; files on the volumes belong to its group
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile: {type: RuntimeDefault}
       # replicas spread over the machines; they share the demos through the bus (each demo is claimed once)
       topologySpreadConstraints:
         - maxSkew: 1
@@ -24,6 +31,13 @@ spec:
         - name: tracking
           image: bikvil/tracking:0.1.0
           imagePullPolicy: IfNotPresent
+          securityContext:
+            readOnlyRootFilesystem: true
+            allowPrivilegeEscalation: false
+            capabilities: {drop: [ALL]}
+          resources:
+            requests: {cpu: 500m, memory: 1Gi}
+            limits: {memory: 3Gi}
           args: ["python", "-m", "bikvil_tracking"]
           env:
             - {name: BIKVIL_SERVICE, value: tracking}
@@ -32,6 +46,7 @@ spec:
             - {name: BIKVIL_ZENOH_CONNECT, value: "tcp/bikvil-router.bikvil.svc.cluster.local:7447"}
             - {name: BIKVIL_DATA_DIR, value: /data}
             - {name: BIKVIL_LOG_LEVEL, value: INFO}
+            - {name: BIKVIL_TRACKING_SHARE_BY, value: demo}
           readinessProbe:
             exec: {command: ["python", "/opt/bikvil/healthcheck.py"]}
             initialDelaySeconds: 10
@@ -44,7 +59,10 @@ spec:
             timeoutSeconds: 8
             failureThreshold: 4
           volumeMounts:
+            - {name: tmp, mountPath: /tmp}
             - {name: scratch, mountPath: /data}
       volumes:
+        - name: tmp
+          emptyDir: {medium: Memory, sizeLimit: 256Mi}
         - name: scratch
           emptyDir: {}

@@ -2,6 +2,10 @@
 from __future__ import annotations
 
 import importlib.util
+import os
+import re
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -77,10 +81,10 @@ def test_compose_file_loads_in_dependency_order():
     proj = sdk.Project.load(ROOT / "docker-compose.yml", "t", {"BASE_IMAGE": "bikvil/base:bookworm"})
     order = proj.order()
     assert order[0] == "router" and set(order) == {"router", "ingest", "tracking", "handpose", "learner",
-                                                   "controller", "recorder"}
+                                                   "controller", "recorder", "foxglove"}
     assert proj.order(["learner"]) == ["router", "learner"]
     assert proj.services["tracking"].spec["build"]["args"]["BASE_IMAGE"] == "bikvil/base:bookworm"
-    assert proj.services["ingest"].spec["ports"] == ["8080:8080"]
+    assert proj.services["ingest"].spec["ports"] == ["127.0.0.1:8080:8080"]    # loopback unless published wider
     for n in order:  # every service: a health check, a restart policy, the router as its bus
         s = proj.services[n].spec
         assert s["healthcheck"]["test"][0] == "CMD" and s["restart"] == "unless-stopped"
@@ -99,3 +103,93 @@ def test_compose_runner_refuses_what_it_does_not_understand(tmp_path):
                                                 "b": {"image": "i", "depends_on": ["a"]}}}))
     with pytest.raises(sdk.ComposeError, match="cycle"):
         sdk.Project.load(cyc).order()
+
+
+def _project(env: dict | None = None):
+    return sdk.Project.load(ROOT / "docker-compose.yml", "t", {"BASE_IMAGE": "bikvil/base:bookworm", **(env or {})})
+
+
+def test_compose_hardens_every_service():
+    for n, svc in _project().services.items():
+        s = svc.spec
+        assert s["read_only"] is True and s["cap_drop"] == ["ALL"], n
+        assert "no-new-privileges:true" in s["security_opt"], n
+        assert any(t.split(":")[0] == "/tmp" for t in s["tmpfs"]), f"{n}: no tmpfs /tmp"
+        assert re.fullmatch(r"\d+[mg]", str(s["mem_limit"])), f"{n}: memory limit {s.get('mem_limit')!r}"
+        kw = sdk.hardening(s)                       # what the SDK runner passes on
+        assert kw["read_only"] and kw["cap_drop"] == ["ALL"] and "/tmp" in kw["tmpfs"] and kw["mem_limit"]
+    # and no image runs as root: the Dockerfile's final stage switches to the unprivileged user
+    docker = (ROOT / "deploy" / "Dockerfile").read_text()
+    assert re.search(r"^USER 10001:10001$", docker, re.M) and "useradd --system --uid 10001" in docker
+
+
+def test_compose_ports_are_loopback_unless_published_wider():
+    for env, addr in (({}, "127.0.0.1"), ({"BIKVIL_PUBLISH_ADDR": "0.0.0.0"}, "0.0.0.0")):
+        proj = _project(env)
+        for n in ("router", "ingest", "foxglove"):
+            (port,) = proj.services[n].spec["ports"]
+            cont, (ip, host) = sdk.port_binding(port)
+            assert ip == addr and host == int(cont), f"{n}: {port}"
+        assert all("ports" not in s.spec for n, s in proj.services.items()
+                   if n not in ("router", "ingest", "foxglove"))
+    assert sdk.port_binding("7447:7447") == ("7447", 7447)
+    with pytest.raises(sdk.ComposeError, match="IP:]HOST:CONTAINER"):
+        sdk.port_binding("7447")
+
+
+#: every variable the README and deploy/README.md document for the stack, the service it reaches, its variable there
+PASSED = {"BIKVIL_PLANT": ("controller", "mujoco"), "BIKVIL_HEARTBEAT_TIMEOUT": ("controller", "0.5"),
+          "BIKVIL_LOG_LEVEL": ("learner", "DEBUG"), "BIKVIL_INGEST_TOKEN": ("ingest", "s3cret"),
+          "BIKVIL_TRACKING_SHARE_BY": ("tracking", "task"), "BIKVIL_RECORD_MAX_MB": ("recorder", "64"),
+          "BIKVIL_RECORD_MAX_AGE_S": ("recorder", "600"), "BIKVIL_RECORD_FLUSH_S": ("recorder", "1"),
+          "BIKVIL_RECORD_KEEP_MB": ("recorder", "100"), "BIKVIL_RECORD_KEEP_AGE_S": ("recorder", "86400")}
+
+
+def test_compose_passes_every_documented_variable_through():
+    proj = _project({k: v for k, (_, v) in PASSED.items()})
+    for var, (svc, value) in PASSED.items():
+        assert str(proj.services[svc].spec["environment"].get(var)) == value, f"{var} does not reach {svc}"
+    assert all(s.spec["environment"]["BIKVIL_LOG_LEVEL"] == "DEBUG" for s in proj.services.values())
+    # the defaults (no variable set) are those the services document
+    env = _project().services["recorder"].spec["environment"]
+    assert (env["BIKVIL_RECORD_MAX_MB"], env["BIKVIL_RECORD_KEEP_MB"], env["BIKVIL_RECORD_KEEP_AGE_S"]) == \
+        ("512", "4096", "604800")
+    assert _project().services["controller"].spec["environment"]["BIKVIL_PLANT"] == "kinematic"
+    header = (ROOT / "docker-compose.yml").read_text().split("version:")[0]
+    for var in PASSED:
+        assert var in header, f"{var} is not listed in docker-compose.yml's header"
+
+
+def test_compose_volumes_are_all_used_and_writers_have_one():
+    proj = _project()
+    mounted = {v.split(":")[0]: n for n, s in proj.services.items() for v in s.spec.get("volumes", [])}
+    assert set(mounted) == set(proj.volumes), f"declared but unused: {set(proj.volumes) - set(mounted)}"
+    for writer in ("ingest", "tracking", "learner", "recorder"):     # these write under BIKVIL_DATA_DIR
+        assert writer in mounted.values(), f"{writer} writes /data, which is read-only without a volume"
+    assert "runs" not in proj.volumes
+
+
+def test_dockerfile_builds_only_the_stages_the_image_needs():
+    """The legacy builder builds every stage before the target: each stage must be one the image is made of."""
+    text = (ROOT / "deploy" / "Dockerfile").read_text()
+    stages = re.findall(r"^FROM\s+(\S+)(?:\s+AS\s+(\S+))?", text, re.M | re.I)
+    names = [n for _, n in stages]
+    needed = set()
+    parents = {n: base for base, n in stages}
+    copies = re.findall(r"COPY\s+--from=(\S+)", text)
+    for base, _ in stages[-1:]:
+        todo = [base] + copies
+        while todo:
+            x = todo.pop()
+            if x in parents and x not in needed:
+                needed.add(x)
+                todo.append(parents[x])
+    assert set(n for n in names if n) <= needed, f"stages no image needs: {set(names) - needed - {''}}"
+    assert "ARG SERVICE" in text and "wheelhouse/img/${SERVICE}/" in text and "wheelhouse/code/${SERVICE}/" in text
+
+
+@pytest.mark.skipif(not shutil.which("docker-compose"), reason="docker-compose (v1) is not installed")
+def test_compose_v1_accepts_the_file():
+    r = subprocess.run(["docker-compose", "-f", str(ROOT / "docker-compose.yml"), "config", "-q"],
+                       capture_output=True, text=True, env={"PATH": os.environ["PATH"]})
+    assert r.returncode == 0, r.stderr

@@ -27,6 +27,9 @@ SERVICES = ["ingest", "tracking", "handpose", "learner", "controller", "recorder
 TASK = "place_spoon_1"
 BASE = "bikvil/base:bookworm"
 PROJECT = "bikvile2e"
+#: ingest's bearer token in the stack (every scope); the test sends it like any client
+TOKEN = "e2e-token-0123456789abcdef"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
 FIGURES: dict[str, str] = {}
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -93,8 +96,10 @@ def stack(docker_client):
     services = ["router"] + [s for s in SERVICES if service_available(s)]
     router_port, ingest_port = free_port(), free_port()
     env = dict(os.environ, BASE_IMAGE=BASE, BIKVIL_HEARTBEAT_TIMEOUT="0.5",  # operator on a loaded CI host
-               BIKVIL_ROUTER_PORT=str(router_port),
+               BIKVIL_ROUTER_PORT=str(router_port), BIKVIL_INGEST_TOKEN=TOKEN, BIKVIL_RECORD_FLUSH_S="0.5",
                BIKVIL_INGEST_HOST_PORT=str(ingest_port), BIKVIL_LOG_LEVEL="INFO")
+    env.pop("BIKVIL_PUBLISH_ADDR", None)         # the default: loopback only
+    env.pop("BIKVIL_PLANT", None)
     proj = sdk.Project.load(ROOT / "docker-compose.yml", PROJECT, env)
     proj.down(client, volumes=True)                 # leftovers of an interrupted run
     try:
@@ -110,7 +115,8 @@ def stack(docker_client):
             img = client.images.get(proj.services[n].image)
             _figure(f"image_size_{n}", img.attrs["Size"] / 1e6, "MB")
         yield {"project": proj, "services": services, "router": f"tcp/127.0.0.1:{router_port}",
-               "ingest_url": f"http://127.0.0.1:{ingest_port}", "healthy_s": healthy, "client": client}
+               "ingest_url": f"http://127.0.0.1:{ingest_port}", "healthy_s": healthy, "client": client,
+               "env": env, "sdk": sdk, "builds": builds}
     finally:
         if os.environ.get("BIKVIL_E2E_KEEP") != "1":
             proj.down(client, volumes=True)
@@ -132,6 +138,108 @@ def test_stack_becomes_healthy(stack):
         assert wait_for(lambda: set(stack["services"]) <= {s for s, _ in bus.alive()}, timeout=20), bus.alive()
     finally:
         bus.close()
+
+
+#: image size budgets (MB as Docker reports them); the measured sizes are in deploy/README.md
+IMAGE_BUDGET_MB = {"router": 260, "recorder": 330, "ingest": 700, "learner": 600, "controller": 1000,
+                   "handpose": 1100, "tracking": 1700}
+#: cold-build budgets (s) on the 2-core build machine (deploy/README.md lists the measured times); a build from the
+#: cache takes seconds, so this catches a layout that rebuilds what it should not, not a slow machine
+BUILD_BUDGET_S = {"router": 300, "recorder": 300, "ingest": 600, "learner": 600, "controller": 900,
+                  "handpose": 900, "tracking": 1200}
+#: what each image must import (its service and its heavy dependencies) ...
+IMPORTS = {"router": ["zenoh", "msgspec", "bikvil_router"],
+           "ingest": ["fastapi", "uvicorn", "cv2", "av", "bikvil_ingest.service"],
+           "tracking": ["torch", "cv2", "sklearn", "scipy", "bikvil_tracking.service"],
+           "handpose": ["mediapipe", "cv2", "scipy", "bikvil_handpose.core"],
+           "learner": ["sklearn", "scipy", "matplotlib", "bikvil_learner.service", "bikvil_learner.render"],
+           "controller": ["pinocchio", "mujoco", "qpsolvers", "daqp", "bikvil_controller.service",
+                          "bikvil_controller.mujoco_plant"],
+           "recorder": ["mcap", "lz4", "bikvil_recorder.recorder"]}
+#: ... and what it must not carry (nothing of the service imports it)
+ABSENT = {"router": ["numpy", "cv2"], "controller": ["mujoco.studio", "av", "OpenGL", "glfw", "cv2"],
+          "recorder": ["cv2", "torch"], "learner": ["torch", "cv2"], "ingest": ["torch", "sklearn"],
+          "handpose": ["torch"], "tracking": ["mediapipe"]}
+PROBE = ("import importlib, json, sys\n"
+         "def ok(m):\n"
+         "    try:\n        importlib.import_module(m); return True\n"
+         "    except Exception as e:\n        return repr(e)\n"
+         "print(json.dumps({m: ok(m) for m in sys.argv[1:]}))")
+#: what each service's memory limit is in docker-compose.yml (bytes)
+_UNIT = {"m": 1 << 20, "g": 1 << 30}
+
+
+def _exec(stack, service: str, cmd: list[str]) -> tuple[int, str]:
+    c = stack["client"].containers.get(stack["project"].container(service))
+    r = c.exec_run(cmd)
+    return r.exit_code, r.output.decode(errors="replace")
+
+
+def test_containers_are_hardened(stack):
+    """Non-root, read-only root filesystem (only /data and /tmp writable), no capabilities, no-new-privileges,
+    the compose memory limit, ports on loopback only."""
+    import json
+
+    client, proj = stack["client"], stack["project"]
+    for n in stack["services"]:
+        c = client.containers.get(proj.container(n))
+        hc, spec = c.attrs["HostConfig"], proj.services[n].spec
+        assert c.attrs["Config"]["User"] == "10001:10001", n
+        assert hc["ReadonlyRootfs"] is True and hc["CapDrop"] == ["ALL"], n
+        assert "no-new-privileges:true" in hc["SecurityOpt"], n
+        lim = str(spec["mem_limit"])
+        assert hc["Memory"] == int(lim[:-1]) * _UNIT[lim[-1]], f"{n}: memory limit {hc['Memory']}"
+        for binding in (hc.get("PortBindings") or {}).values():
+            assert all(b["HostIp"] == "127.0.0.1" for b in binding), f"{n}: published beyond loopback: {binding}"
+        probe = ("id -u; grep CapEff /proc/self/status; (touch /opt/x 2>/dev/null && echo root-rw) || echo root-ro; "
+                 "touch /tmp/x && echo tmp-rw; (touch /data/.w 2>/dev/null && rm /data/.w && echo data-rw) || echo data-ro")
+        code, out = _exec(stack, n, ["sh", "-c", probe])
+        lines = out.split()
+        assert code == 0 and lines[0] == "10001", f"{n}: {out}"
+        assert "0000000000000000" in out, f"{n}: capabilities left: {out}"
+        assert "root-ro" in lines and "tmp-rw" in lines, f"{n}: {out}"
+        wants_data = any(v.endswith(":/data") for v in spec.get("volumes", []))
+        assert ("data-rw" in lines) == wants_data, f"{n}: /data writable {'data-rw' in lines}, volume {wants_data}"
+    ports = {n: client.containers.get(proj.container(n)).attrs["HostConfig"]["PortBindings"] for n in ("router",)}
+    print("port bindings:", json.dumps(ports))
+
+
+def test_images_carry_what_their_service_imports_within_budget(stack):
+    import json
+
+    client, proj = stack["client"], stack["project"]
+    for n in stack["services"]:
+        mods = IMPORTS[n] + ABSENT.get(n, [])
+        code, out = _exec(stack, n, ["python", "-c", PROBE] + mods)
+        assert code == 0, f"{n}: {out}"
+        got = json.loads(out.strip().splitlines()[-1])
+        missing = {m: got[m] for m in IMPORTS[n] if got[m] is not True}
+        assert not missing, f"{n} cannot import {missing}"
+        extra = [m for m in ABSENT.get(n, []) if got[m] is True]
+        assert not extra, f"{n} carries {extra}, which nothing of it imports"
+        size = client.images.get(proj.services[n].image).attrs["Size"] / 1e6
+        assert size <= IMAGE_BUDGET_MB[n], f"image {n}: {size:.0f} MB > budget {IMAGE_BUDGET_MB[n]} MB"
+        took = stack["builds"].get(n, 0.0)
+        assert took <= BUILD_BUDGET_S[n], f"image {n}: built in {took:.0f} s > budget {BUILD_BUDGET_S[n]} s"
+
+
+def test_recorder_file_is_readable_while_it_records(stack, tmp_path):
+    """The recorder's active file, copied out of the running container, reads up to its last chunk (the controller
+    state it records at 50 Hz), and `bikvil export-foxglove` converts it."""
+    if "recorder" not in stack["services"] or "controller" not in stack["services"]:
+        pytest.skip("needs the recorder and the controller")
+    from bikvil_recorder.mcapio import read
+
+    def active_records():
+        _copy_out(stack, "recorder", "/data/recordings", tmp_path / "copy")
+        files = sorted((tmp_path / "copy" / "recordings").glob("*.mcap.active"))
+        return files and [r for r in read(files[-1]) if r.key.startswith("bikvil/controller/")] and files[-1]
+
+    active = wait_for(lambda: active_records(), timeout=60, interval=1.0)
+    assert active, "no readable controller state in the recorder's active file"
+    r = subprocess.run([sys.executable, "-m", "bikvil_cli", "export-foxglove", str(active), str(tmp_path / "f.mcap")],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0 and "wrote" in r.stdout, r.stderr[-2000:]
 
 
 def _missing_for_pipeline() -> list[str]:
@@ -171,7 +279,7 @@ def test_place_spoon_end_to_end(stack, tmp_path):
         ids = []
         for b in bundles:
             with b.open("rb") as f:
-                r = httpx.post(f"{stack['ingest_url']}/v1/demos", data={"task": TASK},
+                r = httpx.post(f"{stack['ingest_url']}/v1/demos", data={"task": TASK}, headers=AUTH,
                                files={"file": (b.name, f)}, timeout=120)
             assert r.status_code == 201, f"upload of {b.name}: {r.status_code} {r.text}"
             ids.append(r.json()["id"])
@@ -234,7 +342,7 @@ def test_place_spoon_end_to_end(stack, tmp_path):
             d.task = traj_task                 # ingest checks that the file's task matches the form's
             trajectory.save(d, f)
             with f.open("rb") as fh:
-                rr = httpx.post(f"{url}/v1/demos", data={"task": traj_task}, files={"file": (f.name, fh)},
+                rr = httpx.post(f"{url}/v1/demos", data={"task": traj_task}, files={"file": (f.name, fh)}, headers=AUTH,
                                 timeout=120)
             assert rr.status_code == 201, rr.text
         assert wait_for(lambda: tmodels and tmodels[-1].model.n_demos >= 6, timeout=300, interval=1.0), \
@@ -265,7 +373,7 @@ def _copy_out(stack, service: str, src: str, dst: Path) -> None:
 def _demo(url: str, demo_id: str) -> dict:
     import httpx
 
-    return httpx.get(f"{url}/v1/demos/{demo_id}", timeout=10).json()
+    return httpx.get(f"{url}/v1/demos/{demo_id}", headers=AUTH, timeout=10).json()
 
 
 def _stage(url: str, demo_id: str) -> str:
@@ -276,6 +384,32 @@ def _demo_states(stack, task: str) -> str:
     import httpx
 
     try:
-        return httpx.get(f"{stack['ingest_url']}/v1/tasks", timeout=5).text[:2000]
+        return httpx.get(f"{stack['ingest_url']}/v1/tasks", headers=AUTH, timeout=5).text[:2000]
     except Exception as e:
         return f"(ingest unreachable: {e})"
+
+
+def test_stack_with_mujoco_plant(stack):
+    """BIKVIL_PLANT=mujoco reaches the controller: its state names the MuJoCo plant (then back to kinematic)."""
+    if "controller" not in stack["services"]:
+        pytest.skip("the controller adapter is not written yet")
+    from bikvil_shared import topics
+    from bikvil_shared.bus import Bus
+    from bikvil_shared.config import BusConfig
+
+    client, sdk = stack["client"], stack["sdk"]
+    proj = sdk.Project.load(ROOT / "docker-compose.yml", PROJECT, dict(stack["env"], BIKVIL_PLANT="mujoco"))
+    assert proj.services["controller"].spec["environment"]["BIKVIL_PLANT"] == "mujoco"
+    states: list = []
+    bus = Bus("e2e-plant", BusConfig(mode="client", connect=[stack["router"]]), announce=False)
+    try:
+        bus.subscribe(topics.CONTROLLER_STATE.all(), lambda k, m: states.append(m.plant))
+        assert wait_for(lambda: "kinematic" in states, timeout=30), f"plants seen: {set(states)}"
+        proj.up(client, ["controller"], build=False, deps=False)
+        proj.wait_healthy(client, ["controller"], timeout=240)
+        states.clear()
+        assert wait_for(lambda: "mujoco" in states, timeout=60), f"plants seen: {set(states)}"
+    finally:
+        bus.close()
+        stack["project"].up(client, ["controller"], build=False, deps=False)
+        stack["project"].wait_healthy(client, ["controller"], timeout=240)

@@ -97,7 +97,7 @@ def test_images_and_commands_match_the_compose_file():
     for name, svc in compose.items():
         c = work[name]["spec"]["template"]["spec"]["containers"][0]
         assert c["image"] == _expand(svc["image"]), f"{name}: k8s image {c['image']} ≠ compose {svc['image']}"
-        assert svc["build"]["target"] == name and svc["build"]["dockerfile"] == "deploy/Dockerfile"
+        assert svc["build"]["args"]["SERVICE"] == name and svc["build"]["dockerfile"] == "deploy/Dockerfile"
         tags.add(c["image"].rsplit(":", 1)[1])
         if name != "router":
             assert c["args"] == svc["command"], f"{name}: k8s runs {c['args']}, compose {svc['command']}"
@@ -156,6 +156,46 @@ def test_tracking_scales_out_and_ingest_is_exposed():
     assert set(SERVICES) <= set(dep)
 
 
+def _mebibytes(text: str) -> float:
+    """A Kubernetes ("256Mi", "3Gi") or compose ("256m", "3g") memory size in MiB."""
+    m = re.fullmatch(r"(\d+(?:\.\d+)?)\s*([KMG])i?", str(text), re.IGNORECASE)
+    assert m, f"memory size {text!r}"
+    return float(m.group(1)) * {"K": 1 / 1024, "M": 1, "G": 1024}[m.group(2).upper()]
+
+
+def test_every_workload_is_hardened_with_a_memory_limit_matching_compose():
+    """Non-root (the image's uid 10001), read-only root filesystem, no privilege escalation, no capabilities, a
+    memory /tmp, and the memory limit of docker-compose.yml."""
+    compose = _compose()["services"]
+    for name, w in _workloads().items():
+        pod = w["spec"]["template"]["spec"]
+        sc = pod["securityContext"]
+        assert sc["runAsNonRoot"] is True and sc["runAsUser"] == 10001 and sc["fsGroup"] == 10001, name
+        for c in pod["containers"]:
+            csc = c["securityContext"]
+            assert csc["readOnlyRootFilesystem"] is True and csc["allowPrivilegeEscalation"] is False, name
+            assert csc["capabilities"]["drop"] == ["ALL"], name
+            limit = _mebibytes(c["resources"]["limits"]["memory"])
+            assert limit == _mebibytes(compose[name]["mem_limit"]), f"{name}: k8s {limit} MiB vs compose"
+            assert _mebibytes(c["resources"]["requests"]["memory"]) <= limit, name
+            tmp = {m["name"] for m in c["volumeMounts"] if m["mountPath"] == "/tmp"}
+            vols = {v["name"]: v for v in pod["volumes"]}
+            assert tmp and all("emptyDir" in vols[t] for t in tmp), f"{name}: /tmp must be an emptyDir"
+
+
+def test_settings_match_the_compose_defaults():
+    """The variables compose passes to the controller and recorder have the same defaults in the manifests."""
+    compose = _compose()["services"]
+    work = _workloads()
+    for name, keys in {"controller": ["BIKVIL_PLANT", "BIKVIL_HEARTBEAT_TIMEOUT"],
+                       "recorder": ["BIKVIL_RECORD_MAX_MB", "BIKVIL_RECORD_MAX_AGE_S", "BIKVIL_RECORD_FLUSH_S",
+                                    "BIKVIL_RECORD_KEEP_MB", "BIKVIL_RECORD_KEEP_AGE_S"],
+                       "tracking": ["BIKVIL_TRACKING_SHARE_BY"]}.items():
+        env = _env(work[name]["spec"]["template"]["spec"]["containers"][0])
+        for k in keys:
+            assert str(env.get(k)) == _expand(str(compose[name]["environment"][k])), f"{name}: {k}"
+
+
 @pytest.mark.parametrize("bad", ["replicas", "claim", "connect"])
 def test_the_checks_catch_broken_manifests(bad, monkeypatch):
     """The consistency checks are not vacuous: a broken copy of the manifests fails them."""
@@ -167,7 +207,8 @@ def test_the_checks_catch_broken_manifests(bad, monkeypatch):
         deps["tracking"]["spec"]["replicas"] = 1
         check = test_tracking_scales_out_and_ingest_is_exposed
     elif bad == "claim":
-        deps["learner"]["spec"]["template"]["spec"]["volumes"][0]["persistentVolumeClaim"]["claimName"] = "nope"
+        vol = next(v for v in deps["learner"]["spec"]["template"]["spec"]["volumes"] if "persistentVolumeClaim" in v)
+        vol["persistentVolumeClaim"]["claimName"] = "nope"
         check = test_claimed_volumes_exist_and_single_writer
     else:
         deps["ingest"]["spec"]["template"]["spec"]["containers"][0]["env"][2]["value"] = "tcp/127.0.0.1:7447"
