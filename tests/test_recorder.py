@@ -38,7 +38,7 @@ def test_record_then_replay_byte_equal(make_bus, tmp_path):
     assert path.suffix == ".mcap" and not list((tmp_path / "rec").glob("*.active"))
     records = list(read(path))
     assert [r.data for r in records] == sent
-    assert records[0].type == "progress.v1" and records[-1].type == "bikvil.unknown"
+    assert records[0].type == Progress.__struct_config__.tag and records[-1].type == "bikvil.unknown"
 
     # replay into a fresh session
     fresh, player = make_bus("fresh"), make_bus("player")
@@ -87,8 +87,9 @@ def test_export_foxglove(tmp_path):
                     camera=CameraInfo(width=8, height=8, fx=1, fy=1, cx=4, cy=4), rgb=[img], depth=[img])
     w = RotatingWriter(tmp_path / "in")
     now = time.time_ns()
-    w.write(Record("bikvil/demo/t/d/frames", "perception.frames.v1", encode(fb), now, now))
-    w.write(Record("bikvil/x", "progress.v1", encode(Progress(job="j", stage="s", done=1, total=1)), now + 1, now))
+    w.write(Record("bikvil/demo/t/d/frames", FrameBatch.__struct_config__.tag, encode(fb), now, now))
+    tag = Progress.__struct_config__.tag
+    w.write(Record("bikvil/x", tag, encode(Progress(job="j", stage="s", done=1, total=1)), now + 1, now))
     w.write(Record("bikvil/y", "bikvil.unknown", b"\xff\x00", now + 2, now))
     src = w.close()
     out = tmp_path / "fox.mcap"
@@ -98,12 +99,23 @@ def test_export_foxglove(tmp_path):
     encodings = {c.message_encoding for _, c, _ in msgs}
     assert encodings == {"json"}
     names = {s.name for s, _, _ in msgs}
-    assert {"foxglove.CompressedImage", "perception.frames.v1", "progress.v1", "bikvil.raw"} <= names
+    assert {"foxglove.CompressedImage", FrameBatch.__struct_config__.tag, tag, "bikvil.raw"} <= names
     img_msg = next(json.loads(m.data) for s, _, m in msgs if s.name == "foxglove.CompressedImage")
     assert img_msg["format"] == "png" and img_msg["data"]
     for s, _, m in msgs:
         assert s.encoding == "jsonschema" and json.loads(s.data)
         json.loads(m.data)
+
+
+def _replay_cli(make_bus, bus_env, key: str, file) -> list[bytes]:
+    """`bikvil replay FILE --speed 0` into a fresh subscriber of ``key``; the payloads it receives (filling)."""
+    got: list[bytes] = []
+    make_bus("sink").subscribe_raw(key, lambda s: got.append(s.payload.to_bytes()))
+    time.sleep(0.3)
+    r = subprocess.run([sys.executable, "-m", "bikvil_cli", "replay", str(file), "--speed", "0",
+                        "--connect", bus_env["BIKVIL_ZENOH_CONNECT"]], capture_output=True, text=True, env=bus_env)
+    assert r.returncode == 0, r.stderr
+    return got
 
 
 def test_recorder_process_and_cli(bus_env, make_bus, tmp_path):
@@ -121,12 +133,7 @@ def test_recorder_process_and_cli(bus_env, make_bus, tmp_path):
     assert p.wait(15) == 0
     files = list(out.glob("*.mcap"))
     assert len(files) == 1 and len(list(read(files[0]))) == 10
-    got = []
-    make_bus("sink").subscribe_raw("bikvil/test/proc/**", lambda s: got.append(s.payload.to_bytes()))
-    time.sleep(0.3)
-    r = subprocess.run([sys.executable, "-m", "bikvil_cli", "replay", str(files[0]), "--speed", "0",
-                        "--connect", bus_env["BIKVIL_ZENOH_CONNECT"]], capture_output=True, text=True, env=bus_env)
-    assert r.returncode == 0, r.stderr
+    got = _replay_cli(make_bus, bus_env, "bikvil/test/proc/**", files[0])
     assert wait_for(lambda: len(got) == 10)
     bad = subprocess.run([sys.executable, "-m", "bikvil_cli", "replay", str(tmp_path / "nope.mcap")],
                          capture_output=True, text=True, env=bus_env)
@@ -278,12 +285,7 @@ def test_export_and_replay_the_active_file_of_a_running_recorder(bus_env, make_b
         with open(fox, "rb") as f:
             msgs = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages()]
         assert len(msgs) >= len(sent) and {m["done"] for m in msgs} == set(range(20))
-        got = []
-        make_bus("sink").subscribe_raw("bikvil/test/live/**", lambda s: got.append(s.payload.to_bytes()))
-        time.sleep(0.3)
-        r = subprocess.run([sys.executable, "-m", "bikvil_cli", "replay", str(active[0]), "--speed", "0",
-                            "--connect", bus_env["BIKVIL_ZENOH_CONNECT"]], capture_output=True, text=True, env=bus_env)
-        assert r.returncode == 0, r.stderr
+        got = _replay_cli(make_bus, bus_env, "bikvil/test/live/**", active[0])
         assert wait_for(lambda: set(sent) <= set(got), timeout=10)
         assert p.poll() is None
     finally:
