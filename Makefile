@@ -51,7 +51,9 @@ schemas: $(VENV)/.done
 # --- deploy (H8) ---
 # make wheelhouse  → ./wheelhouse (pip download/wheel of every image's dependencies + the bikvil wheels)
 # make base-image  → bikvil/base:bookworm (debootstrap + docker import; no registry needed)
-# make images      → bikvil/<service>:0.1.0 from the wheelhouse (BASE_IMAGE=python:3.11-slim where a registry is)
+# make images      → bikvil/<service>:0.1.0 from the wheelhouse (BASE_IMAGE=python:3.11-slim where a registry is),
+#                    then removes the untagged images the builds leave (BIKVIL_KEEP_BUILD_CACHE=1 keeps the deps
+#                    stages as bikvil/cache:<service> for fast code-only rebuilds); steps in order: deploy/README.md
 BASE_IMAGE ?= bikvil/base:bookworm
 IMAGE_TAG ?= 0.1.0
 .PHONY: base-image

@@ -39,7 +39,7 @@ echo "ci-docker: dockerd up ($(docker info -f '{{.Driver}}' 2>/dev/null) storage
 # on a reused machine every rebuild leaves its old images untagged: drop them (a full disk fails the build)
 docker image prune -f >/dev/null 2>&1 || true
 
-if [ "${BIKVIL_CI_NO_WHEELHOUSE:-0}" != 1 ] && [ ! -f wheelhouse/req/router.txt ]; then
+if [ "${BIKVIL_CI_NO_WHEELHOUSE:-0}" != 1 ] && [ ! -d wheelhouse/code/router ]; then
     deploy/wheelhouse.sh
 fi
 deploy/base/make-base-image.sh bikvil/base:bookworm
