@@ -38,9 +38,11 @@ ROLES: dict[str, dict[str, tuple[str, ...]]] = {
                SUB: ("DEMO_OBJECTS", "DEMO_HANDS", "DEMO_STATUS", "TASK_MODEL", "PROGRESS", "CONTROLLER_STATE",
                      "CONTROLLER_SCENE"),
                SERVE: ("INGEST_UPLOAD",),
-               # the web console (in ingest) shows graphs and operates the robot as operator "console"
-               QUERY: ("TASK_MODEL", "TASK_GRAPH", "CONTROLLER_CMD")},
-    "tracking": {PUT: ("DEMO_OBJECTS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES",)},
+               # the web console (in ingest) shows graphs, asks tracking for new scenes and operates the robot
+               # as operator "console"
+               QUERY: ("TASK_MODEL", "TASK_GRAPH", "SCENE_PERCEIVE", "CONTROLLER_CMD")},
+    "tracking": {PUT: ("DEMO_OBJECTS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES",),
+                 SERVE: ("SCENE_PERCEIVE",)},
     "handpose": {PUT: ("DEMO_HANDS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES",)},
     "learner": {PUT: ("TASK_MODEL", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_TRAJECTORY",),
                 SERVE: ("TASK_MODEL", "TASK_GRAPH")},
@@ -50,7 +52,7 @@ ROLES: dict[str, dict[str, tuple[str, ...]]] = {
     "recorder": {SUB: (EVERY,)},
     "bridge": {PUT: ("ROBOT_JOINT_STATES",), SUB: ("ROBOT_JOINT_TARGETS",)},
     "operator": {PUT: ("CONTROLLER_HEARTBEAT",), SUB: (EVERY,),
-                 QUERY: ("INGEST_UPLOAD", "TASK_MODEL", "TASK_GRAPH", "CONTROLLER_CMD")},
+                 QUERY: ("INGEST_UPLOAD", "TASK_MODEL", "TASK_GRAPH", "SCENE_PERCEIVE", "CONTROLLER_CMD")},
     "viewer": {SUB: ("TASK_MODEL",), QUERY: ("TASK_MODEL", "TASK_GRAPH")},
 }
 #: operator names of roles that command the controller but are not operators themselves
