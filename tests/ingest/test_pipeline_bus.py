@@ -8,7 +8,7 @@ import cv2
 import httpx
 import numpy as np
 
-from bikvil_proto import Ack, ErrorReply, NDArray, Progress
+from bikvil_proto import Ack, ErrorReply, Header, NDArray, Progress
 from bikvil_proto.demo import DemoStatus, DemoTrajectory, DemoUpload
 from bikvil_proto.model import Coordination, TaskModel, TaskModelUpdate
 from bikvil_proto.perception import FrameBatch, HandTracks, ObjectTracks
@@ -81,7 +81,8 @@ def test_bundle_through_pipeline_and_restart(ingest_server, make_bus, make_bundl
     # the learner publishes a model that used this demo → learned; GET model returns it
     model = TaskModel(task="pour", n_demos=1, objects=[], edges=[],
                       coordination=Coordination(strategy="uncoordinated_unimanual"), demos=[demo])
-    bus.put(topics.TASK_MODEL.key(task="pour"), TaskModelUpdate(model=model, revision=3))
+    bus.put(topics.TASK_MODEL.key(task="pour"), TaskModelUpdate(model=model, revision=3,
+                                                                  header=Header(source="learner-test")))
     assert wait_for(lambda: httpx.get(f"{srv3.url}/v1/demos/{demo}").json()["stage"] == "learned", 10)
     m = httpx.get(f"{srv3.url}/v1/tasks/pour/model").json()
     assert m["revision"] == 3 and m["model"]["demos"] == [demo]
@@ -115,8 +116,7 @@ def test_bundle_hands_pass_through_and_trajectory_upload(ingest_server, make_bus
     bad = r.json()["id"]
     assert wait_for(lambda: httpx.get(f"{srv.url}/v1/demos/{bad}").json()["stage"] == "tracking", 10)
     n_before = len(got.of(FrameBatch))
-    bus.put(topics.PROGRESS.key(service="tracking", task="pour", job=bad),
-            Progress(job=bad, stage="failed", done=0, total=1, message="no object found"))
+    bus.put(topics.DEMO_STATUS.key(task="pour", demo=bad), DemoStatus.failure("pour", bad, "tracking", "no object found"))
     assert wait_for(lambda: httpx.get(f"{srv.url}/v1/demos/{bad}").json()["stage"] == "failed", 10)
     assert "tracking failed: no object found" in httpx.get(f"{srv.url}/v1/demos/{bad}").json()["messages"][-1]
     assert httpx.post(f"{srv.url}/v1/demos/{bad}/republish").status_code == 200

@@ -19,11 +19,12 @@ from bikvil_proto.perception import HandTracks, ObjectTracks
 from bikvil_shared import topics, trajectory
 from bikvil_shared.bus import Bus
 
-from . import bundles, frames, pipeline
+from . import bundles, frames, pipeline, recordings, trust
+from .auth import ensure_token
 from .errors import IngestError, bad
 from .settings import IngestSettings
 from .store import DemoRecord, DemoStore
-from .validate import check_token, check_upload
+from .validate import check_upload
 
 log = logging.getLogger("bikvil.ingest")
 
@@ -35,6 +36,7 @@ class IngestService:
         self.settings = settings
         self.bus = bus
         self.store = DemoStore(settings.store_dir)
+        self.auth = ensure_token(settings)   # HTTP and DemoUpload.token (a token is generated when none is set)
         for p in self.store.load_problems:
             log.warning("store: %s", p)
         self.models: dict[str, TaskModelUpdate] = {}
@@ -55,8 +57,6 @@ class IngestService:
             self.bus.subscribe(topics.DEMO_HANDS, self._on_hands)
             self.bus.subscribe(topics.TASK_MODEL, self._on_model)
             self.bus.subscribe(topics.DEMO_STATUS, self._on_status)
-            for service in pipeline.PERCEPTION_SERVICES:
-                self.bus.subscribe(topics.PROGRESS.all(service=service), self._on_progress)
             self.bus.queryable(topics.INGEST_UPLOAD, self._on_upload_query)
             self.bus.watch_alive(self._on_alive, history=False)
         self._worker.start()
@@ -76,10 +76,16 @@ class IngestService:
         return self._jobs.unfinished_tasks
 
     # -- uploads ----------------------------------------------------------------------------------
-    def upload(self, task: str | None, filename: str, data: bytes, token: str | None) -> tuple[DemoRecord, bool]:
-        """Validate and store an upload; (record, duplicate). Raises IngestError (4xx) naming the problem."""
-        check_token(self.settings, token)
+    def upload(self, task: str | None, filename: str, data: bytes, token: str | None,
+               fields: dict | None = None) -> tuple[DemoRecord, bool]:
+        """Validate and store an upload; (record, duplicate). Raises IngestError (4xx) naming the problem.
+        A camera recording is converted into a bundle first (``fields``: its form fields, see recordings.py)."""
+        self.auth.check_token(token, "upload")
+        rec_sha = None
+        if recordings.is_recording(data):
+            data, rec_sha = recordings.to_bundle(task, filename, data, fields, self.settings)
         c = check_upload(task, filename, data, self.settings)
+        c.sha256 = rec_sha or c.sha256
         with self.store.lock:
             old = self.store.find_by_sha(c.sha256)
             if old is not None:
@@ -174,17 +180,6 @@ class IngestService:
         self.store.update(rec.id, done="handpose", message="hand result in")
         self._jobs.put(("assemble", rec.id))
 
-    def _on_progress(self, key: str, msg: Progress) -> None:
-        """A perception service that gives up on a demo says so with Progress(stage="failed")."""
-        if msg.stage != "failed":
-            return
-        names = topics.PROGRESS.parse(key)
-        rec = self.store.get(names["job"])
-        if rec is None or rec.task != names["task"] or rec.stage in ("learned", "failed"):
-            return
-        service = names["service"]
-        self._fail(rec.id, f"{service} failed: {msg.message}")
-
     #: stages whose demos are re-sent when a service of that kind (re)appears on the bus
     RESEND_ON = {"tracking": ("accepted", "tracking", "handpose"), "handpose": ("accepted", "tracking", "handpose"),
                  "learner": ("trajectory",)}
@@ -201,18 +196,28 @@ class IngestService:
                 self._jobs.put(("resume", rec.id))
 
     def _on_status(self, key: str, msg: DemoStatus) -> None:
-        """The learner refusing a demo (DemoStatus stage="failed" from another service) fails it here too."""
+        """Another service giving up on a demo (DemoStatus stage="failed": tracking, handpose, the learner) fails
+        it here, in the demo's record, with that service's reason."""
         if msg.stage != "failed" or msg.header.source == self.bus.instance:
             return
         rec = self.store.get(msg.demo)
         if rec is None or rec.task != msg.task or rec.stage in ("learned", "failed"):
             return
-        self._fail(rec.id, f"learner: {msg.message}")
+        why = trust.failure_problem(msg, rec)
+        if why:
+            log.warning("refused a failure of demo %s/%s: %s", msg.task, msg.demo, why)
+            return
+        self._fail(rec.id, f"{msg.service or msg.header.source or 'a service'} failed: {msg.message}")
 
     def _on_model(self, key: str, msg: TaskModelUpdate) -> None:
         task = msg.model.task
-        old = self.models.get(task)
-        if old is not None and old.revision > msg.revision:
+        old = self.models.get(task) if isinstance(task, str) else None
+        why = trust.model_problem(key, msg, old, self.settings.max_revision_step)
+        if why:
+            log.warning("refused a model update on %s (revision %d from %r): %s", key, msg.revision,
+                        msg.header.source, why)
+            return
+        if trust.is_repeat(msg, old):
             return
         self.models[task] = msg
         self.store.put_model(task, encode(msg))

@@ -51,18 +51,6 @@ def check_task(task: str | None) -> str:
         raise bad("bad_task", str(e), "task") from None
 
 
-def check_token(settings: IngestSettings, given: str | None) -> None:
-    """401 unless the settings need no token or ``given`` equals it."""
-    if not settings.token:
-        return
-    if not given:
-        raise IngestError(401, "unauthorized", "this server needs a token: send 'Authorization: Bearer <token>'",
-                          "Authorization")
-    import hmac
-    if not hmac.compare_digest(given.encode(), settings.token.encode()):
-        raise IngestError(401, "unauthorized", "the token is wrong", "Authorization")
-
-
 def check_archive(data: bytes, filename: str, s: IngestSettings) -> zipfile.ZipFile:
     """Open ``data`` as a zip and run the zip-slip and bomb checks; the open ZipFile on success."""
     if not data:
