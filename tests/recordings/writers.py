@@ -6,6 +6,7 @@ camera's 3×3 intrinsics; depth is written registered (same camera) unless a wri
 from __future__ import annotations
 
 import json
+import struct
 from fractions import Fraction
 from pathlib import Path
 
@@ -176,42 +177,67 @@ def k4a_calibration(Kc: np.ndarray, Kd: np.ndarray, R: np.ndarray, t: np.ndarray
 
 
 def write_mkv(path: Path, colors, depths, times, calibration: dict | None, color_fmt: str = "bgra",
-              depth_fmt: str = "gray16be", with_depth: bool = True, depth_times=None) -> Path:
-    """An MKV in k4arecorder's track layout: COLOR (raw bgra/nv12 or mjpeg), DEPTH (raw gray16be millimetres),
-    ``calibration.json`` attached. ``times`` in seconds."""
+              depth_fmt: str = "gray16be", with_depth: bool = True, depth_times=None, fps: int = 20) -> Path:
+    """An MKV in k4arecorder's track layout: COLOR (raw bgra / nv12 through PyAV's encoder, or MJPG packets),
+    DEPTH (raw big-endian 16-bit millimetre packets, fourcc b16g: the real file's depth track as the template;
+    ``depth_fmt="gray"`` writes 8-bit depth instead), ``calibration.json`` attached. ``times`` in seconds."""
     import av
+    import cv2
     depth_times = times if depth_times is None else depth_times
-    c = av.open(str(path), "w", format="matroska")
+    real = av.open(str(Path(__file__).resolve().parents[1] / "data" / "azure-kinect" / "recording.mkv"))
+    c = av.open(str(path), "w", format="matroska", options={"allow_raw_vfw": "1"})
+    tb = Fraction(1, 1_000_000)
     h, w = colors[0].shape[:2]
-    cs = c.add_stream("mjpeg" if color_fmt == "mjpeg" else "rawvideo", rate=30)
-    cs.width, cs.height = w, h
-    cs.pix_fmt = "yuvj422p" if color_fmt == "mjpeg" else color_fmt
-    cs.time_base = Fraction(1, 1_000_000)
+    if color_fmt == "mjpeg":
+        cs = c.add_stream_from_template(real.streams.video[0])
+    else:
+        cs = c.add_stream("rawvideo", rate=fps)
+        cs.width, cs.height, cs.pix_fmt = w, h, color_fmt
+    cs.time_base = tb
     cs.metadata["title"] = "COLOR"
     ds = None
     if with_depth:
         dh, dw = depths[0].shape
-        ds = c.add_stream("rawvideo", rate=30)
+        ds = c.add_stream("rawvideo", rate=fps)
         ds.width, ds.height, ds.pix_fmt = dw, dh, depth_fmt
-        ds.time_base = Fraction(1, 1_000_000)
+        ds.time_base = tb
         ds.metadata["title"] = "DEPTH"
     if calibration is not None:
         c.add_attachment("calibration.json", "application/octet-stream", json.dumps(calibration).encode())
+
+    def raw(stream, data: bytes, t: float):
+        p = av.Packet(data)
+        p.stream, p.time_base = stream, tb
+        p.pts = p.dts = int(round(t * 1e6))
+        c.mux(p)
+
     for i, rgb in enumerate(colors):
-        f = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24").reformat(format=cs.pix_fmt)
-        f.pts, f.time_base = int(round(times[i] * 1e6)), Fraction(1, 1_000_000)
-        for p in cs.encode(f):
-            c.mux(p)
+        if color_fmt == "mjpeg":
+            ok, jpg = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
+            raw(cs, jpg.tobytes(), times[i])
+        else:
+            f = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24").reformat(format=color_fmt)
+            f.pts, f.time_base = int(round(times[i] * 1e6)), tb
+            for p in cs.encode(f):
+                c.mux(p)
         if ds is not None:
             mm = depth_mm(depths[i])
-            arr = mm if depth_fmt.startswith("gray16") else (mm // 256).astype(np.uint8)
-            df = av.VideoFrame.from_ndarray(arr, format="gray16le" if depth_fmt.startswith("gray16") else "gray")
-            df = df.reformat(format=depth_fmt)
-            df.pts, df.time_base = int(round(depth_times[i] * 1e6)), Fraction(1, 1_000_000)
+            df = av.VideoFrame.from_ndarray(mm, format="gray16le").reformat(format=depth_fmt) \
+                if depth_fmt == "gray16be" else \
+                av.VideoFrame.from_ndarray((mm // 256).astype(np.uint8), format="gray").reformat(format=depth_fmt)
+            df.pts, df.time_base = int(round(depth_times[i] * 1e6)), tb
             for p in ds.encode(df):
                 c.mux(p)
-    for s in [cs] + ([ds] if ds is not None else []):
-        for p in s.encode():
+    for st in ((cs,) if color_fmt != "mjpeg" else ()) + ((ds,) if ds is not None else ()):
+        for p in st.encode():
             c.mux(p)
     c.close()
+    real.close()
+    if with_depth and depth_fmt == "gray16be":
+        # FFmpeg writes raw 16-bit video as a bottom-up BI_RGB bitmap header; k4arecorder writes fourcc b16g
+        data = Path(path).read_bytes()
+        dh, dw = depths[0].shape
+        old = struct.pack("<IiiHHI", 40, dw, -dh, 1, 16, 0)
+        assert data.count(old) == 1, "depth track header not found"
+        Path(path).write_bytes(data.replace(old, struct.pack("<IiiHH", 40, dw, dh, 1, 16) + b"b16g"))
     return path
