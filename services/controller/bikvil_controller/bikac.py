@@ -28,6 +28,7 @@ from .constraints import frame_pose
 from .qp import QPSettings, TaskStack, velocity_bounds
 from .robot import SIDES, Robot
 from .taskplan import HandPlan, KeypointTask, compile_plan
+from .keypoints import KeypointBatch
 from .vmp_table import FastVMP, ShapeTable
 from .world import World, inverse
 
@@ -133,6 +134,7 @@ class BiKAC:
         durations = [t.msg.vmp.duration for p in self.plans.values() for t in p.tasks if t.msg.vmp is not None]
         self.duration = max(self.s.min_duration, self.s.time_scale * max(durations, default=0.0))
         self._vmps: dict[int, FastVMP] = {}
+        self._batches: dict[str, KeypointBatch] = {}   # side → its keypoint tasks as arrays (keypoints.py)
         self._static_frames: dict = {}       # virtual masters: (R, o) in the base frame, once
         self._object_frames: dict = {}       # (R, o) of a frame in its object's own frame, once (rigid objects)
         self._cycle_frames: dict = {}
@@ -228,37 +230,34 @@ class BiKAC:
         s = self.transport_phase()
         sdot = -1.0 / self.duration if 0.0 < s < 1.0 or (s == 1.0 and self.transport_t0 is not None) else 0.0
         obj = self.plans[side].obj
+        frames = []
         for i, task in enumerate(self.plans[side].tasks):
             R, o = self._frame(task)
-            w_p = self.s.priority_decay ** task.priority
             if task.constraint.type == "pose":
-                self._pose_task(stack, i, task, R, o, s, w_p, J, T, obj, errors)
+                self._pose_task(stack, i, task, R, o, s, self.s.priority_decay ** task.priority, J, T, obj, errors)
                 continue
+            frames.append((R, o))
             key = (obj, task.keypoint)
             if key not in self.kp_tcp:
                 p_obj = self.world.objects[obj].points[task.keypoint]
                 self.kp_tcp[key] = self.world.objects[obj].tcp_to_object[:3, :3] @ p_obj \
                     + self.world.objects[obj].tcp_to_object[:3, 3]
-            r = T[:3, :3] @ self.kp_tcp[key]           # keypoint from the TCP (world axes)
-            x = r + T[:3, 3]
-            xl = R.T @ (x - o)
-            vmp = self._vmps.get(id(task))
-            if vmp is None:
+            if id(task) not in self._vmps:   # start: the keypoint where transport begins; goal: on the manifold
+                xl = R.T @ (T[:3, :3] @ self.kp_tcp[key] + T[:3, 3] - o)
                 goal_hint = np.asarray(task.msg.vmp.goal, float) if task.msg.vmp is not None and \
                     len(task.msg.vmp.goal) == 3 else xl
-                goal = task.constraint.closest(goal_hint)
-                vmp = self._vmps[id(task)] = FastVMP(self._tables[id(task)], xl, goal)
-            Jk = J[:3] - _skew(r) @ J[3:]
-            yl, dyl = vmp.eval(s)
-            e_l = task.constraint.residual(xl)
-            # tracking b1 = R ẏ ṡ − k_p (x − y) = R (ẏ ṡ − k_p (x̄ − ȳ)) and manifold b2 = −k_p R e (local frame) share
-            # J_k: w1‖J_k v − b1‖² + w2‖J_k v − b2‖² has the minimiser of (w1 + w2)‖J_k v − (w1 b1 + w2 b2)/(w1 + w2)‖²
-            w1 = w_p * self.s.w_track
-            w2 = w_p * self.s.w_manifold * (1.0 - s) ** 2
-            if w1 + w2 > 0:
-                k = self.s.k_p
-                stack.add(Jk, R @ ((w1 * (dyl * sdot - k * (xl - yl)) - w2 * k * e_l) / (w1 + w2)), w1 + w2)
-            errors[task.name] = _norm(e_l)
+                self._vmps[id(task)] = FastVMP(self._tables[id(task)], xl, task.constraint.closest(goal_hint))
+        if not frames:
+            return
+        batch = self._batches.get(side)
+        if batch is None:
+            tasks = [t for t in self.plans[side].tasks if t.constraint.type != "pose"]
+            batch = self._batches[side] = KeypointBatch(
+                tasks, [self.kp_tcp[(obj, t.keypoint)] for t in tasks], [self._vmps[id(t)] for t in tasks],
+                [self.s.priority_decay ** t.priority for t in tasks])
+        A, b, w, err = batch.rows(frames, T, J, s, sdot, self.s.k_p, self.s.w_track, self.s.w_manifold)
+        stack.add_rows(A, b, w)
+        errors.update(zip(batch.names, err.tolist()))
 
     def _pose_task(self, stack: TaskStack, i: int, task: KeypointTask, R: np.ndarray, o: np.ndarray, s: float,
                    w_p: float, J: np.ndarray, T: np.ndarray, slave: str,

@@ -86,16 +86,28 @@ class TaskStack:
         self._diag[:] = 0.0
         self._fdiag[:] = 0.0
 
+    def _reserve(self, rows: int) -> None:
+        while rows > self._b.shape[0]:
+            self._M = np.vstack([self._M, np.empty_like(self._M)])
+            self._b = np.concatenate([self._b, np.empty_like(self._b)])
+
     def add(self, A: np.ndarray, b: np.ndarray, weight: float) -> None:
         """Add w‖A v − b‖² to the cost (A: (m, nv), b: (m,))."""
         if weight <= 0:
             return
         m, n = A.shape[0], self.rows
-        if n + m > self._b.shape[0]:
-            self._M = np.vstack([self._M, np.empty_like(self._M)])
-            self._b = np.concatenate([self._b, np.empty_like(self._b)])
+        self._reserve(n + m)
         sw = math.sqrt(weight)
         np.multiply(A, sw, out=self._M[n:n + m])
+        np.multiply(b, sw, out=self._b[n:n + m])
+        self.rows = n + m
+
+    def add_rows(self, A: np.ndarray, b: np.ndarray, weights: np.ndarray) -> None:
+        """Add Σ_r w_r (A_r v − b_r)² (one weight per row; rows of weight 0 add nothing)."""
+        m, n = A.shape[0], self.rows
+        self._reserve(n + m)
+        sw = np.sqrt(weights)
+        np.multiply(A, sw[:, None], out=self._M[n:n + m])
         np.multiply(b, sw, out=self._b[n:n + m])
         self.rows = n + m
 
