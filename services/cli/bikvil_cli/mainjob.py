@@ -17,6 +17,7 @@ import threading
 import time
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import typer
 
@@ -156,8 +157,10 @@ class Operator:
             self._beat.clear()
 
 
-def render_video(task: str, model, seed: int, path: Path, keypoints: dict | None = None) -> Path | None:
-    """A MuJoCo reproduction of ``model`` in the same new scene, rendered to mp4 (None if rendering is unavailable)."""
+def render_video(task: str, model, seed: int, path: Path, keypoints: dict | None = None, scene=None,
+                 sd=None) -> Path | None:
+    """A MuJoCo reproduction of ``model`` in the same new scene, rendered to mp4 (None if rendering is unavailable);
+    ``scene``/``sd``: the perceived Scene and its synthetic demo (the true meshes shown in the perceived frames)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from bikvil_controller.bikac import BiKACSettings
     from bikvil_controller.mujoco_plant import MujocoPlant
@@ -167,11 +170,15 @@ def render_video(task: str, model, seed: int, path: Path, keypoints: dict | None
     from bikvil_controller.scene import build_world
 
     robot = Robot()
-    scene, insts = new_scene(task, seed, keypoints=keypoints)
-    world = build_world(scene)
-    for name, o in world.objects.items():
-        o.anchors = dict(insts[name].anchors)
-        o.mesh_vertices = insts[name].vertices
+    if scene is not None:
+        from .newscene import world_for_video
+        world = world_for_video(scene, sd)
+    else:
+        scene, insts = new_scene(task, seed, keypoints=keypoints)
+        world = build_world(scene)
+        for name, o in world.objects.items():
+            o.anchors = dict(insts[name].anchors)
+            o.mesh_vertices = insts[name].vertices
     plant = MujocoPlant(robot)
     plant.set_world(world)
     try:
@@ -186,7 +193,9 @@ def render_video(task: str, model, seed: int, path: Path, keypoints: dict | None
 
 
 def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int, video: bool,
-            timeout: float) -> JobResult:
+            timeout: float, masks: bool = False) -> JobResult:
+    """The whole job; ``masks``: upload the bundles with their synthetic masks (comparison only; by default
+    ``masks/`` is stripped before upload, as a real recording has none)."""
     from bikvil_proto.demo import DemoTrajectory
     from bikvil_proto.model import TaskModelUpdate
     from bikvil_shared.bus import Bus
@@ -196,6 +205,10 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     res.bundles = make_bundles(task, demos, seed, out / "bundles", width, height)
+    if not masks:
+        from .newscene import strip_masks
+        for b in res.bundles:
+            strip_masks(b)
     res.timings["render_s"] = time.time() - t0
 
     port, http_port = _free_port(), _free_port()
@@ -275,17 +288,26 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         (out / "graph_check.json").write_text(json.dumps(res.graph_check, indent=1))
         res.notes.append(f"graph: {describe(res.graph_check)} (learned from {len(learned)} of {demos} demos)")
 
-        from .keypoints import perceived_keypoints
+        from .newscene import perceive_http, pour_judgement, snapshot, true_final_poses
 
-        keypoints = perceived_keypoints(data, task, ids, res.bundles)   # the model's points on new objects
+        snap_path, _, sd_new = snapshot(task, seed, out / "new_scene", width, height)
+        t2 = time.time()
+        scene = perceive_http(url, task, snap_path)        # the head camera's snapshot, perceived
+        res.timings["scene_perception_s"] = time.time() - t2
+        (out / "scene.json").write_text(json.dumps(msgspec.to_builtins(scene), indent=1))
+        res.notes.append(f"new scene: perceived {', '.join(o.name for o in scene.objects)} from the head camera "
+                         f"({snap_path})")
         t2 = time.time()
         op = Operator(bus)
         op.cmd("load", task=task)
-        scene, insts = new_scene(task, seed, keypoints=keypoints)
         op.cmd("set_scene", scene=scene)
         final = op.run(timeout=180)
         res.timings["reproduction_s"] = time.time() - t2
-        res.success, detail = judge(task, final.objects, insts)
+        if task == "pour_water":
+            res.success, detail = pour_judgement(scene, op.states, sd_new)
+        else:
+            res.success, detail = judge(task, true_final_poses(scene, final.objects, sd_new),
+                                        {o.name: o for o in sd_new.objects})
         detail["controller_state"] = final.state
         if final.state != "done":
             res.success = False
@@ -293,7 +315,7 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         (out / "reproduction.json").write_text(json.dumps({"success": res.success, **detail}, indent=1))
         if video:
             t3 = time.time()
-            res.video = render_video(task, model, seed, out / "reproduction.mp4", keypoints)
+            res.video = render_video(task, model, seed, out / "reproduction.mp4", scene=scene, sd=sd_new)
             res.timings["video_s"] = time.time() - t3
     finally:
         if bus is not None:
@@ -310,8 +332,13 @@ def main_job(task: str = typer.Option("place_spoon_1", help="synthetic task styl
              width: int = typer.Option(640, help="render width (px)"),
              height: int = typer.Option(480, help="render height (px)"),
              video: bool = typer.Option(True, help="render the reproduction to an mp4 (MuJoCo, EGL)"),
-             timeout: float = typer.Option(1800, help="seconds to wait for the model")):
-    """Run the whole pipeline end to end on the embedded default and print where the results are."""
+             timeout: float = typer.Option(1800, help="seconds to wait for the model"),
+             with_masks: bool = typer.Option(False, "--with-masks", help="also run the job with the bundles' "
+                                             "synthetic masks uploaded (into OUT/with-masks) and print both")):
+    """Run the whole pipeline end to end on the embedded default and print where the results are.
+
+    The bundles are uploaded without masks and the new scene is perceived from the robot's head camera; the
+    synthetic ground truth only judges (graph_check.json, the success line)."""
     import signal
 
     def on_term(signum, frame):
@@ -320,6 +347,8 @@ def main_job(task: str = typer.Option("place_spoon_1", help="synthetic task styl
     signal.signal(signal.SIGTERM, on_term)   # so the services are stopped on SIGTERM too
     try:
         res = run_job(task, demos, seed, out.resolve(), width, height, video, timeout)
+        masked = run_job(task, demos, seed, out.resolve() / "with-masks", width, height, False, timeout,
+                         masks=True) if with_masks else None
     except (RuntimeError, TimeoutError, ValueError) as e:
         typer.echo(f"main job failed: {e}", err=True)
         raise typer.Exit(1)
@@ -337,6 +366,10 @@ def main_job(task: str = typer.Option("place_spoon_1", help="synthetic task styl
     for n in res.notes:
         typer.echo(f"note:         {n}")
     typer.echo("timings:      " + ", ".join(f"{k} {v:.1f}" for k, v in res.timings.items()))
+    if masked is not None:
+        for n in masked.notes:
+            typer.echo(f"with masks:   {n}")
+        typer.echo(f"with masks:   success {masked.success} ({masked.out})")
     typer.echo(f"success:      {res.success}"
                + ("  (the pipeline ran; the reproduction missed its criterion, see reproduction.json)"
                   if res.success is False else ""))

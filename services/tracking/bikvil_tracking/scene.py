@@ -6,8 +6,9 @@ camera's pose in the robot base frame, from the robot's kinematics), the model's
 each object's canonical reference (:class:`.pipeline.CanonicalRef`: the candidate points the task's first demo
 fixed, in that demo's camera frame, with its table normal).
 
-1. **Segment**: table plane (RANSAC) and 3-D clusters above it (:class:`.masks.DepthSegmenter`, with
-   ``min_height_m`` low enough for a 3 mm table mat); clusters touching the border are arms, not objects.
+1. **Segment**: table plane (RANSAC) and 3-D clusters above it (:class:`.masks.DepthSegmenter`) at two
+   heights: ``min_height_m`` (low enough for a 3 mm table mat) and ``stack_height_m``, so that an object lying
+   on a mat is split from it (:func:`segment_snapshot`); clusters touching the border are arms, not objects.
 2. **Register** every reference onto every cluster with tracking's registration (:func:`.register.register`:
    turned on the table when the object has a footprint axis, then trimmed ICP), the reference first scaled by
    s = the geometric mean ratio of the footprint widths (another instance of the category is a little larger or
@@ -57,6 +58,8 @@ class SceneSettings:
     Override with ``BIKVIL_SCENE_<FIELD>``."""
 
     min_height_m: float = 0.002      #: object pixels lie this far above the table (a table mat is 3 mm thick)
+    stack_height_m: float = 0.005    #: objects standing up rise above this (m): they are split off a flat one
+                                     #: they lie on
     plane_inlier_m: float = 0.0015   #: table plane RANSAC inlier distance (m); below the mat's thickness
     min_cluster_pixels: int = 150    #: smaller clusters above the table are noise (pixels)
     max_points: int = 3000           #: points of a cluster used to register and score (subsampled)
@@ -126,15 +129,33 @@ def _features(pts: np.ndarray, frame: np.ndarray) -> np.ndarray:
 
 def segment_snapshot(depth: np.ndarray, K: np.ndarray, s: TrackingSettings, ss: SceneSettings
                      ) -> tuple[list[np.ndarray], tuple[np.ndarray, float]]:
-    """(cluster masks, table plane (n, d): n·x + d = 0, n (3,) in the camera frame towards the camera)."""
-    ms = type(s.masks)(**{**s.masks.__dict__, "min_height_m": ss.min_height_m, "plane_inlier_m": ss.plane_inlier_m,
-                          "min_cluster_pixels": ss.min_cluster_pixels, "sam_checkpoint": ""})
-    seg = DepthSegmenter(K, [], ms)
+    """(cluster masks, table plane (n, d): n·x + d = 0, n (3,) in the camera frame towards the camera).
+
+    Two height levels: clusters above ``min_height_m`` (flat objects such as a mat, with whatever lies on
+    them) and above ``stack_height_m`` (objects standing up). A low cluster that the high clusters inside it
+    cover less than half of is a flat object; it is kept without them (a banana lying on a mat: the mat and the
+    banana); the high clusters are kept as they are."""
+    def level(h: float, plane=None):
+        ms = type(s.masks)(**{**s.masks.__dict__, "min_height_m": h, "plane_inlier_m": ss.plane_inlier_m,
+                              "min_cluster_pixels": ss.min_cluster_pixels, "sam_checkpoint": ""})
+        seg = DepthSegmenter(K, [], ms)
+        seg.plane = plane
+        return seg._clusters(depth)[1], seg.plane
+
     try:
-        _, clusters = seg._clusters(depth)
+        low, plane = level(ss.min_height_m)
+        high, _ = level(ss.stack_height_m, plane)
     except MaskError as e:
         raise SceneError(f"snapshot: no table plane found in the depth ({e})") from None
-    return clusters, seg.plane
+    out = list(high)
+    for c in low:
+        inside = [h for h in high if (h & c).sum() > 0.5 * h.sum()]
+        cover = np.logical_or.reduce(inside) & c if inside else np.zeros_like(c)
+        if cover.sum() < 0.5 * c.sum():
+            rest = c & ~cover
+            if rest.sum() >= ss.min_cluster_pixels:
+                out.append(rest)
+    return out, plane
 
 
 def yaw_icp(src: np.ndarray, view: np.ndarray, yaw0: float, t0: np.ndarray, iters: int, trim: float
