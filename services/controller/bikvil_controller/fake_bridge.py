@@ -33,8 +33,8 @@ def main(argv=None) -> int:
         stop = threading.Event()
 
         def on_targets(key, m: JointTargets):
-            if tuple(m.joint_names) != JOINT_NAMES or len(m.q) != len(JOINT_NAMES):
-                return
+            if tuple(m.joint_names) != JOINT_NAMES or len(m.q) != len(JOINT_NAMES) or not np.isfinite(m.q).all():
+                return  # another joint order, or a non-finite target: a real bridge ignores it too
             with lock:
                 st["target"] = np.asarray(m.q, float)
                 st["hands"] = dict(m.hands_closed)

@@ -11,6 +11,7 @@ Loading by task name queries ``bikvil/task/<task>/model`` (TaskModelUpdate or Ta
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -42,6 +43,9 @@ class ServiceSettings:
     model_timeout: float = 5.0
     #: bridge plant: joint states older than this halt the arms, s
     bridge_timeout: float = 0.2
+    #: longest another Python thread (state stream, bus callbacks) holds the interpreter before the control
+    #: thread gets it, s (Python's default 5 ms would cost whole periods at 1 kHz; sys.setswitchinterval)
+    switch_interval: float = 1e-4
 
 
 def make_plant(kind: str, robot: Robot, bus: Bus, robot_name: str, bridge_timeout: float = 0.2) -> Plant:
@@ -75,6 +79,7 @@ class ControllerService:
         self.plant = make_plant(s.plant, self.robot, bus, s.robot, s.bridge_timeout)
         self.runner = Runner(s.robot, self.robot, self.plant, runner_settings, fetch_model=self._fetch_model)
         self._stop = threading.Event()
+        sys.setswitchinterval(s.switch_interval)
         self._state_pub = bus.publisher(topics.CONTROLLER_STATE.key(robot=s.robot), block=False)
         bus.queryable(topics.CONTROLLER_CMD.all(robot=s.robot), self._on_cmd)
         bus.subscribe(topics.CONTROLLER_HEARTBEAT.all(robot=s.robot), self._on_heartbeat)

@@ -75,9 +75,19 @@ class FastVMP:
         self._h = np.vstack([self.g, table.via_y, self.y0]) - table.f_anchor
         self._slope = np.diff(self._h, axis=0) / np.diff(self._s)[:, None]
 
+    @property
+    def anchor_s(self) -> np.ndarray:
+        """Phases of h's anchors (goal 0, via points, start 1)."""
+        return self._s
+
+    def h_at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(h(s), dh/ds) of the piecewise-linear part (s clipped to [0, 1])."""
+        s = 0.0 if s < 0.0 else 1.0 if s > 1.0 else s
+        i = 0 if len(self._s) == 2 else min(int(np.searchsorted(self._s, s, side="right")) - 1, len(self._slope) - 1)
+        return self._h[i] + self._slope[i] * (s - self._s[i]), self._slope[i]
+
     def eval(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """(y(s), dy/ds)."""
         f, df = self.table(s)
-        s = 0.0 if s < 0.0 else 1.0 if s > 1.0 else s
-        i = 0 if len(self._s) == 2 else min(int(np.searchsorted(self._s, s, side="right")) - 1, len(self._slope) - 1)
-        return self._h[i] + self._slope[i] * (s - self._s[i]) + f, self._slope[i] + df
+        h, dh = self.h_at(s)
+        return h + f, dh + df
