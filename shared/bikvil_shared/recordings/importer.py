@@ -40,8 +40,8 @@ class ImportOptions:
     color_topic: str | None = None
     depth_topic: str | None = None
     info_topic: str | None = None
-    limits: RecordingLimits = field(default_factory=RecordingLimits)
-    segment: SegmentSettings = field(default_factory=SegmentSettings)
+    limits: RecordingLimits = field(default_factory=RecordingLimits.from_env)
+    segment: SegmentSettings = field(default_factory=SegmentSettings.from_env)
 
 
 @dataclass

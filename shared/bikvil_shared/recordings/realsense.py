@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .common import Budget, Calibration, RecordingError, Source
-from .rosbag import _events, camera_from_info, open_reader
+from .rosbag import _events, camera_from_info, closed_on_error, open_reader
 
 STREAM = re.compile(r"^/device_\d+/sensor_(\d+)/(Depth|Color)_(\d+)/image/data$")
 
@@ -46,7 +46,7 @@ def quat_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
 def read_realsense(path: Path, budget: Budget, where: str) -> Source:
     """Open a RealSense .bag: both cameras, depth scale and extrinsics from the info topics, then image events."""
     r = open_reader(path, where)
-    try:
+    with closed_on_error(r, where, "RealSense bag"):
         topics = {c.topic for c in r.connections}
         streams = {m.group(2): t for t in sorted(topics) if (m := STREAM.match(t))}
         if "Depth" not in streams:
@@ -93,10 +93,4 @@ def read_realsense(path: Path, budget: Budget, where: str) -> Source:
         calib = Calibration(ccam, dcam, Rc.T @ Rd, Rc.T @ (td - tc))
         info = {"format": "realsense-bag", "color_topic": streams["Color"], "depth_topic": streams["Depth"],
                 "depth_scale": scale}
-    except RecordingError:
-        r.close()
-        raise
-    except Exception as e:
-        r.close()
-        raise RecordingError(f"{where}: unreadable RealSense bag ({type(e).__name__}: {e})") from None
     return Source(calib, _events(r, streams["Color"], streams["Depth"], budget, where, scale), info, r.close)

@@ -13,6 +13,7 @@ colour topic's namespace; otherwise the error lists the candidates and asks for 
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
@@ -39,6 +40,19 @@ def open_reader(path: Path, where: str):
     except Exception as e:  # rosbags raises its own errors and struct/sqlite errors on broken files
         raise RecordingError(f"{where}: not a readable bag ({type(e).__name__}: {e}; truncated or corrupt?)") from None
     return r
+
+
+@contextmanager
+def closed_on_error(r, where: str, what: str):
+    """Close the reader ``r`` when the block raises; anything but a RecordingError becomes one (unreadable)."""
+    try:
+        yield
+    except RecordingError:
+        r.close()
+        raise
+    except Exception as e:  # rosbags, struct, sqlite and zstd errors of broken files
+        r.close()
+        raise RecordingError(f"{where}: unreadable {what} ({type(e).__name__}: {e})") from None
 
 
 def stamp(msg, fallback_ns: int) -> float:
@@ -149,7 +163,7 @@ def read_ros2(path: Path, budget: Budget, where: str, color_topic: str | None = 
               depth_topic: str | None = None, info_topic: str | None = None) -> Source:
     """Open a ROS 2 bag / MCAP file: colour camera from CameraInfo, events of the colour and depth topics."""
     r = open_reader(path, where)
-    try:
+    with closed_on_error(r, where, "bag"):
         topics = {c.topic: c.msgtype for c in r.connections}
         ct, dt, it = pick_topics(topics, where, color_topic, depth_topic, info_topic)
         cam = None
@@ -159,12 +173,6 @@ def read_ros2(path: Path, budget: Budget, where: str, color_topic: str | None = 
         if cam is None:
             raise RecordingError(f"{where}: no calibration ({it} has no message)")
         info = {"format": "ros2", "color_topic": ct, "depth_topic": dt, "info_topic": it}
-    except RecordingError:
-        r.close()
-        raise
-    except Exception as e:
-        r.close()
-        raise RecordingError(f"{where}: unreadable bag ({type(e).__name__}: {e})") from None
     return Source(Calibration(cam), _events(r, ct, dt, budget, where, None), info, r.close)
 
 

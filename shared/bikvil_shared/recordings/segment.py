@@ -13,22 +13,27 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass
 class SegmentSettings:
     """Motion segmentation (defaults: a hand at 0.5–1.5 m moves well over 1 cm per frame at 15–30 fps; the
-    Azure Kinect's and D400's depth noise at 1 m is a few millimetres)."""
+    Azure Kinect's and D400's depth noise at 1 m is a few millimetres). Variables ``BIKVIL_RECORDING_SEGMENT_<FIELD>``."""
 
     width: int = 80                 #: depth reduced to this many pixels across before differencing
     depth_change_m: float = 0.015   #: a pixel moves when its depth changes more than this between frames (m)
     min_fraction: float = 0.002     #: a frame moves when more than this fraction of its pixels move
     margin_s: float = 0.5           #: kept before the first and after the last moving frame (s)
 
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None) -> "SegmentSettings":
+        from ..settings import load
+        return load(cls, "recording_segment", env)
+
 
 class MotionSegmenter:
     """Feed depth images in time order with :meth:`add`; :meth:`segment` gives [start, end) frame numbers."""
 
-    def __init__(self, s: SegmentSettings = SegmentSettings()):
-        self.s = s
+    def __init__(self, s: SegmentSettings | None = None):
+        self.s = s or SegmentSettings()
         self.prev: np.ndarray | None = None
         self.moving: list[bool] = []
 
