@@ -134,6 +134,8 @@ class MujocoPlant:
         self.hands_closed = {sd: False for sd in SIDES}
         self.held: dict[str, str | None] = {sd: None for sd in SIDES}
         self.t = 0.0
+        self._lag = 0.0          # commanded time not simulated yet, s
+        self._body_ids: dict[str, int] = {}
         self.world = world
 
     def set_world(self, world: World, scene=None) -> None:
@@ -192,9 +194,13 @@ class MujocoPlant:
             self.hands_closed[side] = want
         self.q_target = np.clip(self.q_target + np.asarray(dq, float) * dt, self.robot.lower, self.robot.upper)
         self.data.ctrl[:NQ] = self.q_target
-        n = max(1, int(round(dt / self.s.timestep)))
+        # simulated time follows the commands exactly: a control period shorter than the physics step (1 kHz
+        # control, 2 ms steps) steps every other command; a longer one steps several times
+        self._lag += dt
+        n = int(self._lag / self.s.timestep + 1e-9)
         for _ in range(n):
             mujoco.mj_step(self.model, self.data)
+        self._lag -= n * self.s.timestep
         self.t += n * self.s.timestep
 
     def halt(self) -> None:
@@ -205,7 +211,9 @@ class MujocoPlant:
 
     def object_pose(self, name: str) -> np.ndarray:
         """Ground-truth 4×4 pose of an object (robot base frame)."""
-        b = self.model.body(f"obj_{name}").id
+        b = self._body_ids.get(name)
+        if b is None:
+            b = self._body_ids[name] = self.model.body(f"obj_{name}").id
         T = np.eye(4)
         T[:3, :3] = self.data.xmat[b].reshape(3, 3)
         T[:3, 3] = self.data.xpos[b]

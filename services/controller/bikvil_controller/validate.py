@@ -81,9 +81,13 @@ def check_command(q: np.ndarray, v: np.ndarray, v_prev: np.ndarray, dt: float, l
     """'' when the command ``v`` (joint velocities for ``dt``) is finite and inside the position, velocity and
     acceleration limits (relative tolerance ``tol``), else the reason. A last line of defence: the QP's bounds
     already keep every command inside."""
+    target = q + v * dt
+    # the common case in a few array operations; the reason only when something is wrong (NaN fails every test)
+    if (np.abs(v) <= vmax * (1.0 + tol)).all() and (np.abs(v - v_prev) <= amax * dt * (1.0 + tol) + 1e-12).all() \
+            and (target >= lower - 1e-9).all() and (target <= upper + 1e-9).all():
+        return ""
     if not np.isfinite(v).all():
         return f"commanded joint velocity not finite ({_bad(v, names)})"
-    target = q + v * dt
     if not np.isfinite(target).all():
         return f"joint target not finite ({_bad(target, names)})"
     slack = tol * (1.0 + np.abs(vmax))
