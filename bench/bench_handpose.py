@@ -30,7 +30,7 @@ from bikvil_proto import decode  # noqa: E402
 from bikvil_proto.perception import FrameBatch  # noqa: E402
 from bikvil_handpose.core import estimate_demo  # noqa: E402
 from bikvil_handpose.detect import HandDetector  # noqa: E402
-from bikvil_handpose.frames import DemoBuffer, intrinsics  # noqa: E402
+from bikvil_shared.frames import assemble  # noqa: E402
 from bikvil_handpose.lift import lift_hand  # noqa: E402
 from bikvil_handpose.settings import HandposeSettings  # noqa: E402
 
@@ -41,8 +41,8 @@ def main() -> int:
     fb = decode((DATA / "place_spoon_1.frames.msgpack").read_bytes(), FrameBatch)
     with np.load(DATA / "place_spoon_1.truth.npz") as z:
         truth = {k: z[k] for k in z.files}
-    rgb, depth, masks = DemoBuffer.start(fb).decode()
-    cam = intrinsics(fb.camera, "bench")
+    f = assemble([fb])
+    rgb, depth, masks, cam = list(f.rgb), list(f.depth), None if f.masks is None else list(f.masks), f.camera
     s = HandposeSettings()
     n = len(rgb) * repeats
     t0 = time.perf_counter()

@@ -1,18 +1,31 @@
-"""Building blocks shared by every message: arrays, headers, errors.
+"""Building blocks shared by every message: arrays, headers, errors, constrained number and name types.
 
 Arrays travel as :class:`NDArray` (dtype string, shape, raw little-endian bytes),
 which is compact in msgpack (a `bin` field) and exact (no float-to-text round trip).
+
+Constrained types (msgspec ``Meta``) make decoding refuse what would otherwise be checked by hand: a bound
+``ge``/``le`` refuses ±inf, and NaN fails every comparison, so :data:`Finite` refuses NaN and ±inf.
 """
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Annotated, Any
 
 import msgspec
 
 # numpy is imported where arrays are converted, so a process that only routes messages (the router) needs none
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+
+#: bound of every finite number on the wire (also refuses NaN and ±inf)
+BIG = 1e12
+Finite = Annotated[float, msgspec.Meta(ge=-BIG, le=BIG, description="a finite number")]
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=BIG)]
+Positive = Annotated[float, msgspec.Meta(gt=0.0, le=BIG)]
+Count = Annotated[int, msgspec.Meta(ge=0, le=2**31)]
+Vec3 = Annotated[list[Finite], msgspec.Meta(min_length=3, max_length=3, description="x, y, z")]
+#: a task, demo, robot, service or object name (the names inside key expressions)
+Name = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_.\-]{1,128}$", description="1-128 of [A-Za-z0-9_.-]")]
 
 #: dtypes allowed on the wire (little-endian, numpy ``dtype.str``)
 ALLOWED_DTYPES = ("<f4", "<f8", "<i4", "<i8", "|u1", "<u2", "<u4", "|b1", "|i1", "<i2")
@@ -82,12 +95,13 @@ class Ack(Message, tag="ack.v1"):
     header: Header = msgspec.field(default_factory=Header)
 
 
-class Progress(Message, tag="progress.v1"):
-    """Progress of a long job: ``done`` of ``total`` units, ``stage`` names the step."""
+class Progress(Message, tag="progress.v2"):
+    """Progress of a long job: ``done`` of ``total`` units, ``stage`` names the step (never ``failed``: a failure
+    travels only as a :class:`~bikvil_proto.demo.DemoStatus`)."""
 
-    job: str
-    stage: str
-    done: float
-    total: float
+    job: Name
+    stage: Annotated[str, msgspec.Meta(pattern=r"^(?!failed$)[a-z0-9_]{1,32}$")]
+    done: Finite
+    total: Finite
     message: str = ""
     header: Header = msgspec.field(default_factory=Header)

@@ -4,14 +4,23 @@ Frames: positions are metres in the demo's camera frame (x right, y down, z forw
 """
 from __future__ import annotations
 
+from typing import Annotated, Literal
+
 import msgspec
 
-from .common import Header, Message, NDArray
+from .common import Header, Message, Name, NDArray
 
 HAND_NAMES = ("left_hand", "right_hand")
 
+#: where a demo is in the pipeline: accepted (stored) → tracking / handpose (perception running) → trajectory
+#: (assembled, sent to the learner) → learned (in a task model); failed (with the reason) from any of them
+DemoStage = Literal["accepted", "tracking", "handpose", "trajectory", "learned", "failed"]
+DemoKind = Literal["bundle", "trajectory"]
+#: stages a demo has finished (``DemoStatus.stages_done``)
+DoneStage = Literal["tracking", "handpose", "trajectory"]
 
-class DemoTrajectory(Message, tag="demo.trajectory.v1"):
+
+class DemoTrajectory(Message, tag="demo.trajectory.v2"):
     """All 3-D trajectories of one demo (the bus form of the trajectory ``.npz``).
 
     - ``time``: (T,) float, seconds from the segment start
@@ -23,13 +32,13 @@ class DemoTrajectory(Message, tag="demo.trajectory.v1"):
     - ``categories[object]``: object category (e.g. ``cup``)
     """
 
-    task: str
-    demo: str
+    task: Name
+    demo: Name
     time: NDArray
-    points: dict[str, NDArray]
-    hands: dict[str, NDArray] = {}
-    canonical: dict[str, NDArray] = {}
-    categories: dict[str, str] = {}
+    points: dict[Name, NDArray]
+    hands: dict[Literal["left_hand", "right_hand"], NDArray] = {}
+    canonical: dict[Name, NDArray] = {}
+    categories: dict[Name, str] = {}
     header: Header = msgspec.field(default_factory=Header)
 
 
@@ -43,14 +52,26 @@ class DemoUpload(Message, tag="demo.upload.v1"):
     header: Header = msgspec.field(default_factory=Header)
 
 
-class DemoStatus(Message, tag="demo.status.v1"):
-    """Where an accepted demo is in the pipeline. ``stage``: accepted|tracking|handpose|trajectory|learned|failed."""
+class DemoStatus(Message, tag="demo.status.v2"):
+    """Where an accepted demo is in the pipeline (:data:`DemoStage`), on ``bikvil/demo/<task>/<demo>/status``.
 
-    task: str
-    demo: str
-    sha256: str
-    stage: str
-    kind: str = "bundle"  # bundle | trajectory
+    The one way a failure travels: any service that gives up on a demo publishes ``stage="failed"`` with the
+    reason in ``message`` and its own name in ``service``; ingest (which owns the demo's record) marks it failed.
+    ``sha256``: the upload's digest (empty when the sender does not know it).
+    """
+
+    task: Name
+    demo: Name
+    stage: DemoStage
+    sha256: Annotated[str, msgspec.Meta(pattern=r"^([0-9a-f]{64})?$")] = ""
+    kind: DemoKind = "bundle"
+    service: str = ""
     message: str = ""
-    stages_done: list[str] = []
+    stages_done: list[DoneStage] = []
     header: Header = msgspec.field(default_factory=Header)
+
+    @classmethod
+    def failure(cls, task: str, demo: str, service: str, message: str, source: str = "") -> "DemoStatus":
+        """What a service publishes when it gives up on a demo."""
+        return cls(task=task, demo=demo, stage="failed", service=service, message=message,
+                   header=Header(source=source or service))

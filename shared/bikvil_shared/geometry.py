@@ -8,9 +8,19 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) 
     """Rigid transform (R, t) minimising Σ w_i ‖R src_i + t − dst_i‖² (closed form by SVD).
 
     ``src``, ``dst``: (N, 3); also works batched as (..., N, 3), returning (..., 3, 3) and (..., 3).
+    Unweighted (N, 3) sets take a lean path (the controller's cycle calls this every 10 ms).
     """
     src = np.asarray(src, dtype=np.float64)
     dst = np.asarray(dst, dtype=np.float64)
+    if weights is None and src.ndim == 2:
+        cs, cd = src.mean(axis=0), dst.mean(axis=0)
+        U, _, Vt = np.linalg.svd((src - cs).T @ (dst - cd))
+        R = Vt.T @ U.T
+        if np.linalg.det(R) < 0:
+            Vt = Vt.copy()
+            Vt[2] *= -1
+            R = Vt.T @ U.T
+        return R, cd - R @ cs
     if weights is None:
         w = np.full(src.shape[:-1], 1.0 / src.shape[-2])
     else:

@@ -232,3 +232,28 @@ def load(cls: type[S], service: str, env: Mapping[str, str] | None = None, file:
 def as_dict(obj: Any) -> dict[str, Any]:
     """Settings as a plain nested dict (e.g. to write a settings file or show them)."""
     return json.loads(json.dumps(dataclasses.asdict(obj), default=str))
+
+
+def markdown(cls: type, service: str, aliases: Mapping[str, Any] | None = None) -> str:
+    """A Markdown table of the variables of ``cls`` (docs/settings.md is made of these)."""
+    rows = ["| variable | setting | default |", "|---|---|---|"]
+    rows += [f"| `{v}` | `{p}` | `{d!r}` |" for v, p, d in variables(cls, service, aliases)]
+    return "\n".join(rows) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m bikvil_shared.settings MODULE:CLASS SERVICE``: the variables of a settings class as Markdown."""
+    import importlib
+    import sys
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 2 or ":" not in argv[0]:
+        print("usage: python -m bikvil_shared.settings MODULE:CLASS SERVICE", file=sys.stderr)
+        return 2
+    mod, _, name = argv[0].partition(":")
+    m = importlib.import_module(mod)
+    print(markdown(getattr(m, name), argv[1], getattr(m, "ALIASES", None)), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -23,8 +23,8 @@ from typing import Any, Generic, TypeVar
 from bikvil_proto.common import Ack, ErrorReply, Progress
 from bikvil_proto.controller import Command, ControllerState, Heartbeat, JointStates, JointTargets, Scene
 from bikvil_proto.demo import DemoStatus, DemoTrajectory, DemoUpload
-from bikvil_proto.model import TaskModelUpdate
-from bikvil_proto.perception import FrameBatch, HandTracks, ObjectTracks
+from bikvil_proto.model import ModelGraph, TaskModelUpdate
+from bikvil_proto.perception import FrameBatch, HandTracks, ObjectTracks, SceneRequest
 
 T = TypeVar("T")
 
@@ -118,8 +118,14 @@ DEMO_TRAJECTORY: Topic[DemoTrajectory] = Topic(f"{ROOT}/demo/{{task}}/{{demo}}/t
 TASK_MODEL: Topic[TaskModelUpdate] = Topic(f"{ROOT}/task/{{task}}/model", TaskModelUpdate,
                                            "the task model on every update; a query returns the latest",
                                            reply=TaskModelUpdate | ErrorReply)
+TASK_GRAPH: Topic[ModelGraph] = Topic(f"{ROOT}/task/{{task}}/graph", ModelGraph,
+                                      "query: the latest model's HMSR graph as SVG (answered by the learner)",
+                                      reply=ModelGraph | ErrorReply)
 PROGRESS: Topic[Progress] = Topic(f"{ROOT}/progress/{{service}}/{{task}}/{{job}}", Progress,
                                   "progress of long work of a service on a task (job: the demo, or 'model')")
+SCENE_PERCEIVE: Topic[SceneRequest] = Topic(f"{ROOT}/scene/{{task}}/perceive", SceneRequest,
+                                           "query: one RGB-D snapshot of a new scene → the task's objects "
+                                           "found in it (tracking's scene perception)", reply=Scene | ErrorReply)
 CONTROLLER_CMD: Topic[Command] = Topic(f"{ROOT}/controller/{{robot}}/cmd/{{operator}}", Command,
                                        "query: a remote-operation command; the operator is the key's last chunk "
                                        "(the router's access control lets a certificate use only its own name)",

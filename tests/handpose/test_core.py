@@ -12,7 +12,8 @@ from bikvil_proto.perception import CameraInfo, FrameBatch  # noqa: E402
 from bikvil_handpose.assign import consistent_hands, drop_duplicates  # noqa: E402
 from bikvil_handpose.core import Intrinsics, check_frame, pass_through  # noqa: E402
 from bikvil_handpose.detect import Detection, HandposeError, corrected_label  # noqa: E402
-from bikvil_handpose.frames import DemoBuffer, check_batch  # noqa: E402
+from bikvil_proto import DecodeError, decode, encode  # noqa: E402
+from bikvil_shared.frames import FrameAssembler, FrameError  # noqa: E402
 from bikvil_handpose.lift import lift_hand  # noqa: E402
 from bikvil_handpose.settings import HandposeSettings  # noqa: E402
 
@@ -167,24 +168,21 @@ def _batch(n=2, first=0, total=2, **kw):
 
 
 def test_frame_batches_checked_and_decoded():
-    buf = DemoBuffer.start(_batch(n=1, total=3))
-    assert not buf.complete
-    buf.add(_batch(n=2, first=1, total=3))
-    assert buf.complete
-    rgb, depth, masks = buf.decode()
-    assert rgb[0].shape == (24, 32, 3) and abs(float(depth[2][0, 0]) - 0.6) < 1e-6 and masks is None
-    with pytest.raises(HandposeError, match="depth: 1 images for 2"):
-        check_batch(_batch(depth=[_png(np.zeros((24, 32), np.uint16))]))
-    with pytest.raises(HandposeError, match="do not fit total"):
-        check_batch(_batch(first=1, total=2))
-    with pytest.raises(HandposeError, match="positive"):
-        check_batch(_batch(camera=CameraInfo(width=0, height=24, fx=30, fy=30, cx=1, cy=1)))
-    bad = DemoBuffer.start(_batch(rgb=[b"\x89PNG nope", _png(np.zeros((24, 32, 3), np.uint8))]))
-    with pytest.raises(HandposeError, match="frame 0 rgb: not a decodable"):
-        bad.decode()
-    bad = DemoBuffer.start(_batch(depth=[_png(np.zeros((24, 32, 3), np.uint8))] * 2))
-    with pytest.raises(HandposeError, match="frame 0 depth: depth must be a 16-bit"):
-        bad.decode()
+    """Handpose's frames come from the shared assembler (numpy 1.26 here); bad counts are refused when decoded."""
+    asm = FrameAssembler()
+    assert not asm.add(_batch(n=1, total=3)).complete
+    f = asm.add(_batch(n=2, first=1, total=3)).decode()
+    assert f.rgb[0].shape == (24, 32, 3) and abs(float(f.depth[2][0, 0]) - 0.6) < 1e-6 and f.masks is None
+    with pytest.raises(ValueError, match="2 rgb images but 1 depth"):      # checked when built or decoded
+        _batch(depth=[_png(np.zeros((24, 32), np.uint16))])
+    with pytest.raises(ValueError, match="beyond total"):
+        _batch(first=1, total=2)
+    with pytest.raises(DecodeError, match="width"):
+        decode(encode(_batch(camera=CameraInfo(width=0, height=24, fx=30, fy=30, cx=1, cy=1))), FrameBatch)
+    with pytest.raises(FrameError, match="frame 0: rgb is not a decodable"):
+        asm.add(_batch(demo="b1", rgb=[b"\x89PNG nope", _png(np.zeros((24, 32, 3), np.uint8))])).decode()
+    with pytest.raises(FrameError, match="frame 0: depth must be a 16-bit"):
+        asm.add(_batch(demo="b2", depth=[_png(np.zeros((24, 32, 3), np.uint8))] * 2)).decode()
 
 
 def test_bad_frames_named():

@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 from bikvil_proto import Progress  # noqa: E402
 from bikvil_proto.perception import HandTracks  # noqa: E402
 from bikvil_handpose.core import estimate_demo  # noqa: E402
-from bikvil_handpose.frames import DemoBuffer, intrinsics  # noqa: E402
+from bikvil_shared.frames import assemble  # noqa: E402
 from bikvil_handpose.settings import HandposeSettings  # noqa: E402
 from bikvil_shared import topics  # noqa: E402
 from helpers import wait_for  # noqa: E402
@@ -28,8 +28,9 @@ def _errors(hands: dict, truth: dict) -> dict[str, np.ndarray]:
 
 def test_hand_keypoints_on_rendered_demo(fixture_demo):
     fb, truth = fixture_demo
-    rgb, depth, masks = DemoBuffer.start(fb).decode()
-    res = estimate_demo(rgb, depth, intrinsics(fb.camera, "fixture"), HandposeSettings(), masks=masks,
+    f = assemble([fb])
+    rgb, depth, masks, cam = f.rgb, f.depth, f.masks, f.camera
+    res = estimate_demo(rgb, depth, cam, HandposeSettings(), masks=masks,
                         hands=fb.hands, where="fixture")
     err = _errors(res.hands, truth)
     assert "left_hand" in err, f"no left hand found ({res.detections} detections)"
@@ -42,7 +43,7 @@ def test_hand_keypoints_on_rendered_demo(fixture_demo):
     # (both without gap filling, which would hide the difference)
     n = {}
     for roi in (False, True):
-        r = estimate_demo(rgb, depth, intrinsics(fb.camera, "fixture"),
+        r = estimate_demo(rgb, depth, cam,
                           HandposeSettings(roi_redetect=roi, fill_gap_frames=0), masks=masks, hands=fb.hands)
         n[roi] = int(np.isfinite(r.hands["left_hand"]).all(axis=(1, 2)).sum()) if "left_hand" in r.hands else 0
     print(f"handpose fixture without / with crop re-detection: {n[False]} / {n[True]} of {len(seen)} frames")
@@ -65,9 +66,10 @@ class _Got:
 def test_service_on_the_bus(bus_env, make_bus, fixture_demo):
     fb, truth = fixture_demo
     bus = make_bus("test-frames")
-    hands, progress = _Got(), _Got()
+    hands, progress, status = _Got(), _Got(), _Got()
     bus.subscribe(topics.DEMO_HANDS, hands)
     bus.subscribe(topics.PROGRESS.all(service="handpose"), progress)
+    bus.subscribe(topics.DEMO_STATUS, status)
     env = dict(bus_env, BIKVIL_LOG_LEVEL="WARNING")
     proc = subprocess.Popen([sys.executable, "-m", "bikvil_handpose"], env=env)
     try:
@@ -91,8 +93,8 @@ def test_service_on_the_bus(bus_env, make_bus, fixture_demo):
         J = msg.hands["left_hand"].to_numpy()
         assert J.shape == (fb.total, 21, 3)
         assert float(np.nanmedian(np.linalg.norm(J - truth["hands_cam/left_hand"], axis=2))) < 0.015
-        assert wait_for(lambda: any(p.job == "broken" and p.stage == "failed" and "frame 0 rgb" in p.message
-                                    for p in progress.items), 90)
+        assert wait_for(lambda: any(s.demo == "broken" and s.stage == "failed" and s.service == "handpose"
+                                    and "frame 0: rgb" in s.message for s in status.items), 90)
         assert not any(m.demo == "given" for m in hands.items)
         assert not any(p.job == "given" for p in progress.items)
     finally:

@@ -6,7 +6,7 @@ import numpy as np
 
 from bikvil_learner import LearnerError, Settings, learn, model_from_json, model_to_json
 from bikvil_proto import decode, encode
-from bikvil_proto.model import TaskModel
+from bikvil_proto.model import GEOMETRY, TaskModel
 from learner.test_core_world import make
 
 
@@ -34,7 +34,7 @@ def test_model_is_consistent_and_json_has_the_issue_keys():
             assert fr.local_coords.to_numpy().shape == (len(fr.neighbours), 3)
             assert c.vmp is not None and len(c.vmp.goal) == (6 if c.type == "pose" else 3)
             if c.type == "p2p":
-                assert np.allclose(c.vmp.goal, c.geometry["target"], atol=1e-6)
+                assert np.allclose(c.vmp.goal, c.geometry.target, atol=1e-6)
     lv = {o.name: o.level for o in m.objects}
     for e in m.edges:
         assert lv[e.slave] > lv[e.master]
@@ -44,7 +44,7 @@ def test_model_is_consistent_and_json_has_the_issue_keys():
         assert k in d
     assert set(d["objects"][0]) >= {"name", "kind", "category", "static", "level"}
     c = next(c for e in d["edges"] for c in e["constraints"])
-    assert set(c) >= {"type", "priority", "keypoint", "frame", "geometry", "vmp"}
+    assert set(c) >= {"priority", "keypoint", "frame", "geometry", "vmp"} and c["geometry"]["type"] in GEOMETRY
     assert set(d["coordination"]) >= {"strategy", "dominant", "non_dominant"}
     back = model_from_json(json.loads(text))
     assert _edges(back) == _edges(m) and back.frames[0].neighbours == m.frames[0].neighbours

@@ -1,5 +1,8 @@
 """model_diff: edges ``slave->master`` and constraints ``slave->master:type#keypoint`` that appeared or vanished."""
-from bikvil_proto.model import Constraint, Coordination, Edge, TaskModel
+from bikvil_proto.model import Constraint, Coordination, Edge, TaskModel, make_geometry
+
+GEO = {"p2p": {"target": [0, 0, 0]}, "p2l": {"point": [0, 0, 0], "direction": [1, 0, 0]},
+       "p2P": {"point": [0, 0, 0], "normal": [0, 0, 1]}}
 
 from bikvil_learner.diff import describe, is_empty, model_diff
 
@@ -10,7 +13,7 @@ def model(edges):
 
 
 def c(t, kp):
-    return Constraint(type=t, priority=0, keypoint=kp, frame=0)
+    return Constraint(priority=0, keypoint=kp, frame=0, geometry=make_geometry(t, GEO[t]))
 
 
 def test_first_model_everything_appears():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bikvil_proto import NDArray
-from bikvil_proto.model import Constraint, Coordination, Edge, LocalFrame, ObjectNode, TaskModel, VMP
+from bikvil_proto.model import Constraint, Coordination, Edge, LocalFrame, ObjectNode, TaskModel, VMP, make_geometry
 from learner.h4_demos import make_demos
 
 from bikvil_learner import learn
@@ -14,8 +14,12 @@ from bikvil_learner import render
 from bikvil_learner.render_constraints import draw_constraints, masters
 
 
+DEFAULT = {"p2p": {"target": [0, 0, 0]}, "p2P": {"point": [0, 0, 0], "normal": [0, 0, 1]},
+           "pose": {"position": [0, 0, 0], "rotation": [1, 0, 0, 0, 1, 0, 0, 0, 1]}}
+
+
 def C(t, kp, **geo):
-    return Constraint(type=t, priority=0, keypoint=kp, frame=0, geometry=geo)
+    return Constraint(priority=0, keypoint=max(kp, 0), frame=0, geometry=make_geometry(t, geo or DEFAULT[t]))
 
 
 def place_model():
@@ -98,15 +102,11 @@ def test_constraints_3d_every_geometry(tmp_path):
     vmp = VMP(centres=list(np.linspace(1.2, -0.2, 20)), width=0.1, weights=NDArray.from_numpy(np.zeros((20, 3))),
               start=[0.2, 0.2, 0.2], goal=[0.0, 0.0, 0.0])
     grid = np.stack(np.meshgrid(np.linspace(0, 0.1, 4), np.linspace(0, 0.1, 5), indexing="ij"), -1).reshape(-1, 2)
-    cons = [Constraint(type="p2p", priority=0, keypoint=1, frame=0, geometry={"target": [0, 0, 0]}, vmp=vmp),
-            Constraint(type="p2l", priority=1, keypoint=2, frame=0, geometry={"point": [0, 0, 0], "direction": [1, 0, 0]}),
-            Constraint(type="p2P", priority=1, keypoint=3, frame=0, geometry={"point": [0, 0, 0], "normal": [0, 0, 1]}),
-            Constraint(type="p2c", priority=2, keypoint=4, frame=0, geometry={"curve": [[0, 0, 0], [0.05, 0.02, 0], [0.1, 0, 0]]}),
-            Constraint(type="p2S", priority=2, keypoint=5, frame=0,
-                       geometry={"surface": np.c_[grid, np.zeros(20)].tolist(), "grid": [4, 5]}),
-            Constraint(type="pose", priority=0, keypoint=-1, frame=0,
-                       geometry={"position": [0, 0, 0.1], "rotation": np.eye(3).ravel().tolist()}),
-            Constraint(type="p2p", priority=0, keypoint=6, frame=0, geometry={})]       # incomplete: skipped
+    cons = [C("p2p", 1, target=[0, 0, 0]), C("p2l", 2, point=[0, 0, 0], direction=[1, 0, 0]),
+            C("p2P", 3, point=[0, 0, 0], normal=[0, 0, 1]), C("p2c", 4, curve=[[0, 0, 0], [0.05, 0.02, 0], [0.1, 0, 0]]),
+            C("p2S", 5, surface=np.c_[grid, np.zeros(20)].tolist(), grid=[4, 5]),
+            C("pose", 0, position=[0, 0, 0.1], rotation=np.eye(3).ravel().tolist())]
+    cons[0].vmp = vmp
     m = TaskModel(task="t", n_demos=10, objects=[ObjectNode(name="plate", kind="object", static=True),
                                                  ObjectNode(name="spoon", kind="object", level=1)],
                   edges=[Edge(master="plate", slave="spoon", kind="constraint", constraints=cons)],

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from bikvil_proto.perception import CameraInfo
-from bikvil_tracking.frames import DemoAssembler, FrameError, check_frames, decode_batch, encode_frames
+from bikvil_shared.frames import FrameAssembler
+from bikvil_tracking.frames import FrameError, check_frames, decode_batch, demo_frames, encode_frames
 from scene import two_box_demo
 
 
@@ -15,10 +16,11 @@ def demo():
 
 def test_round_trip_in_any_batch_order(demo):
     b1, b2 = encode_frames(demo, 3, 2), encode_frames(demo, 0, 3)
-    asm = DemoAssembler(b1)
-    assert not asm.add(b1)
-    assert asm.add(b2)
-    f = asm.frames()
+    asm = FrameAssembler()
+    assert not asm.add(b1).complete
+    buf = asm.add(b2)
+    assert buf.complete
+    f = demo_frames(buf)
     np.testing.assert_array_equal(f.rgb, demo.rgb)
     np.testing.assert_allclose(f.depth, demo.depth, atol=0.0005)
     np.testing.assert_array_equal(f.masks, demo.masks)
@@ -29,7 +31,7 @@ def test_wrong_image_size_is_named(demo):
     b = encode_frames(demo, 0, 2)
     small = cv2.imencode(".png", np.zeros((10, 12, 3), np.uint8))[1].tobytes()
     b.rgb[1] = small
-    with pytest.raises(FrameError, match=r"demo t/d0 frame 1: rgb is 12x10 but camera says 64x48"):
+    with pytest.raises(FrameError, match=r"demo t/d0 frame 1: rgb is 12x10 but the camera says 64x48"):
         decode_batch(b)
 
 
@@ -56,13 +58,14 @@ def test_batch_outside_the_demo_and_disagreeing_batches(demo):
     b.total = 4
     with pytest.raises(FrameError, match="outside 0..3"):
         decode_batch(b)
-    asm = DemoAssembler(encode_frames(demo, 0, 2))
+    asm = FrameAssembler()
+    asm.add(encode_frames(demo, 0, 2))
     other = encode_frames(demo, 2, 3)
     other.camera = CameraInfo(width=64, height=48, fx=1, fy=1, cx=0, cy=0)
-    with pytest.raises(FrameError, match="camera differs"):
-        asm.add(other)
+    buf = asm.add(other)                        # the demo was re-sent with another camera: it starts over
+    assert not buf.complete and buf.restarts == 1 and sorted(buf.rgb) == [2, 3, 4]
     with pytest.raises(FrameError, match="more than the limit"):
-        DemoAssembler(encode_frames(demo, 0, 2), max_frames=3)
+        FrameAssembler(max_frames=3).add(encode_frames(demo, 0, 2))
 
 
 def test_empty_depth_is_a_clear_error(demo):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from bikvil_proto.common import Progress
+from bikvil_proto.demo import DemoStatus
 from bikvil_proto.perception import ObjectTracks
 from bikvil_shared import topics
 from bikvil_tracking.frames import encode_frames
@@ -21,13 +22,18 @@ class Collector:
     def __init__(self, bus):
         self.tracks: list[ObjectTracks] = []
         self.progress: list[Progress] = []
+        self.failed: list[DemoStatus] = []
         self.cv = threading.Condition()
         bus.subscribe(topics.DEMO_OBJECTS, self._on)
         bus.subscribe(topics.PROGRESS.all(service="tracking"), self._on)
+        bus.subscribe(topics.DEMO_STATUS, self._on)
 
     def _on(self, key, msg):
         with self.cv:
-            (self.tracks if isinstance(msg, ObjectTracks) else self.progress).append(msg)
+            if isinstance(msg, DemoStatus):
+                self.failed.append(msg)
+            else:
+                (self.tracks if isinstance(msg, ObjectTracks) else self.progress).append(msg)
             self.cv.notify_all()
 
     def wait(self, pred, timeout=60.0):
@@ -55,9 +61,10 @@ def test_frames_in_object_tracks_out_and_bad_frames_refused(make_bus, tmp_path):
         bad = encode_frames(two_box_demo(T=3, W=64, H=48, demo="bad")[0], 0, 3)
         bad.depth[1] = b"garbage"
         client.put(topics.DEMO_FRAMES.key(task="t", demo="bad"), bad)
-        assert got.wait(lambda: any(p.stage == "failed" for p in got.progress), 20)
-        fail = next(p for p in got.progress if p.stage == "failed")
-        assert fail.job == "t/bad" and "frame 1: depth is not a decodable" in fail.message
+        assert got.wait(lambda: got.failed, 20)
+        fail = got.failed[0]
+        assert (fail.task, fail.demo, fail.stage, fail.service) == ("t", "bad", "failed", "tracking")
+        assert "frame 1: depth is not a decodable" in fail.message
         f, _ = two_box_demo(T=7, W=96, H=72, demo="good")
         publish(client, f)
         assert got.wait(lambda: got.tracks, 60), "no ObjectTracks"
@@ -65,7 +72,7 @@ def test_frames_in_object_tracks_out_and_bad_frames_refused(make_bus, tmp_path):
         assert (tr.task, tr.demo) == ("t", "good") and tr.header.source == svc_bus.instance
         assert tr.points["cup"].shape == [7, 300, 3] and tr.valid["plate"].to_numpy().mean() > 0.9
         assert np.isfinite(tr.points["cup"].to_numpy()).all()
-        assert got.wait(lambda: any(p.job == "t/good" and p.stage == "done" for p in got.progress), 10)
+        assert got.wait(lambda: any(p.job == "good" and p.stage == "done" for p in got.progress), 10)
         assert any(p.stage == "flow" for p in got.progress)
         assert (tmp_path / "tracking" / "canonical" / "t" / "cup.npz").is_file()
     finally:

@@ -15,21 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from bikvil_proto.model import Constraint, LocalFrame
-
-
-def kabsch_fast(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unweighted Kabsch for (N, 3) point sets: (R, t) minimising Σ‖R src_i + t − dst_i‖² (a lean version of
-    ``bikvil_shared.geometry.kabsch`` for the control cycle)."""
-    cs, cd = src.mean(axis=0), dst.mean(axis=0)
-    H = (src - cs).T @ (dst - cd)
-    U, _, Vt = np.linalg.svd(H)
-    R = Vt.T @ U.T
-    if np.linalg.det(R) < 0:
-        Vt = Vt.copy()
-        Vt[2] *= -1
-        R = Vt.T @ U.T
-    return R, cd - R @ cs
+from bikvil_proto.model import (Constraint, LocalFrame, P2CGeometry, P2LGeometry, P2PGeometry, P2PlaneGeometry,
+                                P2SGeometry, PoseGeometry)
+from bikvil_shared.geometry import kabsch
 
 
 class ConstraintError(ValueError):
@@ -44,16 +32,15 @@ def frame_pose(frame: LocalFrame, master_points: np.ndarray, local_coords: np.nd
     if nb.size and (nb.max() >= len(master_points) or nb.min() < 0):
         raise ConstraintError(f"frame {frame.index} on {frame.master!r}: neighbour index {int(nb.max())} "
                               f"outside the master's {len(master_points)} points")
-    return kabsch_fast(lc, master_points[nb])
+    return kabsch(lc, master_points[nb])
 
 
-def _vec(geom: dict, key: str, ctype: str) -> np.ndarray:
-    if key not in geom:
-        raise ConstraintError(f"{ctype} constraint: geometry needs {key!r} (has {sorted(geom)})")
-    v = np.asarray(geom[key], dtype=float)
-    if v.shape != (3,):
-        raise ConstraintError(f"{ctype} constraint: geometry.{key} must be 3 numbers, got shape {v.shape}")
-    return v
+def _vec(v, what: str) -> np.ndarray:
+    """3 finite numbers (a Constraint built in-process is not checked by the decoder)."""
+    a = np.asarray(v, dtype=float)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ConstraintError(f"{what} must be 3 finite numbers, got {v!r}")
+    return a
 
 
 def _unit(v: np.ndarray, what: str) -> np.ndarray:
@@ -97,36 +84,33 @@ class LocalConstraint:
     def __init__(self, c: Constraint):
         self.msg = c
         self.type = c.type
-        g = c.geometry or {}
-        t = c.type
+        g = c.geometry       # typed and checked when decoded (bikvil_proto.model: finite, lengths, grid, rotation)
         self.P = np.eye(3)
         self.anchor = np.zeros(3)
         self.curve = None
         self.tris = None
-        if t == "p2p":
-            self.anchor = _vec(g, "target", t)
-        elif t == "p2l":
-            self.anchor = _vec(g, "point", t)
-            u = _unit(_vec(g, "direction", t), "p2l direction")
+        if isinstance(g, P2PGeometry):
+            self.anchor = _vec(g.target, "p2p target")
+        elif isinstance(g, P2LGeometry):
+            self.anchor = _vec(g.point, "p2l point")
+            u = _unit(_vec(g.direction, "p2l direction"), "p2l direction")
             self.P = np.eye(3) - np.outer(u, u)
-        elif t == "p2P":
-            self.anchor = _vec(g, "point", t)
-            n = _unit(_vec(g, "normal", t), "p2P normal")
+        elif isinstance(g, P2PlaneGeometry):
+            self.anchor = _vec(g.point, "p2P point")
+            n = _unit(_vec(g.normal, "p2P normal"), "p2P normal")
             self.P = np.outer(n, n)
-        elif t == "p2c":
-            pts = np.asarray(g.get("curve", []), dtype=float)
+        elif isinstance(g, P2CGeometry):
+            pts = np.asarray(g.curve, dtype=float)
             if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 1:
                 raise ConstraintError(f"p2c constraint: geometry.curve must be (M, 3) points, got {pts.shape}")
             self.curve = pts
             self.anchor = pts[len(pts) // 2]
-        elif t == "p2S":
-            pts = np.asarray(g.get("surface", []), dtype=float)
-            grid = g.get("grid", [])
-            if pts.ndim != 2 or pts.shape[1] != 3 or len(grid) != 2 or grid[0] * grid[1] != len(pts) \
-                    or min(grid) < 2:
+        elif isinstance(g, P2SGeometry):
+            pts = np.asarray(g.surface, dtype=float)
+            nu, nv = (int(x) for x in g.grid)
+            if pts.ndim != 2 or pts.shape[1] != 3 or nu * nv != len(pts) or min(nu, nv) < 2:
                 raise ConstraintError(f"p2S constraint: geometry.surface must be nu·nv points with grid [nu, nv] "
-                                      f"(nu, nv ≥ 2); got {pts.shape} and grid {grid}")
-            nu, nv = int(grid[0]), int(grid[1])
+                                      f"(nu, nv ≥ 2); got {pts.shape} and grid {g.grid}")
             S = pts.reshape(nu, nv, 3)
             a, b, c_, d = S[:-1, :-1], S[1:, :-1], S[1:, 1:], S[:-1, 1:]
             A = np.concatenate([a, a]).reshape(-1, 3)
@@ -134,14 +118,14 @@ class LocalConstraint:
             C = np.concatenate([c_, d]).reshape(-1, 3)
             self.tris = (A, B, C)
             self.anchor = S[nu // 2, nv // 2]
-        elif t == "pose":
-            self.anchor = _vec(g, "position", t)
-            rot = np.asarray(g.get("rotation", np.eye(3).ravel()), dtype=float)
+        elif isinstance(g, PoseGeometry):
+            self.anchor = _vec(g.position, "pose position")
+            rot = np.asarray(g.rotation, dtype=float)
             if rot.size != 9:
                 raise ConstraintError(f"pose constraint: geometry.rotation must be 9 numbers, got {rot.size}")
             self.rotation = rot.reshape(3, 3)
         else:
-            raise ConstraintError(f"unknown constraint type {t!r}")
+            raise ConstraintError(f"unknown constraint geometry {type(g).__name__}")
 
     def closest(self, xl: np.ndarray) -> np.ndarray:
         """The point of the constraint manifold closest to the local point ``xl``."""

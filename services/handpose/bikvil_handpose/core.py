@@ -11,20 +11,12 @@ from typing import Sequence
 
 import numpy as np
 
+from bikvil_shared.camera import PinholeCamera as Intrinsics  # noqa: F401 - the one camera type
+
 from .assign import HANDS, consistent_hands
 from .detect import Detection, HandDetector, HandposeError
 from .lift import lift_hand
 from .settings import HandposeSettings
-
-
-@dataclass
-class Intrinsics:
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
 
 
 @dataclass

@@ -21,6 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from bikvil_shared.camera import backproject
+from bikvil_shared.hand import KNUCKLES, PALM, PARENT  # noqa: F401 - the one 21-joint skeleton
+
 from .settings import ANCHOR_PRIORITY, HandposeSettings
 
 
@@ -44,15 +47,6 @@ def window_depth(depth: np.ndarray, uv: np.ndarray, radius: int, min_d: float, m
     return out
 
 
-def backproject(uv: np.ndarray, z: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
-    """(N, 3) camera-frame points of pixels ``uv`` at depths ``z``."""
-    return np.stack([(uv[:, 0] - cx) * z / fx, (uv[:, 1] - cy) * z / fy, z], axis=1)
-
-
-#: parent of each joint in the MANO/MediaPipe tree (-1: the wrist is the root)
-PARENT = (-1, 0, 1, 2, 3, 0, 5, 6, 7, 0, 9, 10, 11, 0, 13, 14, 15, 0, 17, 18, 19)
-PALM = (0, 1, 5, 9, 13, 17)
-KNUCKLES = (5, 9, 13, 17)
 
 
 def plausible(d: np.ndarray, world: np.ndarray, band: float, chain_tol: float) -> np.ndarray:

@@ -1,14 +1,12 @@
 """The ingest service: accepts uploads, stores them, feeds perception and assembles trajectories.
 
-It binds the pure parts (validate, store, frames, pipeline) to the bus. One worker thread does the slow work
+It binds the pure parts (validate, store, frames, pipeline) to the bus. One worker (``bikvil_shared.worker``) does the slow work
 (publishing frames, assembling) in order, so uploads are answered at once. Bus callbacks only record results
 and queue work.
 """
 from __future__ import annotations
 
 import logging
-import queue
-import threading
 import time
 
 from bikvil_proto import Header, Progress, decode, encode
@@ -18,6 +16,7 @@ from bikvil_proto.model import TaskModelUpdate
 from bikvil_proto.perception import HandTracks, ObjectTracks
 from bikvil_shared import topics, trajectory
 from bikvil_shared.bus import Bus
+from bikvil_shared.worker import Worker
 
 from . import bundles, frames, pipeline, recordings, trust
 from .auth import ensure_token
@@ -45,9 +44,8 @@ class IngestService:
                 self.models[task] = decode(data, TaskModelUpdate)
             except DecodeError as e:
                 log.warning("stored model of %s unreadable: %s", task, e)
-        self._jobs: queue.Queue = queue.Queue()
-        self._stop = threading.Event()
-        self._worker = threading.Thread(target=self._work, name="ingest-worker", daemon=True)
+        #: the slow work (sending frames, assembling), in order, on one thread: ("resume" | "assemble", demo id)
+        self._jobs = Worker("ingest", self._do, on_error=self._job_failed)
         self.started = time.time()
 
     # -- lifecycle --------------------------------------------------------------------------------
@@ -59,21 +57,18 @@ class IngestService:
             self.bus.subscribe(topics.DEMO_STATUS, self._on_status)
             self.bus.queryable(topics.INGEST_UPLOAD, self._on_upload_query)
             self.bus.watch_alive(self._on_alive, history=False)
-        self._worker.start()
+        self._jobs.start()
         if self.settings.republish_on_start:
             for rec in list(self.store.demos.values()):
                 if rec.stage not in ("learned", "failed"):
                     self._jobs.put(("resume", rec.id))
 
     def stop(self) -> None:
-        self._stop.set()
-        self._jobs.put(None)
-        if self._worker.is_alive():
-            self._worker.join(timeout=10)
+        self._jobs.stop(10)
 
     def queued(self) -> int:
         """Jobs (frame sending, assembling) not finished yet."""
-        return self._jobs.unfinished_tasks
+        return self._jobs.pending()
 
     # -- uploads ----------------------------------------------------------------------------------
     def upload(self, task: str | None, filename: str, data: bytes, token: str | None,
@@ -229,26 +224,21 @@ class IngestService:
                                                message=f"in task model revision {msg.revision}"))
 
     # -- work -------------------------------------------------------------------------------------
-    def _work(self) -> None:
-        while not self._stop.is_set():
-            job = self._jobs.get()
-            try:
-                if job is None:
-                    return
-                kind, did = job
-                rec = self.store.get(did)
-                if rec is None:
-                    continue
-                if kind == "resume":
-                    self._resume(rec)
-                elif kind == "assemble":
-                    self._assemble(rec)
-            except Exception as e:  # a bad demo must not stop the worker
-                log.exception("job %s failed", job)
-                if job is not None and self.store.get(job[1]):
-                    self._fail(job[1], f"{type(e).__name__}: {e}")
-            finally:
-                self._jobs.task_done()
+    def _do(self, job: tuple[str, str]) -> None:
+        kind, did = job
+        rec = self.store.get(did)
+        if rec is None:
+            return
+        if kind == "resume":
+            self._resume(rec)
+        elif kind == "assemble":
+            self._assemble(rec)
+
+    def _job_failed(self, job: tuple[str, str], e: BaseException) -> None:
+        """A bad demo must not stop the worker: it fails, with the reason."""
+        log.error("job %s failed", job, exc_info=e)
+        if self.store.get(job[1]):
+            self._fail(job[1], f"{type(e).__name__}: {e}")
 
     def _fail(self, did: str, message: str) -> None:
         self._status(self.store.update(did, stage="failed", message=message))

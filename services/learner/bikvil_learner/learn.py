@@ -13,7 +13,8 @@ from typing import Callable
 import numpy as np
 
 from bikvil_proto import NDArray
-from bikvil_proto.model import Constraint, Coordination, Edge, GraspInfo, ObjectNode, TaskModel
+from bikvil_proto.model import (Constraint, Coordination, Edge, GraspInfo, ObjectNode, PoseGeometry, TaskModel,
+                                make_geometry)
 from bikvil_shared.trajectory import Demo
 
 from . import pme, vmp
@@ -82,8 +83,8 @@ def _pose_constraint(scene: _Scene, m: str, f: int, st: Settings) -> Constraint:
     sp = float(np.sqrt(((p_rel[:, -1] - p_end) ** 2).sum(axis=1).mean()) / scene.scale[m])
     so = float(np.sqrt((angle(np.einsum("ji,njk->nik", R_end, R_rel[:, -1])) ** 2).mean()) / np.pi)
     trajs = [vmp.poses_to_vectors(p_rel[n], R_rel[n], R_end) for n in range(p_rel.shape[0])]
-    return Constraint(type="pose", priority=PRIORITY["pose"], keypoint=int(scene.frames(m).centres[f]), frame=-1,
-                      geometry={"position": p_end.tolist(), "rotation": R_end.reshape(-1).tolist()},
+    return Constraint(priority=PRIORITY["pose"], keypoint=int(scene.frames(m).centres[f]), frame=0,  # set by caller
+                      geometry=PoseGeometry(position=p_end.tolist(), rotation=R_end.reshape(-1).tolist()),
                       spread=[sp, so], vmp=_vmp(trajs, scene.prep, st))
 
 
@@ -167,8 +168,8 @@ def learn(demos: list[Demo], settings: Settings | None = None, progress: Progres
             done += 1
             cf = scene.frames(M)
             idx = reg.add(M, cf.centres[fd.frame], cf.neighbours[fd.frame], cf.local_coords[fd.frame])
-            cons.append(Constraint(type=fd.type, priority=fd.priority, keypoint=fd.keypoint, frame=idx,
-                                   geometry=fd.geometry, spread=[float(x) for x in fd.spread],
+            cons.append(Constraint(priority=fd.priority, keypoint=fd.keypoint, frame=idx,
+                                   geometry=make_geometry(fd.type, fd.geometry), spread=[float(x) for x in fd.spread],
                                    vmp=_constraint_vmp(scene, M, S, fd, st)))
         edges.append(Edge(master=M, slave=S, kind="constraint", constraints=cons))
     for m in free:

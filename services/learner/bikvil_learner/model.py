@@ -2,10 +2,11 @@
 
 ``model_to_json(model)`` gives plain JSON data (arrays as nested lists):
 
-    {"type": "task.model.v1", "task", "n_demos", "demos",
+    {"type": "task.model.v2", "task", "n_demos", "demos",
      "objects": [{"name", "kind": object|virtual|hand, "category", "static", "level", "source"}],
      "edges": [{"master", "slave", "kind": constraint|grasp,
-                "constraints": [{"type", "priority", "keypoint", "frame", "geometry": {...}, "spread", "vmp"}],
+                "constraints": [{"priority", "keypoint", "frame", "geometry": {"type": p2p|p2l|p2P|p2c|p2S|pose, ...},
+                                 "spread", "vmp"}],
                 "grasp": {"frame", "hand_points", "fraction", "symmetric_with"} | null}],
      "coordination": {"strategy", "dominant", "non_dominant", "symmetric_pairs"},
      "frames": [{"master", "index", "neighbours", "local_coords"}], "canonical": {object: [[x, y, z]...]},
@@ -61,7 +62,7 @@ def model_from_json(data: dict) -> TaskModel:
     if not isinstance(data, dict):
         raise ValueError(f"task model JSON must be an object, got {type(data).__name__}")
     d = dict(data)
-    d.setdefault("type", "task.model.v1")
+    d.setdefault("type", TaskModel.__struct_config__.tag)
     try:
         return msgspec.convert(_lists_to_arrays(d), TaskModel)
     except (msgspec.ValidationError, ValueError, TypeError) as e:

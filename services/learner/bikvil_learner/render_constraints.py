@@ -17,10 +17,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import msgspec  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from bikvil_proto.model import TaskModel  # noqa: E402
 from bikvil_shared.geometry import kabsch  # noqa: E402
+from bikvil_shared.hand import CHAINS  # noqa: E402
 
 from . import vmp as V  # noqa: E402
 from .render import _save  # noqa: E402
@@ -78,7 +80,7 @@ def draw_constraints(model: TaskModel, master: str, out: str | Path, rollout_ste
         for c in e.constraints:
             R, t = _frame_pose(model, c.frame, canon)
             tf = lambda x: np.atleast_2d(np.asarray(x, float)) @ R.T + t  # noqa: E731
-            g = c.geometry
+            g = msgspec.structs.asdict(c.geometry)
             lab = f"{e.slave}: {c.type} #{c.keypoint}"
             drawn = _draw_one(ax, c.type, g, tf, R, col, lab, size)
             pts.extend(drawn)
@@ -93,8 +95,7 @@ def draw_constraints(model: TaskModel, master: str, out: str | Path, rollout_ste
             R, t = _frame_pose(model, e.grasp.frame, canon)
             H = e.grasp.hand_points.to_numpy().astype(float) @ R.T + t
             if H.shape == (21, 3):
-                for chain in ([0, 1, 2, 3, 4], [0, 5, 6, 7, 8], [0, 9, 10, 11, 12], [0, 13, 14, 15, 16],
-                              [0, 17, 18, 19, 20]):
+                for chain in map(list, CHAINS):
                     ax.plot(*H[chain].T, color="#f08a00", lw=1.5)
                 ax.scatter(*H.T, s=6, color="#f08a00", label=f"{e.slave} (grasp)")
                 pts.append(H)

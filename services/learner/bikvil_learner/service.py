@@ -17,7 +17,6 @@ demos.
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
 from pathlib import Path
@@ -28,9 +27,10 @@ import msgspec
 from bikvil_proto import Progress, encode
 from bikvil_proto.common import ErrorReply, Header
 from bikvil_proto.demo import DemoStatus, DemoTrajectory
-from bikvil_proto.model import TaskModel, TaskModelUpdate
+from bikvil_proto.model import ModelGraph, TaskModel, TaskModelUpdate
 from bikvil_shared import topics
 from bikvil_shared.config import data_dir
+from bikvil_shared.worker import Worker
 from bikvil_shared.trajectory import Demo, TrajectoryError
 
 from .diff import describe, model_diff
@@ -104,11 +104,10 @@ class LearnerService:
         self.bus = bus
         self.core = core
         self.st = settings or ServiceSettings()
-        self._queue: queue.Queue = queue.Queue()     # ("demo", Demo) | ("relearn", task)
-        self._stop = threading.Event()
+        #: ("demo", Demo) | ("relearn", task); a burst (``batch_wait``) is handled, and learned, once
+        self._queue = Worker("learner", self._handle, batch=True, batch_wait=self.st.batch_wait)
         self._pubs: dict[str, object] = {}
         self._last_progress: dict[str, float] = {}
-        self._worker = threading.Thread(target=self._run, name="learner-worker", daemon=True)
 
     # -- bus side (thin) -------------------------------------------------------------------------------------
     def start(self) -> None:
@@ -125,11 +124,11 @@ class LearnerService:
                 self._status(task, demo, "", "failed", f"stored demo file skipped: {msg}")
         self.bus.subscribe(topics.DEMO_TRAJECTORY, self._on_trajectory)
         self.bus.queryable(topics.TASK_MODEL, self._on_query)
-        self._worker.start()
+        self.bus.queryable(topics.TASK_GRAPH, self._on_graph_query)
+        self._queue.start()
 
     def stop(self) -> None:
-        self._stop.set()
-        self._worker.join(timeout=30)
+        self._queue.stop(30)
 
     def _on_trajectory(self, key: str, msg: DemoTrajectory) -> None:
         names = topics.DEMO_TRAJECTORY.parse(key)
@@ -151,12 +150,21 @@ class LearnerService:
             return ErrorReply(code="not_found", message=f"no model of task {task!r} yet (no demo learned)")
         return up
 
+    def _on_graph_query(self, key: str, req) -> object:
+        """The latest model's HMSR graph as SVG (rendered once per revision; the console shows it)."""
+        task = topics.TASK_GRAPH.parse(key)["task"]
+        up = self.core.latest(task)
+        if up is None:
+            return ErrorReply(code="not_found", message=f"no model of task {task!r} yet (no demo learned)")
+        from .render import graph_svg
+        return ModelGraph(task=task, revision=up.revision, svg=graph_svg(up.model, up.revision))
+
     def _status(self, task: str, demo: str, sha: str, stage: str, message: str = "") -> None:
         if stage == "failed":
             log.error("%s/%s: %s", task, demo, message)
         try:
             self.bus.put(topics.DEMO_STATUS.key(task=task, demo=demo),
-                         DemoStatus(task=task, demo=demo, sha256=sha, stage=stage, kind="trajectory",
+                         DemoStatus(task=task, demo=demo, sha256=sha, stage=stage, kind="trajectory", service="learner",
                                     message=message, header=Header(source=self.bus.instance)))
         except Exception:  # noqa: BLE001 - reporting must not kill the worker
             log.exception("could not publish the status of %s/%s", task, demo)
@@ -182,24 +190,6 @@ class LearnerService:
         self._pubs[task].put(up)
 
     # -- worker --------------------------------------------------------------------------------------------
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                first = self._queue.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            batch = [first]
-            end = time.monotonic() + self.st.batch_wait
-            while time.monotonic() < end:       # gather a burst, then learn once per task
-                try:
-                    batch.append(self._queue.get(timeout=max(0.0, end - time.monotonic())))
-                except queue.Empty:
-                    break
-            try:
-                self._handle(batch)
-            except Exception:  # noqa: BLE001 - the worker never dies
-                log.exception("learner worker failed on a batch")
-
     def _handle(self, batch: list[tuple[str, object]]) -> None:
         todo: dict[str, list[tuple[str, str, str]]] = {}   # task -> [(demo, sha, note)]
         for kind, item in batch:

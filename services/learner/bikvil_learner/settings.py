@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Literal, Mapping
 
 from bikvil_shared import settings as _settings
+from bikvil_shared.hand import MIDDLE_MCP
 
 from .vmp import VMPSettings
 
@@ -47,7 +48,7 @@ class SaliencySettings:
 class GraspSettings:
     contact_distance: float = 0.10    #: contact: min distance hand joints × object points below this (m)
     neighbours: int = 50              #: Q object points nearest to the hand reference point (paper 50, reference 30)
-    reference_joint: int = 9          #: the hand's reference point (middle-finger MCP)
+    reference_joint: int = MIDDLE_MCP  #: the hand's reference point (joint 9, the middle finger's MCP)
     change_rate: float = 0.005        #: firm grasp: weighted mean distance change below this (m per step)
     weight_offset: float = 0.01       #: weights of that mean: 1 / (distance + this), m (nearer points count more)
     fraction: float = 0.70            #: grasp when the median over demos of the grasp-step fraction exceeds this

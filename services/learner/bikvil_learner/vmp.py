@@ -1,18 +1,18 @@
-"""Via-point movement primitives (VMP, after Zhou et al. 2019): fit from demos, evaluate, adapt, roll out.
+"""Via-point movement primitives (VMP, after Zhou et al. 2019): fitting from demos, and orientation as vectors.
 
-A VMP over the canonical phase s (1 at the start → 0 at the end) is
+The formula, evaluation, adaptation and roll-out live in :mod:`bikvil_shared.vmp` (the controller uses the same
+evaluator); they are re-exported here. A VMP over the canonical phase s (1 at the start → 0 at the end) is
 
     y(s) = h(s) + f(s),     f(s) = Σ_k ψ_k(s) w_k / Σ_k ψ_k(s),     ψ_k(s) = exp(−(s − c_k)² / (2 width²))
 
-with K Gaussian kernels (default 20, width 0.1, centres evenly from 1.2 to −0.2). The *shape* f is learned: each
-demo i gives the residual r_i(s) = y_i(s) − h_i(s) to its own straight line h_i(s) = g_i + (y0_i − g_i)s; the
+with K Gaussian kernels (default 20, width 0.1, centres evenly from 1.2 to −0.2). The *shape* f is learned here:
+each demo i gives the residual r_i(s) = y_i(s) − h_i(s) to its own straight line h_i(s) = g_i + (y0_i − g_i)s; the
 weights solve least squares Φ w = mean_i r_i (a tiny ridge keeps it well posed). Because h is linear in (y0, g),
 the VMP with the mean start and goal reproduces the mean demo.
 
 The *elementary trajectory* h makes the VMP pass exactly through its start (s = 1), its goal (s = 0) and every via
-point (s*, y*): h is the piecewise-linear interpolation of the anchor points (s_j, y_j − f(s_j)). Without via
-points and with f(1) = f(0) = 0 this is the straight line g + (y0 − g)s. ``adapt`` changes anchors, never the
-learned shape, so a VMP moved to a new start, goal or through a via point keeps the demos' shape.
+point (s*, y*): h is the piecewise-linear interpolation of the anchor points (s_j, y_j − f(s_j)). ``adapt``
+changes anchors, never the learned shape.
 
 Orientation (pose constraints): use D = 6 vectors [position (3), rotation vector (3)] where the rotation vector is
 the axis-angle of R_ref⁻¹·R(t) relative to a reference rotation R_ref (the mean goal rotation), see
@@ -28,6 +28,7 @@ from scipy.spatial.transform import Rotation
 
 from bikvil_proto import NDArray
 from bikvil_proto.model import VMP
+from bikvil_shared.vmp import adapt, evaluate, phi, rollout, shape  # noqa: F401 - the one evaluator, re-exported
 
 
 @dataclass
@@ -40,19 +41,6 @@ class VMPSettings:
     centre_last: float = -0.2  #: centre of the last kernel (phase)
     n_phase: int = 100         #: phase samples each demo is resampled to for the fit
     ridge: float = 1e-6        #: Tikhonov weight of the least-squares fit of the kernel weights
-
-
-def _kernels(vmp_or_centres, width: float | None = None):
-    if isinstance(vmp_or_centres, VMP):
-        return np.asarray(vmp_or_centres.centres, float), float(vmp_or_centres.width)
-    return np.asarray(vmp_or_centres, float), float(width)
-
-
-def _phi(s: np.ndarray, centres: np.ndarray, width: float) -> np.ndarray:
-    """Normalised kernel activations (n, K): ψ_k(s) / Σ_k ψ_k(s)."""
-    s = np.asarray(s, float).reshape(-1, 1)
-    psi = np.exp(-((s - centres[None, :]) ** 2) / (2.0 * width ** 2))
-    return psi / np.maximum(psi.sum(axis=1, keepdims=True), 1e-300)
 
 
 def _resample(y: np.ndarray, n: int) -> np.ndarray:
@@ -89,7 +77,7 @@ def fit_vmp(trajectories, durations=None, settings: VMPSettings | None = None) -
         h = yr[-1] + (yr[0] - yr[-1]) * s[:, None]
         res += yr - h
     res /= len(ys)
-    P = _phi(s, centres, st.width)
+    P = phi(s, centres, st.width)
     A = P.T @ P + st.ridge * np.eye(st.n_kernels)
     w = np.linalg.solve(A, P.T @ res)
     start = np.mean([y[0] for y in ys], axis=0)
@@ -97,66 +85,6 @@ def fit_vmp(trajectories, durations=None, settings: VMPSettings | None = None) -
     return VMP(centres=[float(c) for c in centres], width=float(st.width), weights=NDArray.from_numpy(w),
                start=[float(v) for v in start], goal=[float(v) for v in goal],
                duration=float(np.mean(durations)), via_points=[])
-
-
-def shape(vmp: VMP, s) -> np.ndarray:
-    """The learned shape term f(s) (n, D) for phases s (n,)."""
-    c, wd = _kernels(vmp)
-    return _phi(np.atleast_1d(s), c, wd) @ vmp.weights.to_numpy().astype(float)
-
-
-def _anchors(vmp: VMP) -> tuple[np.ndarray, np.ndarray]:
-    """Phases (ascending) and values the trajectory must pass: goal at 0, via points, start at 1."""
-    pts = {0.0: np.asarray(vmp.goal, float), 1.0: np.asarray(vmp.start, float)}
-    for v in vmp.via_points:
-        pts[float(v[0])] = np.asarray(v[1:], float)
-    ss = np.array(sorted(pts))
-    return ss, np.stack([pts[k] for k in ss])
-
-
-def evaluate(vmp: VMP, s) -> np.ndarray:
-    """y(s): (D,) for a scalar phase, (n, D) for an array of phases (s in [0, 1]; 1 = start, 0 = goal)."""
-    scalar = np.ndim(s) == 0
-    sv = np.atleast_1d(np.asarray(s, float))
-    ss, ys = _anchors(vmp)
-    off = ys - shape(vmp, ss)                                   # h must equal y_j − f(s_j) at each anchor
-    h = np.stack([np.interp(sv, ss, off[:, k]) for k in range(off.shape[1])], axis=1)
-    y = h + shape(vmp, sv)
-    return y[0] if scalar else y
-
-
-def adapt(vmp: VMP, start=None, goal=None, via=()) -> VMP:
-    """A copy of ``vmp`` passing exactly through ``start`` (s = 1), ``goal`` (s = 0) and each ``(s, y)`` in
-    ``via`` (0 < s < 1; a via point at the phase of an earlier one replaces it). The learned shape is kept."""
-    D = len(vmp.goal)
-
-    def vec(name, v):
-        a = np.asarray(v, float).ravel()
-        if a.shape != (D,) or not np.all(np.isfinite(a)):
-            raise ValueError(f"VMP {name}: expected {D} finite values, got {np.asarray(v).shape}")
-        return [float(x) for x in a]
-
-    vias = {float(v[0]): list(v[1:]) for v in vmp.via_points}
-    for i, item in enumerate(via):
-        try:
-            s, y = item
-            s = float(s)
-        except (TypeError, ValueError):
-            raise ValueError(f"VMP via point {i}: expected (s, y), got {item!r}") from None
-        if not 0.0 < s < 1.0:
-            raise ValueError(f"VMP via point {i}: phase s={s} must lie strictly between 0 (goal) and 1 (start)")
-        vias[s] = vec(f"via point {i}", y)
-    return VMP(centres=list(vmp.centres), width=vmp.width, weights=vmp.weights,
-               start=vec("start", start) if start is not None else list(vmp.start),
-               goal=vec("goal", goal) if goal is not None else list(vmp.goal),
-               duration=vmp.duration, via_points=[[s, *vias[s]] for s in sorted(vias, reverse=True)])
-
-
-def rollout(vmp: VMP, n: int) -> np.ndarray:
-    """n samples (n, D) of y from the start (s = 1) to the goal (s = 0), uniform in time."""
-    if n < 2:
-        raise ValueError(f"rollout needs n >= 2 samples, got {n}")
-    return evaluate(vmp, np.linspace(1.0, 0.0, n))
 
 
 # -- orientation --------------------------------------------------------------------------------------------------

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bikvil_shared.camera import look_at
+
 from .render import FrameMeshes, Geom, Raycaster, RenderSettings, interpolate, shade_flow, table_geom, transform
 
 
@@ -35,22 +37,6 @@ class ViewSettings:
     target_jitter: float = 0.15             #: look-at point jitter, fraction of the object radius
     visible_tol_m: float = 0.004            #: a candidate point is visible if the depth there is within this
     knn: int = 4                            #: neighbours for the fallback dense mapping
-
-
-def look_at(eye: np.ndarray, target: np.ndarray, roll: float = 0.0) -> np.ndarray:
-    """world_to_cam (4, 4) of an OpenCV camera at ``eye`` looking at ``target`` (world z up), rolled by ``roll``."""
-    z = np.asarray(target, float) - np.asarray(eye, float)
-    z /= np.linalg.norm(z)
-    up = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.99 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    c, s = np.cos(roll), np.sin(roll)
-    x, y = c * x + s * y, -s * x + c * y
-    R = np.stack([x, y, z])
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, -R @ np.asarray(eye, float)
-    return T
 
 
 def dense_canonical_map(inst, canon, knn: int = 4):

@@ -1,4 +1,7 @@
-"""A demo's frames as arrays: decoding and checking FrameBatch messages, assembling a whole demo.
+"""A demo's frames as arrays for tracking: checking, and FrameBatch messages to and from arrays.
+
+Batches are collected by the shared assembler (``bikvil_shared.frames``: any order, a demo re-sent with another
+camera starts over); :func:`demo_frames` turns a complete demo into :class:`DemoFrames`.
 
 Images travel as PNG/JPEG bytes (RGB images, decoded to RGB order), depth as 16-bit PNG in depth units
 (``camera.depth_scale`` metres per unit, 0 = missing), masks as 8-bit PNG object ids (0 = background,
@@ -12,10 +15,7 @@ import cv2
 import numpy as np
 
 from bikvil_proto.perception import CameraInfo, FrameBatch
-
-
-class FrameError(ValueError):
-    """A frame or batch that cannot be used; the message names the demo, frame and field."""
+from bikvil_shared.frames import DemoFrameBuffer, FrameError, decode_depth, decode_mask, decode_rgb  # noqa: F401
 
 
 @dataclass
@@ -69,17 +69,9 @@ def check_frames(f: DemoFrames) -> None:
         raise FrameError(f"{where}: mask id {int(f.masks.max())} but only {len(f.objects)} objects")
 
 
-def _decode(data: bytes, flags: int, what: str) -> np.ndarray:
-    if not data:
-        raise FrameError(f"{what} is empty")
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
-    if img is None:
-        raise FrameError(f"{what} is not a decodable PNG/JPEG image")
-    return img
-
-
 def decode_batch(b: FrameBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """rgb (n,H,W,3) uint8, depth (n,H,W) float32 m, masks (n,H,W) uint8 or None; FrameError on bad frames."""
+    """rgb (n,H,W,3) uint8, depth (n,H,W) float32 m (0 = missing), masks (n,H,W) uint8 or None; FrameError on bad
+    frames (the images decoded by ``bikvil_shared.frames``)."""
     where = f"demo {b.task}/{b.demo}"
     n = len(b.rgb)
     if len(b.depth) != n:
@@ -88,71 +80,23 @@ def decode_batch(b: FrameBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray | No
         raise FrameError(f"{where} batch at {b.first}: {n} rgb images but {len(b.masks)} masks")
     if b.first < 0 or b.total < 1 or b.first + n > b.total:
         raise FrameError(f"{where}: batch frames {b.first}..{b.first + n - 1} outside 0..{b.total - 1}")
-    H, W = b.camera.height, b.camera.width
-    rgbs, depths, masks = [], [], []
-    for i in range(n):
-        fr = f"{where} frame {b.first + i}"
-        bgr = _decode(b.rgb[i], cv2.IMREAD_COLOR, f"{fr}: rgb")
-        d = _decode(b.depth[i], cv2.IMREAD_UNCHANGED, f"{fr}: depth")
-        if d.ndim != 2 or d.dtype != np.uint16:
-            raise FrameError(f"{fr}: depth must be a 16-bit single-channel PNG, got {d.dtype} {d.shape}")
-        for name, img in (("rgb", bgr), ("depth", d)):
-            if img.shape[:2] != (H, W):
-                raise FrameError(f"{fr}: {name} is {img.shape[1]}x{img.shape[0]} but camera says {W}x{H}")
-        rgbs.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
-        depths.append(d.astype(np.float32) * np.float32(b.camera.depth_scale))
-        if b.masks:
-            m = _decode(b.masks[i], cv2.IMREAD_UNCHANGED, f"{fr}: mask")
-            if m.ndim != 2 or m.shape != (H, W):
-                raise FrameError(f"{fr}: mask must be a {W}x{H} single-channel image, got {m.shape}")
-            masks.append(m.astype(np.uint8))
-    return np.stack(rgbs), np.stack(depths), (np.stack(masks) if b.masks else None)
+    size = (b.camera.width, b.camera.height)
+    fr = [f"{where} frame {b.first + i}" for i in range(n)]
+    rgb = np.stack([decode_rgb(b.rgb[i], f"{fr[i]}: rgb", size) for i in range(n)])
+    depth = np.stack([decode_depth(b.depth[i], b.camera.depth_scale, f"{fr[i]}: depth", size) for i in range(n)])
+    masks = np.stack([decode_mask(b.masks[i], f"{fr[i]}: mask", size) for i in range(n)]) if b.masks else None
+    return rgb, np.nan_to_num(depth, nan=0.0), masks
 
 
-class DemoAssembler:
-    """Collects the FrameBatches of one demo until frames 0..total-1 are all there.
-
-    Batches may come in any order; a repeated batch replaces the frames it carries. Every batch must
-    agree with the first on total, camera, objects and whether masks are sent.
-    """
-
-    def __init__(self, first: FrameBatch, max_frames: int = 5000):
-        if first.total > max_frames:
-            raise FrameError(f"demo {first.task}/{first.demo}: {first.total} frames, more than the limit {max_frames}")
-        self.head = first
-        self.rgb: dict[int, np.ndarray] = {}
-        self.depth: dict[int, np.ndarray] = {}
-        self.masks: dict[int, np.ndarray] = {}
-
-    def add(self, b: FrameBatch) -> bool:
-        """Add a batch (FrameError if it disagrees or holds bad frames); True once the demo is complete."""
-        h, where = self.head, f"demo {b.task}/{b.demo}"
-        for name in ("total", "camera", "objects"):
-            if getattr(b, name) != getattr(h, name):
-                raise FrameError(f"{where} batch at {b.first}: {name} differs from the first batch")
-        if bool(b.masks) != bool(h.masks):
-            raise FrameError(f"{where} batch at {b.first}: masks sent in some batches but not in others")
-        rgb, depth, masks = decode_batch(b)
-        for i in range(rgb.shape[0]):
-            self.rgb[b.first + i] = rgb[i]
-            self.depth[b.first + i] = depth[i]
-            if masks is not None:
-                self.masks[b.first + i] = masks[i]
-        return self.complete
-
-    @property
-    def complete(self) -> bool:
-        return len(self.rgb) == self.head.total
-
-    def frames(self) -> DemoFrames:
-        h = self.head
-        idx = range(h.total)
-        f = DemoFrames(task=h.task, demo=h.demo, fps=h.fps, camera=h.camera, objects=list(h.objects),
-                       categories=dict(h.categories), rgb=np.stack([self.rgb[i] for i in idx]),
-                       depth=np.stack([self.depth[i] for i in idx]),
-                       masks=np.stack([self.masks[i] for i in idx]) if self.masks else None)
-        check_frames(f)
-        return f
+def demo_frames(buf: DemoFrameBuffer) -> DemoFrames:
+    """A complete demo from the shared assembler as tracking's DemoFrames (depth 0 where missing), checked."""
+    img = buf.decode()
+    h = buf.head
+    f = DemoFrames(task=h.task, demo=h.demo, fps=h.fps, camera=h.camera, objects=list(h.objects),
+                   categories=dict(h.categories), rgb=img.rgb, depth=np.nan_to_num(img.depth, nan=0.0),
+                   masks=img.masks)
+    check_frames(f)
+    return f
 
 
 def encode_frames(f: DemoFrames, first: int = 0, n: int | None = None, **extra) -> FrameBatch:

@@ -11,16 +11,15 @@ from scipy.signal import savgol_filter
 from scipy.spatial import cKDTree
 from sklearn.neighbors import LocalOutlierFactor
 
+from bikvil_shared import camera
 from bikvil_shared.geometry import kabsch
 
 from .settings import LiftSettings
 
 
 def backproject(uv: np.ndarray, z: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(N, 3) camera-frame points of pixels ``uv`` (N, 2) at depths ``z`` (N,)."""
-    x = (uv[:, 0] - K[0, 2]) * z / K[0, 0]
-    y = (uv[:, 1] - K[1, 2]) * z / K[1, 1]
-    return np.stack([x, y, z], axis=1)
+    """(N, 3) camera-frame points of pixels ``uv`` (N, 2) at depths ``z`` (N,) (``bikvil_shared.camera``)."""
+    return camera.backproject(uv, z, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
 
 
 def window_depth(depth: np.ndarray, uv: np.ndarray, k: int, min_depth: float,
@@ -206,6 +205,46 @@ def smooth(xyz: np.ndarray, s: LiftSettings, fps: float = 15.0) -> np.ndarray:
     if w <= s.savgol_order or not np.isfinite(xyz).all():
         return xyz
     return savgol_filter(xyz, w, s.savgol_order, axis=0)
+
+
+def depth_agreement(pts: np.ndarray, depth: np.ndarray, K: np.ndarray, tol: float, min_depth: float,
+                    mask: np.ndarray | None = None) -> int:
+    """How well an object's points ``pts`` (P, 3) camera frame fit the observed ``depth``: points whose pixel
+    (inside the object's ``mask`` when given: not on the hand) shows depth within ``tol`` of theirs, minus points
+    whose pixel shows a surface behind them (they would be seen there); points behind a nearer surface
+    (occluded, e.g. by the hand) count for neither."""
+    H, W = depth.shape
+    z = pts[:, 2]
+    ok = np.isfinite(pts).all(axis=1) & (z > 1e-3)
+    u = np.round(K[0, 0] * pts[ok, 0] / z[ok] + K[0, 2]).astype(np.int64)
+    v = np.round(K[1, 1] * pts[ok, 1] / z[ok] + K[1, 2]).astype(np.int64)
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    d = depth[v[inside], u[inside]]
+    zz = z[ok][inside]
+    seen = d > min_depth
+    own = mask[v[inside], u[inside]] if mask is not None else True
+    return int((seen & own & (np.abs(d - zz) <= tol)).sum() - (seen & (d > zz + tol)).sum())
+
+
+def fuse_poses(xyz: np.ndarray, poses: list[tuple[np.ndarray, np.ndarray] | None], depth: np.ndarray,
+               K: np.ndarray, tol: float, min_depth: float, masks: np.ndarray | None = None,
+               margin: float = 0.1) -> np.ndarray:
+    """Two estimates of an object's points per frame, the one that fits the depth better kept
+    (:func:`depth_agreement`, inside the object's ``masks``): ``xyz[t]`` (from its tracked points) or the
+    object's pose ``poses[t]`` (frame 0 → t, e.g. of its propagated mask, :mod:`.propagate`) applied to
+    ``xyz[0]``; the pose wins only by more than ``margin`` × the number of points (a flat or round object fits
+    its depth while sliding: then the tracked points decide)."""
+    out = xyz.copy()
+    for t in range(1, len(xyz)):
+        if poses[t] is None:
+            continue
+        R, tr = poses[t]
+        alt = xyz[0] @ R.T + tr
+        m = masks[t] if masks is not None else None
+        if depth_agreement(alt, depth[t], K, tol, min_depth, m) > depth_agreement(xyz[t], depth[t], K, tol,
+                                                                                   min_depth, m) + margin * len(alt):
+            out[t] = alt
+    return out
 
 
 def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndarray, s: LiftSettings,

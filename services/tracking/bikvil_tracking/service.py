@@ -3,24 +3,25 @@
 Subscribes ``bikvil/demo/*/*/frames``; assembles each demo (batches carry first/total); when a demo is complete
 and this replica owns it (:mod:`.sharing`), tracks it on a worker thread and publishes
 ``topics.DEMO_OBJECTS`` and ``topics.PROGRESS`` (``bikvil/progress/tracking/<task>/<demo>``). Bad frames or demos that
-cannot be tracked end with a Progress of stage ``failed`` whose message says why; the service keeps serving.
+cannot be tracked end with a DemoStatus ``failed`` whose message says why; the service keeps serving.
 """
 from __future__ import annotations
 
 import logging
-import queue
 import threading
-import time
 from pathlib import Path
 
 from bikvil_proto.common import Progress
+from bikvil_proto.demo import DemoStatus
 from bikvil_proto.perception import FrameBatch
 from bikvil_shared import topics
 from bikvil_shared.bus import Bus
 from bikvil_shared.config import data_dir
+from bikvil_shared.frames import DemoFrameBuffer, FrameAssembler, FrameError
+from bikvil_shared.worker import Worker
 
 from .don.model import DonModelError, ModelCache
-from .frames import DemoAssembler, DemoFrames, FrameError
+from .frames import DemoFrames, demo_frames
 from .pipeline import track_demo
 from .settings import TrackingSettings
 from .sharing import owner, share_key
@@ -36,26 +37,22 @@ class TrackingService:
         root = Path(root) if root else data_dir()
         self.models = ModelCache(self.s.don.checkpoint_dir or root / "don")
         self.store = CanonicalStore(root / "tracking" / "canonical")
-        self._asm: dict[tuple[str, str], tuple[DemoAssembler, float]] = {}
-        self._jobs: queue.Queue = queue.Queue()
+        self.frames = FrameAssembler(self.s.max_frames, max_pending=1000, timeout_s=self.s.assembly_timeout_s)
+        self.worker = Worker("tracking", self._track, on_error=self._on_error)
         self._lock = threading.Lock()
-        self._stop = threading.Event()
         self.processed: list[str] = []
         self.skipped: list[str] = []
         self._members: set[str] = set()  # tracking replicas seen alive by the liveliness subscriber
-        self._worker = threading.Thread(target=self._work, name="tracking-worker", daemon=True)
 
     # -- bus side ---------------------------------------------------------------------------------
     def start(self) -> "TrackingService":
         self.bus.watch_alive(self._on_alive)
-        self._worker.start()
+        self.worker.start()
         self.bus.subscribe(topics.DEMO_FRAMES, self.on_batch)
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        self._jobs.put(None)
-        self._worker.join(10)
+        self.worker.stop(10)
 
     def progress(self, task: str, demo: str, stage: str, done: float, total: float, message: str = "") -> None:
         try:
@@ -64,53 +61,44 @@ class TrackingService:
         except Exception:
             log.exception("could not publish progress of %s/%s", task, demo)
 
-    def on_batch(self, key: str, b: FrameBatch) -> None:
+    def fail(self, task: str, demo: str, message: str) -> None:
+        """Give up on a demo: a DemoStatus ``failed`` with the reason (the one way failures travel)."""
         try:
-            topics.check_name("task", b.task)
-            topics.check_name("demo", b.demo)
-        except ValueError as e:
-            log.warning("frames on %s refused: %s", key, e)
+            self.bus.put(topics.DEMO_STATUS.key(task=task, demo=demo),
+                         DemoStatus.failure(task, demo, "tracking", message, self.bus.instance))
+        except Exception:
+            log.exception("could not publish the failure of %s/%s", task, demo)
+
+    def on_batch(self, key: str, b: FrameBatch) -> None:
+        """Collect a demo's batches (the shared assembler); a complete demo goes to the worker."""
+        try:
+            buf = self.frames.add(b)
+        except FrameError as e:
+            log.warning("%s", e)
+            self.fail(b.task, b.demo, str(e))
             return
-        k = (b.task, b.demo)
-        now = time.time()
-        with self._lock:
-            for old, (_, seen) in list(self._asm.items()):
-                if now - seen > self.s.assembly_timeout_s:
-                    del self._asm[old]
-                    log.warning("demo %s/%s: frames stopped arriving; dropped", *old)
-            try:
-                asm = self._asm[k][0] if k in self._asm else DemoAssembler(b, self.s.max_frames)
-                done = asm.add(b)
-            except FrameError as e:
-                self._asm.pop(k, None)
-                log.warning("%s", e)
-                self.progress(b.task, b.demo, "failed", 0, 1, str(e))
-                return
-            if not done:
-                self._asm[k] = (asm, now)
-                return
-            self._asm.pop(k, None)
-        self._jobs.put(asm)
+        for old in self.frames.dropped[:]:
+            self.frames.dropped.remove(old)
+            log.warning("demo %s/%s: frames stopped arriving; dropped", *old)
+        if buf.complete:
+            self.worker.put(buf)
 
     # -- worker side ------------------------------------------------------------------------------
-    def _work(self) -> None:
-        while not self._stop.is_set():
-            asm = self._jobs.get()
-            if asm is None:
-                return
-            h = asm.head
-            try:
-                frames = asm.frames()
-                if not self.owns(h.task, h.demo):
-                    self.skipped.append(f"{h.task}/{h.demo}")
-                    continue
-                self.run(frames)
-            except (FrameError, DonModelError, ValueError) as e:
-                log.warning("demo %s/%s failed: %s", h.task, h.demo, e)
-                self.progress(h.task, h.demo, "failed", 0, 1, str(e))
-            except Exception as e:
-                log.exception("demo %s/%s failed", h.task, h.demo)
-                self.progress(h.task, h.demo, "failed", 0, 1, f"internal error: {type(e).__name__}: {e}")
+    def _track(self, buf: DemoFrameBuffer) -> None:
+        h = buf.head
+        if not self.owns(h.task, h.demo):
+            self.skipped.append(f"{h.task}/{h.demo}")
+            return
+        self.run(demo_frames(buf))
+
+    def _on_error(self, buf: DemoFrameBuffer, e: BaseException) -> None:
+        h = buf.head
+        if isinstance(e, (FrameError, DonModelError, ValueError)):
+            log.warning("demo %s/%s failed: %s", h.task, h.demo, e)
+            self.fail(h.task, h.demo, str(e))
+        else:
+            log.error("demo %s/%s failed", h.task, h.demo, exc_info=e)
+            self.fail(h.task, h.demo, f"internal error: {type(e).__name__}: {e}")
 
     def _on_alive(self, service: str, instance: str, alive: bool) -> None:
         if service != "tracking":

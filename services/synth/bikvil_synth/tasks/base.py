@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from bikvil_shared.camera import look_at  # noqa: F401 - the one look_at (snapshot imports it from here)
 from bikvil_shared.geometry import rotation_about
 from bikvil_shared.objects import ObjectInstance, make_instance
 from bikvil_shared.objects.surfaces import catmull_rom
@@ -62,19 +63,6 @@ def min_jerk(s: np.ndarray) -> np.ndarray:
     """Minimum-jerk time scaling 10s³ − 15s⁴ + 6s⁵ on s ∈ [0, 1]."""
     s = np.clip(s, 0.0, 1.0)
     return s ** 3 * (10 - 15 * s + 6 * s ** 2)
-
-
-def look_at(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """world_to_cam (4×4, OpenCV axes) for a camera at ``pos`` looking at ``target``, no roll."""
-    z = target - pos
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0, 0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, y, z])
-    T[:3, 3] = -T[:3, :3] @ pos
-    return T
 
 
 def random_camera(rng: np.random.Generator, s: WorldSettings = SETTINGS) -> Camera:

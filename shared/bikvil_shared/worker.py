@@ -1,0 +1,101 @@
+"""One worker thread with a job queue: what every service adapter runs its slow work on.
+
+Bus callbacks only check and ``put`` a job; the worker calls ``handle(job)`` for each, in order. A job whose
+handler raises does not stop the worker: ``on_error(job, exc)`` is called (a service publishes the failure as a
+status there) and the next job runs. ``stop()`` finishes the job in hand and ends the thread; jobs still queued
+are dropped (they are re-sent: nothing on the bus is lost by a restart).
+
+    w = Worker("tracking", self.run_demo, on_error=self.fail_demo).start()
+    w.put(frames)          # from a bus callback
+    w.stop()
+
+``batch=True``: ``handle`` gets a list: the job and every job that arrives within ``batch_wait`` seconds after it
+(the learner learns a burst of demos once).
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from typing import Any, Callable
+
+log = logging.getLogger("bikvil.worker")
+
+_STOP = object()
+
+
+class Worker:
+    def __init__(self, name: str, handle: Callable[[Any], None],
+                 on_error: Callable[[Any, BaseException], None] | None = None, batch: bool = False,
+                 batch_wait: float = 0.0):
+        self.name = name
+        self.handle = handle
+        self.on_error = on_error
+        self.batch, self.batch_wait = batch, float(batch_wait)
+        self._q: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"{name}-worker", daemon=True)
+        self.done = 0      #: jobs (or bursts) handled, failed ones included
+
+    def start(self) -> "Worker":
+        self._thread.start()
+        return self
+
+    def put(self, job: Any) -> None:
+        """Queue ``job`` (never blocks)."""
+        self._q.put(job)
+
+    def pending(self) -> int:
+        """Jobs queued or in hand, not finished yet."""
+        return self._q.unfinished_tasks
+
+    def stop(self, timeout: float = 30.0) -> None:
+        """Finish the job in hand, end the thread (waits up to ``timeout`` s)."""
+        self._stop.set()
+        self._q.put(_STOP)
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def _next_batch(self, first: Any) -> list:
+        batch, end = [first], time.monotonic() + self.batch_wait
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return batch
+            try:
+                job = self._q.get(timeout=left)
+            except queue.Empty:
+                return batch
+            if job is _STOP:
+                self._q.task_done()
+                self._stop.set()
+                return batch
+            batch.append(job)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            job = self._q.get()
+            if job is _STOP:
+                self._q.task_done()
+                return
+            work = self._next_batch(job) if self.batch else job
+            n = len(work) if self.batch else 1
+            try:
+                self.handle(work)
+            except Exception as e:  # one bad job never stops the worker
+                if self.on_error is None:
+                    log.exception("%s: job failed", self.name)
+                else:
+                    try:
+                        self.on_error(work, e)
+                    except Exception:
+                        log.exception("%s: error handler failed", self.name)
+            finally:
+                self.done += 1
+                for _ in range(n):
+                    self._q.task_done()
