@@ -11,8 +11,10 @@
 #
 # Hardened: every container runs as the image's unprivileged user (uid 10001) with a read-only root filesystem
 # (only its data volume and a tmpfs /tmp are writable), no capabilities and no-new-privileges, under a memory
-# limit. Published ports listen on 127.0.0.1 only; BIKVIL_PUBLISH_ADDR=0.0.0.0 publishes them on every interface
-# (do that together with TLS and an ingest token, see deploy/README.md).
+# limit. Published ports listen on 127.0.0.1 only; BIKVIL_PUBLISH_ADDR=0.0.0.0 publishes them on every interface.
+# Secure by default: cert-init writes the bus's certificates on first start, every Zenoh link is TLS with mutual
+# authentication, the router enforces the access rules (deploy/zenoh/access.json5), ingest needs its token
+# (BIKVIL_INGEST_TOKEN, else generated into the demos volume and logged once). See deploy/README.md, Security.
 #
 # Variables (defaults after ":-"): BIKVIL_TAG, BASE_IMAGE, BIKVIL_PUBLISH_ADDR, BIKVIL_ROUTER_PORT,
 # BIKVIL_INGEST_HOST_PORT, BIKVIL_FOXGLOVE_HOST_PORT, BIKVIL_INGEST_TOKEN, BIKVIL_LOG_LEVEL, BIKVIL_PLANT, BIKVIL_HEARTBEAT_TIMEOUT,
@@ -22,7 +24,9 @@ version: "3.8"
 
 x-bikvil-env: &bikvil-env
   BIKVIL_ZENOH_MODE: client
-  BIKVIL_ZENOH_CONNECT: tcp/router:7447
+  # TLS with mutual authentication: the certificate of the service's role (BIKVIL_SERVICE) from its certs volume
+  BIKVIL_ZENOH_CONNECT: tls/router:7447
+  BIKVIL_TLS_DIR: /certs
   BIKVIL_DATA_DIR: /data
   BIKVIL_LOG_LEVEL: ${BIKVIL_LOG_LEVEL:-INFO}
 
@@ -42,6 +46,29 @@ x-hardened: &hardened
   restart: unless-stopped
 
 services:
+  # writes the bus's CA and role certificates on first start (kept; `--renew` rotates): the CA (with its key) stays
+  # in certs-ca, each service's volume certs-<role> gets ca.crt and that role's pair only (the image's mount points
+  # /certs-init/* and /certs belong to uid 10001, so the new volumes do too)
+  cert-init:
+    <<: *hardened
+    image: bikvil/router:${BIKVIL_TAG:-0.1.0}
+    restart: "no"
+    command: ["python", "-m", "bikvil_shared.pki", "--out", "/certs-init/ca", "--split", "/certs-init"]
+    environment:
+      BIKVIL_LOG_LEVEL: ${BIKVIL_LOG_LEVEL:-INFO}
+    healthcheck: {disable: true}
+    volumes:
+      - certs-ca:/certs-init/ca
+      - certs-router:/certs-init/router
+      - certs-ingest:/certs-init/ingest
+      - certs-tracking:/certs-init/tracking
+      - certs-handpose:/certs-init/handpose
+      - certs-learner:/certs-init/learner
+      - certs-controller:/certs-init/controller
+      - certs-recorder:/certs-init/recorder
+      - certs-foxglove:/certs-init/foxglove
+    mem_limit: 128m
+
   router:
     <<: *hardened
     image: bikvil/router:${BIKVIL_TAG:-0.1.0}
@@ -51,15 +78,20 @@ services:
       args:
         SERVICE: router
         BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
-    command: ["python", "-m", "bikvil_router", "--listen", "tcp/0.0.0.0:7447"]
+    command: ["python", "-m", "bikvil_router", "--listen", "tls/0.0.0.0:7447"]
     environment:
       BIKVIL_SERVICE: router
       BIKVIL_LOG_LEVEL: ${BIKVIL_LOG_LEVEL:-INFO}
+      # mTLS with the router's certificate; the access rules are the image's /opt/bikvil/zenoh/access.json5
+      BIKVIL_TLS_DIR: /certs
+    volumes:
+      - certs-router:/certs:ro
+    depends_on: [cert-init]
     ports:
       - "${BIKVIL_PUBLISH_ADDR:-127.0.0.1}:${BIKVIL_ROUTER_PORT:-7447}:7447"
     mem_limit: 256m
     healthcheck:
-      test: ["CMD", "python", "-m", "bikvil_router.health", "tcp/127.0.0.1:7447"]
+      test: ["CMD", "python", "-m", "bikvil_router.health", "tls/127.0.0.1:7447"]
       interval: 10s
       timeout: 8s
       retries: 3
@@ -82,8 +114,9 @@ services:
       - "${BIKVIL_PUBLISH_ADDR:-127.0.0.1}:${BIKVIL_INGEST_HOST_PORT:-8080}:8080"
     volumes:
       - demos:/data
+      - certs-ingest:/certs:ro
     mem_limit: 1g
-    depends_on: [router]
+    depends_on: [cert-init, router]
     healthcheck: *service-health
 
   tracking:
@@ -99,8 +132,9 @@ services:
       BIKVIL_TRACKING_SHARE_BY: ${BIKVIL_TRACKING_SHARE_BY:-demo}
     volumes:
       - tracking:/data
+      - certs-tracking:/certs:ro
     mem_limit: 3g
-    depends_on: [router]
+    depends_on: [cert-init, router]
     healthcheck: *service-health
 
   handpose:
@@ -113,8 +147,10 @@ services:
     environment:
       <<: *bikvil-env
       BIKVIL_SERVICE: handpose
+    volumes:
+      - certs-handpose:/certs:ro
     mem_limit: 2g
-    depends_on: [router]
+    depends_on: [cert-init, router]
     healthcheck: *service-health
 
   learner:
@@ -130,8 +166,9 @@ services:
       MPLCONFIGDIR: /tmp/matplotlib
     volumes:
       - models:/data
+      - certs-learner:/certs:ro
     mem_limit: 2g
-    depends_on: [router]
+    depends_on: [cert-init, router]
     healthcheck: *service-health
 
   controller:
@@ -148,9 +185,11 @@ services:
       BIKVIL_PLANT: ${BIKVIL_PLANT:-kinematic}
       # the watchdog halts the arms when the operator's heartbeat is older than this (s)
       BIKVIL_HEARTBEAT_TIMEOUT: ${BIKVIL_HEARTBEAT_TIMEOUT:-0.08}
-    # no volume: the controller keeps nothing (its runs are on the bus: state, and in the recorder's MCAP)
+    # no data volume: the controller keeps nothing (its runs are on the bus: state, and in the recorder's MCAP)
+    volumes:
+      - certs-controller:/certs:ro
     mem_limit: 1g
-    depends_on: [router]
+    depends_on: [cert-init, router]
     healthcheck: *service-health
 
   recorder:
@@ -172,8 +211,9 @@ services:
       BIKVIL_RECORD_KEEP_AGE_S: ${BIKVIL_RECORD_KEEP_AGE_S:-604800}
     volumes:
       - mcap:/data
+      - certs-recorder:/certs:ro
     mem_limit: 256m
-    depends_on: [router]
+    depends_on: [cert-init, router]
     healthcheck: *service-health
 
   # the live Foxglove view (foxglove.websocket.v1 on ws://localhost:8765; layout deploy/foxglove/bikvil.json);
@@ -188,11 +228,22 @@ services:
       BIKVIL_CONSOLE_FOXGLOVE_PORT: "8765"
     ports:
       - "${BIKVIL_PUBLISH_ADDR:-127.0.0.1}:${BIKVIL_FOXGLOVE_HOST_PORT:-8765}:8765"
+    volumes:
+      - certs-foxglove:/certs:ro
     mem_limit: 512m
-    depends_on: [router]
+    depends_on: [cert-init, router]
     healthcheck: *service-health
 
 volumes:
+  certs-ca: {}  # the bus's CA (ca.key signs certificates) and every role's pair: operators copy theirs from here
+  certs-router: {}
+  certs-ingest: {}
+  certs-tracking: {}
+  certs-handpose: {}
+  certs-learner: {}
+  certs-controller: {}
+  certs-recorder: {}
+  certs-foxglove: {}
   demos: {}     # ingest: uploaded demo bundles, trajectories (<data>/ingest), the generated token
   tracking: {}  # tracking: canonical object references of each task (<data>/tracking), DON checkpoints
   models: {}    # learner: task models and their pictures (<data>/learner)

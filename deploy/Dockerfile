@@ -30,8 +30,13 @@ RUN set -e; \
     fi; \
     groupadd --system --gid 10001 bikvil; \
     useradd --system --uid 10001 --gid 10001 --home-dir /data --no-create-home --shell /usr/sbin/nologin bikvil; \
-    mkdir -p /data && chown bikvil:bikvil /data && chmod 0750 /data
+    mkdir -p /data && chown bikvil:bikvil /data && chmod 0750 /data; \
+    for d in certs certs-init/ca certs-init/router certs-init/ingest certs-init/tracking certs-init/handpose \
+             certs-init/learner certs-init/controller certs-init/recorder certs-init/foxglove; do \
+        mkdir -p "/$d" && chown bikvil:bikvil "/$d" && chmod 0750 "/$d"; done
 COPY deploy/entrypoint.sh deploy/healthcheck.py deploy/router_mesh.py /opt/bikvil/
+# the router's access rules (generated from the topic registry; bikvil_shared.tls looks here first)
+COPY deploy/zenoh/access.json5 /opt/bikvil/zenoh/access.json5
 WORKDIR /data
 ENTRYPOINT ["/opt/bikvil/entrypoint.sh"]
 

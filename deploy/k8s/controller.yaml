@@ -36,7 +36,9 @@ spec:
             - {name: BIKVIL_SERVICE, value: controller}
             - {name: BIKVIL_ZENOH_MODE, value: client}
             # the router of this node (Service with internalTrafficPolicy Local, see router.yaml)
-            - {name: BIKVIL_ZENOH_CONNECT, value: "tcp/bikvil-router.bikvil.svc.cluster.local:7447"}
+            - {name: BIKVIL_ZENOH_CONNECT, value: "tls/bikvil-router.bikvil.svc.cluster.local:7447"}
+            # TLS with mutual authentication as controller (Secret bikvil-certs-controller, deploy/k8s/secrets.sh)
+            - {name: BIKVIL_TLS_DIR, value: /certs}
             - {name: BIKVIL_DATA_DIR, value: /data}
             - {name: BIKVIL_LOG_LEVEL, value: INFO}
             - {name: MUJOCO_GL, value: egl}
@@ -56,7 +58,10 @@ spec:
             failureThreshold: 4
           # nothing kept: the controller's runs are on the bus (state) and in the recorder's MCAP
           volumeMounts:
+            - {name: certs, mountPath: /certs, readOnly: true}
             - {name: tmp, mountPath: /tmp}
       volumes:
+        - name: certs
+          secret: {secretName: bikvil-certs-controller, defaultMode: 0440}
         - name: tmp
           emptyDir: {medium: Memory, sizeLimit: 256Mi}

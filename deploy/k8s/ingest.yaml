@@ -36,10 +36,16 @@ spec:
             - {name: BIKVIL_SERVICE, value: ingest}
             - {name: BIKVIL_ZENOH_MODE, value: client}
             # the router of this node (Service with internalTrafficPolicy Local, see router.yaml)
-            - {name: BIKVIL_ZENOH_CONNECT, value: "tcp/bikvil-router.bikvil.svc.cluster.local:7447"}
+            - {name: BIKVIL_ZENOH_CONNECT, value: "tls/bikvil-router.bikvil.svc.cluster.local:7447"}
+            # TLS with mutual authentication as ingest (Secret bikvil-certs-ingest, deploy/k8s/secrets.sh)
+            - {name: BIKVIL_TLS_DIR, value: /certs}
             - {name: BIKVIL_DATA_DIR, value: /data}
             - {name: BIKVIL_LOG_LEVEL, value: INFO}
             - {name: BIKVIL_INGEST_PORT, value: "8080"}
+            # the HTTP API's bearer token (Secret bikvil-ingest-token, key token; deploy/k8s/secrets.sh); without it
+            # ingest generates one into its volume and logs it once
+            - name: BIKVIL_INGEST_TOKEN
+              valueFrom: {secretKeyRef: {name: bikvil-ingest-token, key: token, optional: true}}
           ports:
             - {name: http, containerPort: 8080, protocol: TCP}
           readinessProbe:
@@ -54,9 +60,12 @@ spec:
             timeoutSeconds: 8
             failureThreshold: 4
           volumeMounts:
+            - {name: certs, mountPath: /certs, readOnly: true}
             - {name: tmp, mountPath: /tmp}
             - {name: data, mountPath: /data}
       volumes:
+        - name: certs
+          secret: {secretName: bikvil-certs-ingest, defaultMode: 0440}
         - name: tmp
           emptyDir: {medium: Memory, sizeLimit: 256Mi}
         - name: data
@@ -69,7 +78,9 @@ metadata:
   namespace: bikvil
   labels: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: ingest}
 spec:
-  type: NodePort
+  # cluster-internal: reach it with `kubectl -n bikvil port-forward svc/ingest 8080`, or put an Ingress with TLS
+  # in front (the NetworkPolicy lets any client reach 8080; every endpoint but /healthz needs the token)
+  type: ClusterIP
   selector: {app.kubernetes.io/part-of: bikvil, app.kubernetes.io/component: ingest}
   ports:
-    - {name: http, port: 8080, targetPort: 8080, nodePort: 30080, protocol: TCP}
+    - {name: http, port: 8080, targetPort: 8080, protocol: TCP}

@@ -11,3 +11,4 @@ resources:
   - learner.yaml
   - controller.yaml
   - recorder.yaml
+  - networkpolicy.yaml

@@ -36,7 +36,9 @@ spec:
             - {name: BIKVIL_SERVICE, value: recorder}
             - {name: BIKVIL_ZENOH_MODE, value: client}
             # the router of this node (Service with internalTrafficPolicy Local, see router.yaml)
-            - {name: BIKVIL_ZENOH_CONNECT, value: "tcp/bikvil-router.bikvil.svc.cluster.local:7447"}
+            - {name: BIKVIL_ZENOH_CONNECT, value: "tls/bikvil-router.bikvil.svc.cluster.local:7447"}
+            # TLS with mutual authentication as recorder (Secret bikvil-certs-recorder, deploy/k8s/secrets.sh)
+            - {name: BIKVIL_TLS_DIR, value: /certs}
             - {name: BIKVIL_DATA_DIR, value: /data}
             - {name: BIKVIL_LOG_LEVEL, value: INFO}
             # rotation, readers' lag and retention (oldest first beyond 4 GiB or 7 days), as in compose
@@ -57,9 +59,12 @@ spec:
             timeoutSeconds: 8
             failureThreshold: 4
           volumeMounts:
+            - {name: certs, mountPath: /certs, readOnly: true}
             - {name: tmp, mountPath: /tmp}
             - {name: data, mountPath: /data}
       volumes:
+        - name: certs
+          secret: {secretName: bikvil-certs-recorder, defaultMode: 0440}
         - name: tmp
           emptyDir: {medium: Memory, sizeLimit: 256Mi}
         - name: data

@@ -37,6 +37,9 @@ spec:
           command: ["/opt/bikvil/entrypoint.sh", "python", "/opt/bikvil/router_mesh.py"]
           env:
             - {name: BIKVIL_SERVICE, value: router}
+            # TLS with mutual authentication (Secret bikvil-certs-router); the access rules are the
+            # image's /opt/bikvil/zenoh/access.json5 (deploy/zenoh/, generated from the topic registry)
+            - {name: BIKVIL_TLS_DIR, value: /certs}
             - {name: BIKVIL_ROUTER_MESH, value: bikvil-router-mesh.bikvil.svc.cluster.local}
             - name: POD_IP
               valueFrom: {fieldRef: {fieldPath: status.podIP}}
@@ -44,17 +47,20 @@ spec:
           ports:
             - {name: zenoh, containerPort: 7447, protocol: TCP}
           readinessProbe:
-            exec: {command: ["python", "-m", "bikvil_router.health", "tcp/127.0.0.1:7447"]}
+            exec: {command: ["python", "-m", "bikvil_router.health", "tls/127.0.0.1:7447"]}
             periodSeconds: 10
             timeoutSeconds: 8
           livenessProbe:
-            exec: {command: ["python", "-m", "bikvil_router.health", "tcp/127.0.0.1:7447"]}
+            exec: {command: ["python", "-m", "bikvil_router.health", "tls/127.0.0.1:7447"]}
             initialDelaySeconds: 20
             periodSeconds: 20
             timeoutSeconds: 8
           volumeMounts:
+            - {name: certs, mountPath: /certs, readOnly: true}
             - {name: tmp, mountPath: /tmp}
       volumes:
+        - name: certs
+          secret: {secretName: bikvil-certs-router, defaultMode: 0440}
         - name: tmp
           emptyDir: {medium: Memory, sizeLimit: 256Mi}
 ---

@@ -50,6 +50,7 @@ ROLES: dict[str, dict[str, tuple[str, ...]]] = {
                    SUB: ("TASK_MODEL", "CONTROLLER_HEARTBEAT", "ROBOT_JOINT_STATES"),
                    SERVE: ("CONTROLLER_CMD",), QUERY: ("TASK_MODEL",)},
     "recorder": {SUB: (EVERY,)},
+    "foxglove": {SUB: (EVERY,)},      # the live Foxglove view (read-only)
     "bridge": {PUT: ("ROBOT_JOINT_STATES",), SUB: ("ROBOT_JOINT_TARGETS",)},
     "operator": {PUT: ("CONTROLLER_HEARTBEAT",), SUB: (EVERY,),
                  QUERY: ("INGEST_UPLOAD", "TASK_MODEL", "TASK_GRAPH", "SCENE_PERCEIVE", "CONTROLLER_CMD")},

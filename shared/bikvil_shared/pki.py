@@ -25,8 +25,9 @@ import os
 import sys
 from pathlib import Path
 
-#: the roles of issue 13: operator and viewer (people), the router and one per service
-ROLES = ("operator", "viewer", "router", "ingest", "tracking", "handpose", "learner", "controller", "recorder")
+#: operator and viewer (people), the router, one per service, the live Foxglove bridge and a real robot's bridge
+ROLES = ("operator", "viewer", "router", "ingest", "tracking", "handpose", "learner", "controller", "recorder",
+         "foxglove", "bridge")
 #: DNS names the router is reached by (compose service name, k8s Services)
 ROUTER_HOSTS = ("router", "bikvil-router", "bikvil-router.bikvil.svc.cluster.local",
                 "bikvil-router-mesh.bikvil.svc.cluster.local")
@@ -145,6 +146,28 @@ def write(out: Path, roles: tuple[str, ...] = ROLES, hosts: tuple[str, ...] = ()
     return written
 
 
+def split(src: Path, dest: Path, owner: tuple[int, int] | None = None) -> list[str]:
+    """Give every role folder ``dest/<role>/`` that exists (one volume per service in compose) ``ca.crt`` and
+    that role's pair only, so a container holds no other role's key and never the CA's. Files are replaced
+    atomically (rotation); keys 0600, owned by ``owner`` (uid, gid) when given."""
+    src, dest, done = Path(src), Path(dest), []
+    for d in sorted(p for p in dest.iterdir() if p.is_dir()):
+        role = d.name
+        if d.resolve() == src.resolve() or not (src / f"{role}.crt").is_file():
+            continue
+        for name, secret in (("ca.crt", False), (f"{role}.crt", False), (f"{role}.key", True)):
+            tmp = d / f".{name}.tmp"
+            tmp.unlink(missing_ok=True)
+            _write(tmp, (src / name).read_bytes(), secret)
+            if owner:
+                os.chown(tmp, *owner)
+            os.replace(tmp, d / name)
+        if owner:
+            os.chown(d, *owner)
+        done.append(role)
+    return done
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m bikvil_shared.pki --out DIR``: what compose's cert-init runs (idempotent)."""
     ap = argparse.ArgumentParser(prog="bikvil-certs", description="write the bus's CA and role certificates")
@@ -153,18 +176,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--host", action="append", default=[], help="extra DNS name or IP of every certificate")
     ap.add_argument("--days", type=int, default=LEAF_DAYS)
     ap.add_argument("--renew", action="store_true", help="re-issue every role certificate with the same CA")
-    ap.add_argument("--owner", default="", help="uid:gid to chown the keys to (containers' service user)")
+    ap.add_argument("--split", type=Path, help="copy ca.crt and each role's pair into the role folders there")
+    ap.add_argument("--owner", default="", help="uid:gid of the split copies (the containers' service user)")
     a = ap.parse_args(argv)
+    uid, _, gid = a.owner.partition(":")
+    owner = (int(uid), int(gid or uid)) if a.owner else None
     try:
         done = write(a.out, tuple(dict.fromkeys(ROLES + tuple(a.role))), tuple(a.host), a.days, a.renew)
+        shared = split(a.out, a.split, owner) if a.split else []
     except (OSError, ValueError) as e:
         print(f"bikvil certs: {e}", file=sys.stderr)
         return 1
-    if a.owner:
-        uid, _, gid = a.owner.partition(":")
-        for p in a.out.iterdir():
-            os.chown(p, int(uid), int(gid or uid))
-    print(f"bikvil certs: {a.out}: " + (f"wrote {', '.join(done)}" if done else "all certificates present"))
+    print(f"bikvil certs: {a.out}: " + (f"wrote {', '.join(done)}" if done else "all certificates present")
+          + (f"; role folders: {', '.join(shared)}" if shared else ""))
     return 0
 
 

@@ -9,6 +9,8 @@ and every session of this process (service, router, health check, CLI) joins the
   certificate, or with one from another CA, cannot open a session;
 - every ``tcp/`` endpoint becomes ``tls/`` and no other link protocol is accepted
   (``transport/link/protocols = ["tls"]``), so no plain link can exist next to the secure ones;
+- every session but a router's is a client of a router (a ``peer`` becomes a ``client``, without listeners or
+  multicast scouting): only routers enforce the access rules, peers talking directly would bypass them;
 - clients check the router's name against its certificate (``BIKVIL_TLS_VERIFY_NAME``, default on; routers
   meshing by pod IP do not, their peers are authenticated by the CA all the same).
 
@@ -128,4 +130,9 @@ def apply(c, mode: str, connect: list[str], listen: list[str], t: TlsSettings | 
         path = t.access_file()
         c.insert_json5("access_control", json.dumps(load_access(path)))
         log.info("router: TLS with mTLS as %s, access rules %s", t.role, path)
-    return secure_endpoints(connect), secure_endpoints(listen)
+        return secure_endpoints(connect), secure_endpoints(listen)
+    # only routers enforce the access rules: a peer talking to other peers directly would bypass them, so on a
+    # secure bus every other session is a client of a router (and listens on nothing)
+    c.insert_json5("mode", json.dumps("client"))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    return secure_endpoints(connect), []

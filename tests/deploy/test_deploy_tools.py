@@ -80,16 +80,18 @@ def test_compose_interpolation_and_durations():
 def test_compose_file_loads_in_dependency_order():
     proj = sdk.Project.load(ROOT / "docker-compose.yml", "t", {"BASE_IMAGE": "bikvil/base:bookworm"})
     order = proj.order()
-    assert order[0] == "router" and set(order) == {"router", "ingest", "tracking", "handpose", "learner",
-                                                   "controller", "recorder", "foxglove"}
-    assert proj.order(["learner"]) == ["router", "learner"]
+    assert order[:2] == ["cert-init", "router"] and set(order) == {"cert-init", "router", "ingest", "tracking",
+                                                                   "handpose", "learner", "controller", "recorder",
+                                                                   "foxglove"}
+    assert proj.order(["learner"]) == ["cert-init", "router", "learner"]
     assert proj.services["tracking"].spec["build"]["args"]["BASE_IMAGE"] == "bikvil/base:bookworm"
     assert proj.services["ingest"].spec["ports"] == ["127.0.0.1:8080:8080"]    # loopback unless published wider
-    for n in order:  # every service: a health check, a restart policy, the router as its bus
+    for n in order[1:]:  # every service: a health check, a restart policy, the router as its bus (TLS)
         s = proj.services[n].spec
         assert s["healthcheck"]["test"][0] == "CMD" and s["restart"] == "unless-stopped"
         if n != "router":
-            assert s["environment"]["BIKVIL_ZENOH_CONNECT"] == "tcp/router:7447"
+            assert s["environment"]["BIKVIL_ZENOH_CONNECT"] == "tls/router:7447"
+            assert s["environment"]["BIKVIL_TLS_DIR"] == "/certs" and f"certs-{n}:/certs:ro" in s["volumes"]
             assert "/opt/bikvil/healthcheck.py" in s["healthcheck"]["test"]
 
 

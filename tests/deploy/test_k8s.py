@@ -79,7 +79,7 @@ def test_every_deployment_connects_to_its_nodes_router():
         for c in dep["spec"]["template"]["spec"]["containers"]:
             env = _env(c)
             assert env.get("BIKVIL_ZENOH_MODE") == "client", f"{name}: must be a client of the router"
-            m = re.fullmatch(r"tcp/([a-z0-9-]+)\.([a-z0-9-]+)\.svc\.cluster\.local:(\d+)", env["BIKVIL_ZENOH_CONNECT"])
+            m = re.fullmatch(r"tls/([a-z0-9-]+)\.([a-z0-9-]+)\.svc\.cluster\.local:(\d+)", env["BIKVIL_ZENOH_CONNECT"])
             assert m, f"{name}: BIKVIL_ZENOH_CONNECT={env['BIKVIL_ZENOH_CONNECT']!r} is not a router Service"
             svc = services[m.group(1)]
             assert m.group(2) == NS
@@ -90,7 +90,7 @@ def test_every_deployment_connects_to_its_nodes_router():
 
 
 def test_images_and_commands_match_the_compose_file():
-    compose = _compose()["services"]
+    compose = {n: s for n, s in _compose()["services"].items() if n != "cert-init"}   # k8s: Secrets instead
     work = _workloads()
     assert set(compose) == set(work), f"compose {sorted(compose)} vs k8s {sorted(work)}"
     tags = set()

@@ -59,25 +59,32 @@ class LocalStack:
     """Router and services as child processes; ``stop()`` ends them all (SIGTERM, then SIGKILL)."""
 
     def __init__(self, port: int = 7447, services: list[str] | None = None, router: bool = True,
-                 log_dir: Path | None = None, env: dict[str, str] | None = None):
+                 log_dir: Path | None = None, env: dict[str, str] | None = None, certs: Path | None = None):
         self.port = port
-        self.endpoint = f"tcp/127.0.0.1:{port}"
+        self.certs = certs   # secure: TLS with mTLS as each service's role, the access rules on the router
+        self.endpoint = f"{'tls' if certs else 'tcp'}/127.0.0.1:{port}"
         self.names = services if services is not None else SERVICES
         self.router = router
         self.log_dir = log_dir or data_dir() / "logs"
-        self.env = dict(env or os.environ, BIKVIL_ZENOH_CONNECT=self.endpoint, BIKVIL_ZENOH_MODE="peer")
+        self.env = dict(env or os.environ, BIKVIL_ZENOH_CONNECT=self.endpoint,
+                        BIKVIL_ZENOH_MODE="client" if certs else "peer")
+        if certs:   # the same as compose: certificates, clients of the router, a token on ingest
+            self.env.update(BIKVIL_TLS_DIR=str(Path(certs).resolve()), BIKVIL_INGEST_AUTH="token")
         self.procs: dict[str, subprocess.Popen] = {}
         self.skipped: list[str] = []
 
     def _spawn(self, name: str, cmd: list[str]) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log = open(self.log_dir / f"{name}.log", "ab")
-        self.procs[name] = subprocess.Popen(cmd, env=dict(self.env, BIKVIL_INSTANCE=f"{name}-local"),
+        env = dict(self.env, BIKVIL_INSTANCE=f"{name}-local")
+        if self.certs:
+            env["BIKVIL_TLS_ROLE"] = name
+        self.procs[name] = subprocess.Popen(cmd, env=env,
                                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
     def start(self) -> "LocalStack":
         if self.router:
-            self._spawn("router", [sys.executable, "-m", "bikvil_router", "--listen", f"tcp/127.0.0.1:{self.port}"])
+            self._spawn("router", [sys.executable, "-m", "bikvil_router", "--listen", self.endpoint])
             wait_port(self.port, 60, self.procs["router"])
         for n in self.names:
             cmd = service_command(n)
@@ -107,8 +114,21 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def up(port: int = typer.Option(7447, help="router port on loopback"),
            only: str = typer.Option("", help="comma-separated services to start (default: all installed)"),
-           no_router: bool = typer.Option(False, help="join an existing router instead of starting one")):
+           no_router: bool = typer.Option(False, help="join an existing router instead of starting one"),
+           secure: bool = typer.Option(False, help="TLS with mutual authentication and the access rules, as "
+                                       "in compose (router on tls/127.0.0.1:PORT, ingest needs its token)"),
+           certs: Path = typer.Option(None, help="with --secure: the certificates (default "
+                                      "$BIKVIL_DATA_DIR/certs, written by bikvil certs when missing)")):
         """Start the router and every installed service as local processes (Ctrl-C stops them all)."""
+        if secure:
+            from bikvil_shared import pki
+            certs = certs or data_dir() / "certs"
+            written = pki.write(certs)
+            if written:
+                typer.echo(f"bikvil up: wrote certificates to {certs} ({len(written)} files)")
+        elif certs is not None:
+            typer.echo("error: --certs needs --secure", err=True)
+            raise typer.Exit(2)
         names = [s for s in only.split(",") if s] or None
         unknown = [s for s in names or [] if s not in SERVICES]
         if unknown:
@@ -122,13 +142,16 @@ def register(app: typer.Typer) -> None:
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
         try:
-            stack = LocalStack(port, names, router=not no_router).start()
+            stack = LocalStack(port, names, router=not no_router, certs=certs if secure else None).start()
         except (RuntimeError, TimeoutError) as e:
             typer.echo(f"error: {e}", err=True)
             raise typer.Exit(1)
         typer.echo(f"bikvil up: router {stack.endpoint}; started {', '.join(stack.procs)}; logs in {stack.log_dir}")
         if stack.skipped:
             typer.echo(f"not installed here: {', '.join(stack.skipped)}")
+        if secure:
+            typer.echo(f"secure: clients join with `bikvil --certs {certs} --role operator ...`; the ingest token "
+                       f"is in {data_dir() / 'ingest' / 'token'} (printed once in ingest.log)")
         while not stopping["flag"]:
             time.sleep(0.5)
             for n, rc in stack.exited().items():
