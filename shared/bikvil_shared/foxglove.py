@@ -27,6 +27,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from bikvil_proto.controller import ControllerState, Scene
 from bikvil_proto.model import TaskModelUpdate
 from bikvil_proto.perception import FrameBatch
 
@@ -154,7 +155,6 @@ class FoxgloveChannels:
     def convert(self, key: str, msg: Any, t_ns: int) -> list[Out]:
         """The channel messages for ``msg`` (a decoded message, or None for an undecodable payload) on ``key``."""
         out = [Out(key, msg.__struct_config__.tag, message_schema(type(msg)), msgspec.json.encode(msg), t_ns)]
-        tag = msg.__struct_config__.tag
         if isinstance(msg, FrameBatch):
             for i, img in enumerate(msg.rgb):
                 t = t_ns + i  # keep frames of one batch ordered
@@ -165,9 +165,9 @@ class FoxgloveChannels:
             self.models[msg.model.task] = msg
             out.append(Out(f"{key}/graph", "bikvil.ModelGraphView", GRAPH_SCHEMA,
                            json.dumps(graph_view(msg)).encode(), t_ns))
-        elif tag == "controller.scene.v1" and topics.CONTROLLER_SCENE.matches(key):
+        elif isinstance(msg, Scene) and topics.CONTROLLER_SCENE.matches(key):
             self.scenes[topics.CONTROLLER_SCENE.parse(key)["robot"]] = msg
-        elif tag == "controller.state.v1":
+        elif isinstance(msg, ControllerState):
             out.extend(self.state_views(msg, t_ns))
         return out
 
@@ -187,26 +187,39 @@ class FoxgloveChannels:
         tfs = [{"timestamp": stamp(t_ns), "parent_frame_id": j.parent, "child_frame_id": j.child,
                 "translation": _point(T[:3, 3]), "rotation": quaternion(T[:3, :3])}
                for j in robot.joints for T in [robot.joint_transform(j, q.get(j.name, 0.0))]]
-        for name, pose in st.objects.items():
-            T = _matrix(pose)
-            if T is not None:
-                tfs.append({"timestamp": stamp(t_ns), "parent_frame_id": robot.root, "child_frame_id": f"object/{name}",
-                            "translation": _point(T[:3, 3]), "rotation": quaternion(T[:3, :3])})
+        for name, T in self.object_poses(st).items():
+            tfs.append({"timestamp": stamp(t_ns), "parent_frame_id": robot.root, "child_frame_id": f"object/{name}",
+                        "translation": _point(T[:3, 3]), "rotation": quaternion(T[:3, :3])})
         out.append(Out(f"{topics.CONTROLLER_STATE.key(robot=st.robot)}/tf", "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA,
                        json.dumps({"transforms": tfs}).encode(), t_ns))
         out.append(Out(f"{topics.CONTROLLER_STATE.key(robot=st.robot)}/entities", "foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA,
                        json.dumps({"deletions": [], "entities": self.entities(st, robot.root, t_ns)}).encode(), t_ns))
         return out
 
-    def keypoints(self, st) -> dict[str, np.ndarray]:
-        """Current keypoints (P, 3; base frame) of every object of the scene the robot accepted: the scene's
-        object-frame points moved by the object's pose in the state (or by its scene pose before the first)."""
-        scene = self.scenes.get(st.robot)
+    def object_poses(self, st) -> dict[str, np.ndarray]:
+        """Object → base poses (4×4): the state's, else (before a run) the accepted scene's
+        (base_from_world · object → world)."""
         out = {}
+        scene = self.scenes.get(st.robot)
         B = _matrix(scene.base_from_world) if scene is not None else None
         for o in scene.objects if scene is not None else []:
-            T = _matrix(st.objects[o.name]) if o.name in st.objects else \
-                (B @ _matrix(o.pose) if B is not None and _matrix(o.pose) is not None else None)
+            T = _matrix(o.pose)
+            if B is not None and T is not None:
+                out[o.name] = B @ T
+        for name, pose in st.objects.items():
+            T = _matrix(pose)
+            if T is not None:
+                out[name] = T
+        return out
+
+    def keypoints(self, st) -> dict[str, np.ndarray]:
+        """Current keypoints (P, 3; base frame) of every object of the scene the robot accepted: the scene's
+        object-frame points moved by the object's pose (:meth:`object_poses`)."""
+        scene = self.scenes.get(st.robot)
+        poses = self.object_poses(st)
+        out = {}
+        for o in scene.objects if scene is not None else []:
+            T = poses.get(o.name)
             if T is None or o.points is None:
                 continue
             pts = np.asarray(o.points.to_numpy(), float).reshape(-1, 3) * o.scale

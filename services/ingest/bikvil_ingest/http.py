@@ -148,6 +148,8 @@ def create_app(svc: IngestService) -> FastAPI:
                               "the task's demos are in)", "task")
         return JSONResponse(content=msgspec.to_builtins(m))
 
+    from .console import include as include_console
+    include_console(app, svc)
     from .scenes_http import router as scenes_router
     app.include_router(scenes_router(svc))
     return app

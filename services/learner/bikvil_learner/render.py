@@ -11,6 +11,8 @@ purple double-headed dashed edge between the hands. The 3-D constraint picture l
 """
 from __future__ import annotations
 
+import tempfile
+import threading
 from collections import Counter, defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -245,6 +247,22 @@ def draw_graph(model: TaskModel, out: str | Path, style: GraphStyle | None = Non
     ax.legend(handles=handles, loc="lower center", ncol=4, fontsize=st.font_size - 2, frameon=False,
               bbox_to_anchor=(0.5, -0.02))
     return _save(fig, out)
+
+
+_SVG_LOCK = threading.Lock()
+_SVG_CACHE: dict[tuple[str, int], bytes] = {}
+
+
+def graph_svg(model: TaskModel, revision: int) -> bytes:
+    """The SVG bytes of :func:`draw_graph` for revision ``revision`` of a task (rendered once per revision;
+    pyplot is not thread-safe, so one render at a time)."""
+    with _SVG_LOCK:
+        key = (model.task, revision)
+        if key not in _SVG_CACHE:
+            with tempfile.TemporaryDirectory() as d:
+                _SVG_CACHE.clear()          # keep only the latest pictures
+                _SVG_CACHE[key] = draw_graph(model, Path(d) / "graph.svg").read_bytes()
+        return _SVG_CACHE[key]
 
 
 def _save(fig, out: str | Path) -> Path:

@@ -1,0 +1,130 @@
+"""The web console in a real headless Chromium against a real stack (router, ingest + console, learner, controller):
+type the token, upload three trajectory files at once, watch them reach ``learned``, open the graph, load the model,
+set a scene, start a reproduction and see the state change, press E-STOP and see the arms halt."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import msgspec
+import pytest
+from helpers import wait_for
+
+pytestmark = pytest.mark.slow
+
+TASK = "place_spoon_5"
+N_DEMOS = 3
+
+
+def _trajectories(tmp_path):
+    out = tmp_path / "traj"
+    r = subprocess.run([sys.executable, "-m", "bikvil_cli", "synth", TASK, "--demos", str(N_DEMOS), "--out", str(out),
+                        "--trajectories-only"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    files = sorted(out.glob("*.npz"))
+    assert len(files) == N_DEMOS
+    return files
+
+
+def _scene_json(tmp_path) -> str:
+    """A new scene of the task (the controller's input; synthetic instances at new poses)."""
+    from bikvil_cli.mainjob import new_scene
+    scene, _ = new_scene(TASK, seed=0)
+    return msgspec.json.encode(scene).decode()
+
+
+def test_console_upload_learn_graph_run_estop(stack, browser, shot, tmp_path):
+    from selenium.webdriver.common.by import By
+
+    files = _trajectories(tmp_path)
+    drv = browser
+    text = lambda css: drv.find_element(By.CSS_SELECTOR, css).text  # noqa: E731
+
+    def until(cond, what, timeout=120):
+        if not wait_for(lambda: _safe(cond), timeout=timeout, interval=0.25):
+            shot(drv, "failed")
+            raise AssertionError(f"{what} not seen in the page within {timeout} s\n{stack.tail()}")
+
+    drv.get(stack.url + "/")
+    until(lambda: drv.find_element(By.ID, "token"), "the page")
+    tok = drv.find_element(By.ID, "token")
+    tok.send_keys(stack.token)
+    drv.execute_script("arguments[0].dispatchEvent(new Event('change'))", tok)
+    until(lambda: text("#conn") == "live", "the live event stream")
+    robot = drv.find_element(By.ID, "robot")
+    robot.clear()
+    robot.send_keys(stack.robot)
+    drv.execute_script("arguments[0].dispatchEvent(new Event('change'))", robot)
+
+    # upload several files at once through the file input of the drop zone
+    drv.find_element(By.ID, "upload-task").send_keys(TASK)
+    drv.find_element(By.ID, "file-input").send_keys("\n".join(str(f) for f in files))
+    until(lambda: len(drv.find_elements(By.CSS_SELECTOR, "#uploads li[data-demo]")) == N_DEMOS, "3 accepted uploads")
+    ids = [li.get_attribute("data-demo") for li in drv.find_elements(By.CSS_SELECTOR, "#uploads li[data-demo]")]
+    shot(drv, "01_uploaded")
+
+    # every demo reaches `learned` (live, from the bus)
+    stages = lambda: [e.text for e in drv.find_elements(By.CSS_SELECTOR, ".demo .stage")]  # noqa: E731
+    until(lambda: len(stages()) == N_DEMOS and all(s == "learned" for s in stages()), "every demo learned", 300)
+    assert {e.get_attribute("data-demo") for e in drv.find_elements(By.CSS_SELECTOR, ".demo")} == set(ids)
+
+    # the model: graph picture from the learner, constraints, coordination, revisions
+    drv.find_element(By.CSS_SELECTOR, f"h4[data-task='{TASK}']").click()
+    until(lambda: drv.execute_script("const i = document.getElementById('graph-img');"
+                                     "return i && i.complete && i.naturalWidth > 0"), "the graph picture", 120)
+    until(lambda: "revision" in text("#model-revision"), "the model revision")
+    assert text("#coordination")
+    assert drv.find_elements(By.CSS_SELECTOR, "#constraints .master"), "no constraint listed"
+    until(lambda: drv.find_elements(By.CSS_SELECTOR, "#revisions li"), "the revision history")
+    shot(drv, "02_model")
+
+    # the controller: load, scene, start → running
+    until(lambda: text("#ctl-state").startswith("idle") or text("#ctl-state").startswith("loaded"),
+          "the controller's state")
+    drv.find_element(By.ID, "btn-load").click()
+    until(lambda: text("#ctl-state").startswith("loaded"), "state loaded")
+    drv.execute_script("document.getElementById('scene-json').value = arguments[0]", _scene_json(tmp_path))
+    drv.find_element(By.ID, "btn-scene").click()
+    until(lambda: text("#ctl-state").startswith("ready"), "state ready")
+    # every state, phase and arm status the page shows from now on (a fast run may pass one between two polls)
+    drv.execute_script(SEEN_JS)
+    drv.find_element(By.ID, "btn-start").click()
+    seen = lambda what: drv.execute_script(f"return [...window.__seen.{what}]")  # noqa: E731
+    until(lambda: any(s.startswith("running") for s in seen("state")), "state running")
+    until(lambda: any(": approach" in p or ": grasp" in p or ": transport" in p for p in seen("phase")),
+          "a hand's phase")
+    until(lambda: "moving" in seen("arms"), "the arms moving")
+    until(lambda: drv.find_elements(By.CSS_SELECTOR, "#ctl-errors tr"), "constraint errors")
+    time.sleep(0.5)     # let the 3-D view draw a few states for the screenshot (nothing is asserted on it)
+    shot(drv, "03_running")
+
+    # E-STOP: the controller halts the arms
+    drv.find_element(By.ID, "btn-estop").click()
+    until(lambda: text("#ctl-state").startswith("estopped"), "state estopped")
+    until(lambda: drv.find_element(By.ID, "ctl-arms").get_attribute("data-halted") == "1", "the arms halted")
+    until(lambda: text("#ctl-arms") == "halted", "halted shown")
+    shot(drv, "04_estopped")
+    with stack.http() as c:     # and the bus agrees: the controller's own answer
+        st = c.post(f"/v1/console/controller/{stack.robot}/command", json={"op": "status"})
+        assert st.status_code == 200, st.text
+    logs = [e for e in drv.get_log("browser") if e.get("level") == "SEVERE"]
+    assert not [e for e in logs if "/v1/" not in e.get("message", "")], json.dumps(logs, indent=1)
+
+
+SEEN_JS = """
+window.__seen = {state: new Set(), phase: new Set(), arms: new Set()};
+const note = () => { window.__seen.state.add(document.getElementById('ctl-state').textContent);
+  window.__seen.phase.add(document.getElementById('ctl-phase').textContent);
+  window.__seen.arms.add(document.getElementById('ctl-arms').textContent); };
+new MutationObserver(note).observe(document.getElementById('ctl-table'), {subtree: true, childList: true,
+                                                                         characterData: true});
+"""
+
+
+def _safe(cond):
+    try:
+        return cond()
+    except Exception:  # noqa: BLE001 - an element not there yet
+        return False

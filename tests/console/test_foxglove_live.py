@@ -1,0 +1,137 @@
+"""The live Foxglove bridge over a real router and a real controller, seen by a WebSocket client speaking
+``foxglove.websocket.v1`` (offered under both its names, ``foxglove.sdk.v1`` and ``foxglove.websocket.v1``): channels advertised with the export's schemas, a subscription receives a scene update
+with the scene's objects and keypoints, the robot description and its transforms; meshes are served as assets."""
+from __future__ import annotations
+
+import asyncio
+import importlib.util
+import json
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from helpers import free_port, wait_port, wait_queryable, wait_subscribed
+
+from bikvil_proto import Ack
+from bikvil_proto.controller import Command, ControllerState
+from bikvil_proto.model import TaskModelUpdate
+from bikvil_ingest.console.hub import controller_key
+from bikvil_shared import topics
+
+ROBOT = "armar6fox"
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+HERE = Path(__file__).resolve().parent
+
+
+def _handmade():
+    spec = importlib.util.spec_from_file_location("handmade_fox", HERE.parent / "controller" / "handmade.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture
+def live(bus_env, tmp_path):
+    port = free_port()
+    env = dict(bus_env, BIKVIL_CONSOLE_FOXGLOVE_PORT=str(port), BIKVIL_CONSOLE_FOXGLOVE_HOST="127.0.0.1")
+    logs = [open(tmp_path / n, "wb") for n in ("bridge.log", "controller.log")]
+    procs = [subprocess.Popen([sys.executable, "-m", "bikvil_ingest.console.foxglove_live"], env=env,
+                              stdout=logs[0], stderr=subprocess.STDOUT),
+             subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT,
+                               "--heartbeat-timeout", "0.5"], env=env, stdout=logs[1], stderr=subprocess.STDOUT)]
+    try:
+        wait_port(port, 60)
+        yield port, tmp_path
+    finally:
+        for p in procs:
+            p.terminate()
+            p.wait(15)
+
+
+async def _session(port: int, bus, model, scene):
+    import websockets
+
+    state_key = str(topics.CONTROLLER_STATE.key(robot=ROBOT))
+    want = {f"{state_key}/entities", f"{state_key}/robot_description", f"{state_key}/tf", state_key,
+            f"{topics.TASK_MODEL.key(task=model.task)}/graph"}
+    # the foxglove.websocket.v1 protocol; foxglove-sdk ≥ 0.2x names it "foxglove.sdk.v1" (the same messages)
+    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None) as ws:
+        assert ws.subprotocol in SUBPROTOCOLS
+        info = json.loads(await ws.recv())
+        assert info["op"] == "serverInfo" and "assets" in info.get("capabilities", []), info
+        # the bus side: a model published, loaded, a scene set → the controller publishes the scene and its states
+        bus.put(topics.TASK_MODEL.key(task=model.task), TaskModelUpdate(model=model, revision=1))
+        op = lambda **kw: bus.request(controller_key(topics.CONTROLLER_CMD, ROBOT, "t"), Command(**kw),  # noqa
+                                      timeout=10)
+        assert isinstance(op(op="load", model=model), Ack)
+        assert isinstance(op(op="set_scene", scene=scene), Ack)
+
+        channels: dict[str, dict] = {}
+        got: dict[str, dict] = {}
+        subscribed: dict[int, str] = {}
+        entities = None
+        asset = None
+        await ws.send(json.dumps({"op": "fetchAsset", "requestId": 7,
+                                  "uri": "package://armar/description/meshes/armar6/collision/torso.stl"}))
+        loop = asyncio.get_running_loop()
+        end = loop.time() + 120
+        while entities is None or asset is None or not want <= set(got):
+            assert loop.time() < end, (f"after 120 s: entities {entities is not None}, asset {asset is not None}, "
+                                       f"missing {want - set(got)}, advertised {sorted(channels)}")
+            raw = await asyncio.wait_for(ws.recv(), timeout=60)
+            if isinstance(raw, str):
+                m = json.loads(raw)
+                if m["op"] == "advertise":
+                    for c in m["channels"]:
+                        channels[c["topic"]] = c
+                        if c["topic"] in want and c["id"] not in subscribed:
+                            subscribed[c["id"]] = c["topic"]
+                            await ws.send(json.dumps({"op": "subscribe",
+                                                      "subscriptions": [{"id": c["id"], "channelId": c["id"]}]}))
+                continue
+            if raw[0] == 0x01:      # messageData: subscription id u32, log time u64, payload
+                sub, = struct.unpack_from("<I", raw, 1)
+                topic = subscribed[sub]
+                got[topic] = json.loads(raw[13:])
+                if topic.endswith("/entities") and any(e["id"].startswith("object/") for e in got[topic]["entities"]):
+                    entities = got[topic]
+            elif raw[0] == 0x04:    # fetchAsset response: request id u32, status u8, error length u32, error, data
+                req, status, elen = struct.unpack_from("<IBI", raw, 1)
+                asset = (req, status, raw[10 + elen:])
+        return channels, got, entities, asset
+
+
+def test_bridge_publishes_scene_entities_transforms_and_description(live, make_bus):
+    port, tmp = live
+    hm = _handmade()
+    model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
+    scene = hm.scene_of(world)
+    bus = make_bus("foxtest")
+    assert wait_queryable(bus, str(controller_key(topics.CONTROLLER_CMD, ROBOT, "t")), 60), "no controller"
+    assert wait_subscribed(bus, str(topics.TASK_MODEL.key(task=model.task)), 60), "the bridge does not listen"
+    channels, got, entities, asset = asyncio.run(_session(port, bus, model, scene))
+
+    state_key = str(topics.CONTROLLER_STATE.key(robot=ROBOT))
+    # the same schemas as `bikvil export-foxglove`
+    assert channels[state_key]["schemaName"] == ControllerState.__struct_config__.tag
+    assert channels[state_key]["encoding"] == "json" and channels[state_key]["schemaEncoding"] == "jsonschema"
+    assert channels[f"{state_key}/entities"]["schemaName"] == "foxglove.SceneUpdate"
+    assert channels[f"{state_key}/tf"]["schemaName"] == "foxglove.FrameTransforms"
+    assert channels[f"{state_key}/robot_description"]["schemaName"] == "std_msgs/String"
+    # the scene's objects with all their keypoints, and the TCPs
+    by_id = {e["id"]: e for e in entities["entities"]}
+    for o in scene.objects:
+        assert len(by_id[f"object/{o.name}"]["spheres"]) == o.points.to_numpy().shape[0]
+    assert len(by_id["tcp"]["spheres"]) == 2
+    assert by_id["constraints"]["lines"], "the p2p constraint is not drawn"
+    # transforms of every URDF joint and the objects; the description is the URDF
+    tf = {t["child_frame_id"]: t for t in got[f"{state_key}/tf"]["transforms"]}
+    assert {"arm_t8_r0", "arm_t8_r1", "torso", "object/cube", "object/plate"} <= set(tf)
+    assert got[f"{state_key}/robot_description"]["data"].lstrip().startswith(("<?xml", "<robot"))
+    graph = got[f"{topics.TASK_MODEL.key(task=model.task)}/graph"]
+    assert {n["name"] for n in graph["nodes"]} == {"plate", "cube", "left_hand"}
+    # meshes reach the client as assets
+    req, status, data = asset
+    assert (req, status) == (7, 0) and len(data) > 1000
