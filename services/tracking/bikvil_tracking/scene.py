@@ -70,6 +70,12 @@ class SceneSettings:
     layout_scale_m: float = 0.1      #: distance scale of the layout term (m)
     scale_range: float = 0.2         #: instances differ in size: the reference is scaled by the ratio of the
                                      #: footprint widths, clipped to 1 ± this (0 = never scaled)
+    refine_shift_m: float = 0.04     #: free-space refinement: shifts up to this along the table (m); 0 = off
+    refine_step_m: float = 0.005     #: ... on a grid of this step (m)
+    refine_yaw_deg: float = 10.0     #: ... and turns up to this about the table normal (deg)
+    refine_yaw_step_deg: float = 5.0 #: ... in steps of this (deg)
+    free_tol_m: float = 0.01         #: a point violates free space when the camera sees this far behind it (m)
+    refine_flip: bool = False        #: ... also tries the object turned by 180° (an axis registered the wrong way)
     yaw_starts: int = 0              #: > 0: refine by the upright ICP (:func:`yaw_icp`) from this many turns;
                                      #: 0 = off (on the synthetic snapshots it did not lower the keypoint error)
 
@@ -97,7 +103,7 @@ class Found:
     category: str
     cluster: int
     cost: float
-    R: np.ndarray          #: rotation × the instance's scale estimate
+    R: np.ndarray          #: rotation × the instance's scale estimate (3×3, x_snapshot = R x_ref + t)
     t: np.ndarray
     keypoints_cam: np.ndarray
     pose_base: np.ndarray
@@ -193,17 +199,17 @@ def _rz(psi: float) -> np.ndarray:
 
 
 def _register(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, plane: tuple[np.ndarray, float],
-              scale: float, s: TrackingSettings, ss: "SceneSettings") -> tuple[np.ndarray, np.ndarray]:
-    """(M, t) with x_snapshot ≈ M x_ref + t, M = R·scale (scaled about the reference centroid): tracking's
+              scale: np.ndarray, s: TrackingSettings, ss: "SceneSettings") -> tuple[np.ndarray, np.ndarray]:
+    """(M, t) with x_snapshot ≈ M x_ref + t, M = R·S, S = ``scale`` (3×3, about the reference centroid): tracking's
     registration, then :func:`yaw_icp` in table coordinates (x, y on the table, z = height above it; the
     reference's height is counted from its lowest points, 1st percentile, since it stood on the table too),
     started from it and from ``yaw_starts`` turns; the lowest residual wins."""
     up, dplane = plane
     c = src.mean(axis=0)
-    sc = c + scale * (src - c)
+    sc = c + (src - c) @ scale.T
     R0, t0 = register(sc, ref.up, cloud, up, s.lift, s.don)
     if ref.up is None or ss.yaw_starts <= 0:
-        return R0 * scale, t0 + R0 @ (c - scale * c)
+        return R0 @ scale, t0 + R0 @ (c - scale @ c)
     A, Bf = table_frame(ref.up), table_frame(up)
     qa, qb = sc @ A.T, cloud @ Bf.T
     o_s = np.r_[qa[:, :2].mean(axis=0), np.percentile(qa[:, 2], 1)]
@@ -221,7 +227,66 @@ def _register(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, plane: tupl
     _, psi, t = best
     R = Bf.T @ _rz(psi) @ A                             # x_snap = Bᵀ (Rz (A x − o_s) + t + o_d)
     t_cam = Bf.T @ (t + o_d - _rz(psi) @ o_s)
-    return R * scale, t_cam + R @ (c - scale * c)
+    return R @ scale, t_cam + R @ (c - scale @ c)
+
+
+def _scale(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, plane: tuple[np.ndarray, float],
+           f_view: np.ndarray, f_ref: np.ndarray, ss: "SceneSettings") -> np.ndarray:
+    """S (3×3): the reference scaled to the instance seen — along the table by the geometric mean ratio of the
+    footprint widths, along the table normal by the ratio of the heights (the seen top above the snapshot's
+    table, against the reference's extent along its normal); each clipped to 1 ± ``scale_range``."""
+    lo, hi = 1 - ss.scale_range, 1 + ss.scale_range
+    sxy = float(np.clip(np.exp(np.log((f_view[:2] + 0.01) / (f_ref[:2] + 0.01)).mean()), lo, hi))
+    if ref.up is None:
+        return np.eye(3) * sxy
+    n, d = plane
+    top = float(np.percentile(cloud @ n + d, 98))
+    h = src @ (np.asarray(ref.up, float) / np.linalg.norm(ref.up))
+    ext = float(np.percentile(h, 98) - np.percentile(h, 2))
+    sz = float(np.clip((top + 0.005) / (ext + 0.005), lo, hi))
+    A = table_frame(ref.up)
+    return A.T @ np.diag([sxy, sxy, sz]) @ A
+
+
+def free_space_refine(src: np.ndarray, R: np.ndarray, t: np.ndarray, depth: np.ndarray, K: np.ndarray,
+                      up: np.ndarray, ss: "SceneSettings") -> tuple[np.ndarray, np.ndarray]:
+    """Shift and turn the registration on the table so that the reference points stay where the camera does not
+    see through them: a point x (camera frame) projected to pixel p violates free space when the depth seen there
+    is farther than x_z + ``free_tol_m`` (the camera sees the table behind where the object should be); points
+    behind nearer surfaces (the object's far side, a hand) are neutral. Searched: shifts on a grid of
+    ``refine_step_m`` within ± ``refine_shift_m`` along the table and turns of ± ``refine_yaw_deg`` about the
+    table normal through the points' centroid (and those turned by 180° with ``refine_flip``: a footprint
+    axis registered the wrong way round); the fewest violations win, the smallest change among ties."""
+    if ss.refine_shift_m <= 0:
+        return R, t
+    H, W = depth.shape
+    moved = src @ R.T + t
+    c = moved.mean(axis=0)
+    F = table_frame(up)
+    steps = np.arange(-ss.refine_shift_m, ss.refine_shift_m + 1e-9, ss.refine_step_m)
+    gx, gy = np.meshgrid(steps, steps)
+    shifts = gx.ravel()[:, None] * F[0] + gy.ravel()[:, None] * F[1]                      # (S, 3)
+    yaws = np.deg2rad(np.arange(-ss.refine_yaw_deg, ss.refine_yaw_deg + 1e-9, max(ss.refine_yaw_step_deg, 1e-3)))
+    if ss.refine_flip:
+        yaws = np.r_[yaws, yaws + np.pi]
+    best = None
+    for yaw in yaws:
+        from bikvil_shared.geometry import rotation_about
+        Rz = rotation_about(up, yaw)
+        X = ((moved - c) @ Rz.T + c)[None] + shifts[:, None]                              # (S, P, 3)
+        z = np.maximum(X[..., 2], 1e-6)
+        u = np.round(K[0, 0] * X[..., 0] / z + K[0, 2]).astype(int)
+        v = np.round(K[1, 1] * X[..., 1] / z + K[1, 2]).astype(int)
+        inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        seen = depth[np.clip(v, 0, H - 1), np.clip(u, 0, W - 1)]
+        viol = (inside & (seen > 0) & (seen > z + ss.free_tol_m)).mean(axis=1)             # (S,)
+        change = np.linalg.norm(shifts, axis=1) + abs(yaw) * 0.1
+        for k in np.lexsort((change, np.round(viol, 3))):
+            if best is None or (round(viol[k], 3), change[k]) < best[0]:
+                best = ((round(viol[k], 3), change[k]), Rz, shifts[k])
+            break
+    _, Rz, d = best
+    return Rz @ R, Rz @ (t - c) + c + d
 
 
 def _fit_cost(ref_pts: np.ndarray, ref_feat: np.ndarray, moved: np.ndarray, cloud: np.ndarray,
@@ -274,9 +339,9 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, base_from_camera
             size = float(np.abs(np.log((feats[k] + 0.01) / (rf + 0.01))).sum()) / ss.size_tol
             if size > ss.max_cost:     # far too big or too small: not worth registering
                 continue
-            ratio = (feats[k][:2] + 0.01) / (rf[:2] + 0.01)
-            scale = float(np.clip(np.exp(np.log(ratio).mean()), 1 - ss.scale_range, 1 + ss.scale_range))
+            scale = _scale(src, ref, clouds[k], plane, feats[k], rf, ss)
             R, t = _register(src, ref, cloud, plane, scale, s, ss)
+            R, t = free_space_refine(src, R, t, d, K, up, ss)
             reg[(n, k)] = (R, t)
             costs[n][k] = _fit_cost(src, rf, src @ R.T + t, cloud, s, ss, feats[k])
     best = _assign(names, refs, clusters, costs, reg, ss)
@@ -310,7 +375,8 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, base_from_camera
         A = table_frame(ref.up) if ref.up is not None else np.eye(3)
         c_ref = np.nanmean(src, axis=0)
         T_oc = np.eye(4)
-        T_oc[:3, :3], T_oc[:3, 3] = R @ A.T / np.cbrt(np.linalg.det(R)), R @ c_ref + t
+        U, _, Vt = np.linalg.svd(R)                       # the rotation of M = R S (polar decomposition)
+        T_oc[:3, :3], T_oc[:3, 3] = U @ Vt @ A.T, R @ c_ref + t
         pose = B @ T_oc
         pts_obj = (kp - T_oc[:3, 3]) @ T_oc[:3, :3]
         found[n] = Found(n, cat, k, float(costs[n][k]), R, t, kp, pose, pts_obj)
