@@ -111,3 +111,20 @@ def test_bad_limit_settings_are_named():
         RecordingLimits.from_env({"BIKVIL_RECORDING_MAX_FRAMES": "many"})
     with pytest.raises(ValueError, match="pair_tolerance_s must be positive"):
         RecordingLimits.from_env({}, pair_tolerance_s=-1.0)
+
+
+def test_compressed_colour_is_size_checked_before_decoding(synth_demo, tmp_path):
+    import cv2
+
+    from bikvil_shared.recordings import ImportOptions, import_path
+    from bikvil_shared.recordings.rosbag import compressed_size
+    _p, frames, K, fps, _meta = synth_demo
+    for ext in (".png", ".jpg"):
+        ok, buf = cv2.imencode(ext, frames[0][0])
+        assert compressed_size(buf.tobytes()) == (96, 72)
+    assert compressed_size(b"GIF89a....") is None
+    bag = mcap_file(write_ros2(tmp_path / "c", frames[:3], K, fps, storage="mcap", compressed=True))
+    with pytest.raises(RecordingLimitError, match="96×72 image has more than 1000 pixels"):
+        import_path(bag, tmp_path / "x.zip", ImportOptions(task="t", start=0, end=10,
+                                                           limits=RecordingLimits(max_pixels=1000)))
+    assert not (tmp_path / "x.zip").exists()

@@ -198,8 +198,25 @@ def _events(r, ct: str, dt: str, budget: Budget, where: str, depth_scale: float 
         raise RecordingError(f"{where}: corrupt or truncated bag ({type(e).__name__}: {e})") from None
 
 
+def compressed_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a PNG's IHDR or a JPEG's start-of-frame marker, without decoding; None if unknown."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data[:2] == b"\xff\xd8":
+        i = 2
+        while i + 9 < len(data) and data[i] == 0xFF:
+            marker, seg = data[i + 1], int.from_bytes(data[i + 2:i + 4], "big")
+            if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+                return int.from_bytes(data[i + 7:i + 9], "big"), int.from_bytes(data[i + 5:i + 7], "big")
+            i += 2 + seg
+    return None
+
+
 def _checked_color(msg, compressed: bool, where: str, budget: Budget) -> np.ndarray:
-    img = decode_color(msg, compressed, where)
+    """Decode a colour message; a compressed one's size is checked against the limits before decoding."""
     if compressed:
-        budget.image(img.shape[1], img.shape[0], 3, where)
-    return img
+        size = compressed_size(bytes(msg.data[:1 << 16]))
+        if size is None:
+            raise RecordingError(f"{where}: compressed colour image is neither PNG nor JPEG (format {msg.format!r})")
+        budget.image(size[0], size[1], 3, where)
+    return decode_color(msg, compressed, where)
