@@ -33,10 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "controller"))
+sys.path.insert(0, os.environ.get("BIKVIL_BENCH_TESTS", str(Path(__file__).resolve().parents[1] / "tests" / "controller")))
 
 import reproduce as rp  # noqa: E402
-import safety  # noqa: E402
 from bikvil_controller.bikac import BiKAC, BiKACSettings  # noqa: E402
 from bikvil_controller.plants import KinematicPlant  # noqa: E402
 from bikvil_controller.qp import QPSettings  # noqa: E402
@@ -79,8 +78,9 @@ def cycle_figures(robot: Robot, solvers: list[str]) -> dict[str, float]:
 
 def baseline_figures(base: str, solvers: list[str]) -> dict[str, float]:
     """The cycle figures of the controller package of the worktree ``base`` (same bench code, subprocess)."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(base) / "services" / "controller"),
-                                                       os.environ.get("PYTHONPATH", "")]))
+    b = Path(base)   # the whole older stack: controller, its proto and shared, and the learner and synth it learns with
+    path = [b / "services" / "controller", b / "proto", b / "shared", b / "services" / "learner", b / "services" / "synth"]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(map(str, path)), BIKVIL_BENCH_TESTS=str(b / "tests" / "controller"))
     r = subprocess.run([sys.executable, __file__, "--cycles-json", "--solvers", ",".join(solvers)], env=env,
                        capture_output=True, text=True, check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
@@ -109,6 +109,8 @@ def realtime(robot: Robot, plant_kind: str, seconds: float, rate: float, rt_prio
     runs = {"started": 0, "done": 0, "failed": 0}
 
     def operate():   # the command side, in its own thread like the service's queryable
+        if rt_priority > 1:   # below the loop, above everything else: it never holds the GIL while preempted
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority - 1))
         k = 0
         while not stop.is_set():
             if run.state in ("loaded", "done", "failed", "stopped") and not run.braking:
@@ -221,6 +223,7 @@ def main() -> int:
             print(f"{k}_baseline: {base[k]:.3f} ms")
             print(f"{k}_ratio: {base[k] / v:.2f} x")
     if a.safety_runs > 0:
+        import safety
         t0 = time.perf_counter()
         counts = safety.fuzz(a.safety_runs, robot)
         for k in sorted(counts):

@@ -128,6 +128,8 @@ class Runner:
             cmd = Command(op="load", model=fetched, task=cmd.task)
         if cmd.op == "set_scene":   # building the world and the controller takes ms: outside the lock
             return self._set_scene(cmd, operator)
+        if cmd.op == "start":       # a simulator rebuilds its world: outside the lock too
+            return self._start(cmd, operator)
         with self.lock:
             op = cmd.op
             if op == "status":
@@ -202,26 +204,40 @@ class Runner:
         self.state, self.message = "ready", f"scene with {len(cmd.scene.objects)} objects (by {operator})"
         return Ack(message=self.message, detail={"objects": [o.name for o in cmd.scene.objects]})
 
-    def _cmd_start(self, cmd: Command, operator: str) -> Ack | ErrorReply:
-        if self.settings.watchdog and not self._fresh(operator):
-            key = topics.CONTROLLER_HEARTBEAT.key(robot=self.robot_name, operator=operator)
-            return refuse("no_heartbeat", f"no heartbeat of operator {operator!r} within "
-                                          f"{self.settings.heartbeat_timeout} s on {key}: start it first")
-        ok, why = self.plant.ready() if hasattr(self.plant, "ready") else (True, "")
-        if not ok:
-            return refuse("plant_not_ready", why)
-        world, c = self._prepared if self._prepared else (None, None)
+    def _start(self, cmd: Command, operator: str) -> Ack | ErrorReply:
+        """Checks under the lock; the plant's world (a MuJoCo rebuild takes up to a second) set without it, so
+        the control loop keeps its period; then the run starts if nothing changed meanwhile."""
+        with self.lock:
+            if "start" not in ALLOWED[self.state]:
+                return self._wrong_state("start")
+            if self.settings.watchdog and not self._fresh(operator):
+                key = topics.CONTROLLER_HEARTBEAT.key(robot=self.robot_name, operator=operator)
+                return refuse("no_heartbeat", f"no heartbeat of operator {operator!r} within "
+                                              f"{self.settings.heartbeat_timeout} s on {key}: start it first")
+            if self.braking:
+                return refuse("braking", "the arms are still braking from the last run; start once they stand")
+            ok, why = self.plant.ready() if hasattr(self.plant, "ready") else (True, "")
+            if not ok:
+                return refuse("plant_not_ready", why)
+            scene, prepared = self.scene, self._prepared
+            world, c = prepared if prepared else (None, None)
         if c is None:
-            world = build_world(self.scene, self.settings.workspace)
+            world = build_world(scene, self.settings.workspace)
             c = BiKAC(self.robot, self.model, world, self.settings.bikac)
-        self._prepared = None
         if hasattr(self.plant, "set_world"):
-            self.plant.set_world(world, self.scene)
-        self.controller = c
-        self.run_operator = operator
-        self.halted_at = 0.0
-        self.state, self.message = "running", f"running {self.model.task!r} (operator {operator})"
-        return Ack(message=self.message, detail={"operator": operator})
+            self.plant.set_world(world, scene)   # the loop does not touch the plant: not running, not braking
+        with self.lock:
+            if self.state != "ready" or self.scene is not scene or self.braking:
+                return refuse("wrong_state", f"the controller changed to state {self.state!r} while starting; "
+                                             f"nothing was started")
+            if self.settings.watchdog and not self._fresh(operator):
+                return refuse("no_heartbeat", f"the heartbeat of operator {operator!r} stopped while starting")
+            self._prepared = None
+            self.controller = c
+            self.run_operator = operator
+            self.halted_at = 0.0
+            self.state, self.message = "running", f"running {self.model.task!r} (operator {operator})"
+            return Ack(message=self.message, detail={"operator": operator})
 
     def _cmd_pause(self, cmd: Command, operator: str) -> Ack:
         self._halt("paused", f"paused by {operator}")
