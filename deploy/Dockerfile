@@ -14,7 +14,8 @@
 # service's wheels need beyond the base (handpose: libgl1 libglib2.0-0 for MediaPipe's OpenCV), installed with apt
 # from the base image's mirror when missing.
 # Layers, from the most to the least stable: base + user, the service's pinned third-party wheels (rebuilt only when
-# its closure changes), the bikvil code (a code change rebuilds only this last, small layer).
+# its closure changes; built on the bare base, so a change of the runtime stage reinstalls nothing), the bikvil code
+# (a code change rebuilds only this last, small layer).
 # The image runs as the unprivileged user bikvil (uid 10001), with /data (its volume) the only place it writes.
 ARG BASE_IMAGE=python:3.11-slim
 
@@ -41,13 +42,15 @@ WORKDIR /data
 ENTRYPOINT ["/opt/bikvil/entrypoint.sh"]
 
 # ---- deps: the service's pinned third-party closure into a venv (only this service's wheels are in its context) ----
-FROM runtime AS deps
+# straight on the base, not on runtime: a change of the runtime stage (user, directories, entrypoint) does not
+# reinstall any dependency
+FROM ${BASE_IMAGE} AS deps
 ENV PIP_NO_INDEX=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
 RUN python3 -m venv /opt/venv
 ARG SERVICE
 COPY wheelhouse/img/${SERVICE}/ /wheels/
 RUN test -s /wheels/req.txt || { echo "no wheelhouse/img/${SERVICE}: make wheelhouse (SERVICE=${SERVICE})" >&2; exit 2; }; \
-    pip install --no-index --find-links /wheels -r /wheels/req.txt
+    /opt/venv/bin/pip install --no-index --find-links /wheels -r /wheels/req.txt
 
 # ---- the image: runtime + the service's venv + the bikvil code (small last layer) ---------------------------------
 FROM runtime

@@ -174,6 +174,8 @@ class Project:
     def _healthcheck(self, hc: dict | None) -> dict | None:
         if not hc:
             return None
+        if hc.get("disable"):
+            return {"test": ["NONE"]}
         return {"test": hc["test"], "interval": int(duration_s(hc.get("interval", "30s")) * 1e9),
                 "timeout": int(duration_s(hc.get("timeout", "30s")) * 1e9), "retries": int(hc.get("retries", 3)),
                 "start_period": int(duration_s(hc.get("start_period", "0s")) * 1e9)}
@@ -214,7 +216,17 @@ class Project:
             c.start()
             self.created.append(c.name)
             log(f"started {c.name}")
+            if restart == "no" and any(n in self.services[d].depends_on() for d in names):
+                self._wait_done(c, n)       # a one-shot job others depend on (cert-init): wait until it is done
         return times
+
+    @staticmethod
+    def _wait_done(c, name: str, timeout: float = 300.0) -> None:
+        """Wait for a one-shot container to exit; ComposeError with its log when it fails."""
+        r = c.wait(timeout=timeout)
+        if r.get("StatusCode") != 0:
+            raise ComposeError(f"service {name} exited with {r.get('StatusCode')}:\n"
+                               + c.logs(tail=20).decode(errors="replace"))
 
     def wait_healthy(self, client, services: list[str], timeout: float = 180.0) -> dict[str, float]:
         """Seconds until each container reports healthy; TimeoutError naming the laggards (with their logs)."""

@@ -191,7 +191,8 @@ def test_containers_are_hardened(stack):
         assert hc["Memory"] == int(lim[:-1]) * _UNIT[lim[-1]], f"{n}: memory limit {hc['Memory']}"
         for binding in (hc.get("PortBindings") or {}).values():
             assert all(b["HostIp"] == "127.0.0.1" for b in binding), f"{n}: published beyond loopback: {binding}"
-        probe = ("id -u; grep CapEff /proc/self/status; (touch /opt/x 2>/dev/null && echo root-rw) || echo root-ro; "
+        probe = ("id -u; grep CapEff /proc/self/status; "
+                 "awk '$5 == \"/\" {split($6, o, \",\"); print \"root-\" o[1]}' /proc/self/mountinfo; "
                  "touch /tmp/x && echo tmp-rw; (touch /data/.w 2>/dev/null && rm /data/.w && echo data-rw) || echo data-ro")
         code, out = _exec(stack, n, ["sh", "-c", probe])
         lines = out.split()

@@ -89,8 +89,14 @@ def test_every_deployment_connects_to_its_nodes_router():
             assert env["BIKVIL_SERVICE"] == name and env["BIKVIL_DATA_DIR"] == "/data"
 
 
+def _built() -> dict[str, dict]:
+    """The compose services built from deploy/Dockerfile (the bikvil services); the foxglove live view (the ingest
+    image) and cert-init (k8s: Secrets instead) are compose-only."""
+    return {n: s for n, s in _compose()["services"].items() if "build" in s}
+
+
 def test_images_and_commands_match_the_compose_file():
-    compose = {n: s for n, s in _compose()["services"].items() if n != "cert-init"}   # k8s: Secrets instead
+    compose = _built()
     work = _workloads()
     assert set(compose) == set(work), f"compose {sorted(compose)} vs k8s {sorted(work)}"
     tags = set()
@@ -101,7 +107,7 @@ def test_images_and_commands_match_the_compose_file():
         tags.add(c["image"].rsplit(":", 1)[1])
         if name != "router":
             assert c["args"] == svc["command"], f"{name}: k8s runs {c['args']}, compose {svc['command']}"
-            assert svc["environment"]["BIKVIL_ZENOH_CONNECT"] == "tcp/router:7447"
+            assert svc["environment"]["BIKVIL_ZENOH_CONNECT"] == "tls/router:7447"   # TLS on every link
             assert svc["environment"]["BIKVIL_ZENOH_MODE"] == "client"
     assert len(tags) == 1, f"image tags differ: {tags}"
 
