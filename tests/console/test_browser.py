@@ -58,9 +58,15 @@ def test_console_upload_learn_graph_run_estop(stack, browser, shot, tmp_path):
     robot.send_keys(stack.robot)
     drv.execute_script("arguments[0].dispatchEvent(new Event('change'))", robot)
 
-    # upload several files at once through the file input of the drop zone
+    # drop several files at once on the drop zone: the files are picked by a scratch file input (a browser only
+    # hands out files the user chose), then dropped as a DataTransfer on #drop
     drv.find_element(By.ID, "upload-task").send_keys(TASK)
-    drv.find_element(By.ID, "file-input").send_keys("\n".join(str(f) for f in files))
+    drv.execute_script("const i = document.createElement('input'); i.type = 'file'; i.multiple = true;"
+                       "i.id = 'scratch-files'; document.body.append(i);")
+    drv.find_element(By.ID, "scratch-files").send_keys("\n".join(str(f) for f in files))
+    drv.execute_script("const dt = new DataTransfer(); for (const f of document.getElementById('scratch-files').files)"
+                       " dt.items.add(f); document.getElementById('drop').dispatchEvent("
+                       "new DragEvent('drop', {dataTransfer: dt, bubbles: true, cancelable: true}));")
     until(lambda: len(drv.find_elements(By.CSS_SELECTOR, "#uploads li[data-demo]")) == N_DEMOS, "3 accepted uploads")
     ids = [li.get_attribute("data-demo") for li in drv.find_elements(By.CSS_SELECTOR, "#uploads li[data-demo]")]
     shot(drv, "01_uploaded")

@@ -8,6 +8,7 @@ import importlib.util
 import json
 import struct
 import subprocess
+import threading
 import sys
 from pathlib import Path
 
@@ -54,8 +55,9 @@ async def _session(port: int, bus, model, scene):
     import websockets
 
     state_key = str(topics.CONTROLLER_STATE.key(robot=ROBOT))
+    frames_key = str(topics.DEMO_FRAMES.key(task=model.task, demo="d1"))
     want = {f"{state_key}/entities", f"{state_key}/robot_description", f"{state_key}/tf", state_key,
-            f"{topics.TASK_MODEL.key(task=model.task)}/graph"}
+            f"{topics.TASK_MODEL.key(task=model.task)}/graph", f"{frames_key}/rgb"}
     # the foxglove.websocket.v1 protocol; foxglove-sdk ≥ 0.2x names it "foxglove.sdk.v1" (the same messages)
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None) as ws:
         assert ws.subprotocol in SUBPROTOCOLS
@@ -67,6 +69,8 @@ async def _session(port: int, bus, model, scene):
                                       timeout=10)
         assert isinstance(op(op="load", model=model), Ack)
         assert isinstance(op(op="set_scene", scene=scene), Ack)
+        stop = threading.Event()
+        frames_pub = asyncio.get_running_loop().run_in_executor(None, _frames, bus, frames_key, stop)
 
         channels: dict[str, dict] = {}
         got: dict[str, dict] = {}
@@ -75,32 +79,48 @@ async def _session(port: int, bus, model, scene):
         asset = None
         await ws.send(json.dumps({"op": "fetchAsset", "requestId": 7,
                                   "uri": "package://armar/description/meshes/armar6/collision/torso.stl"}))
-        loop = asyncio.get_running_loop()
-        end = loop.time() + 120
-        while entities is None or asset is None or not want <= set(got):
-            assert loop.time() < end, (f"after 120 s: entities {entities is not None}, asset {asset is not None}, "
-                                       f"missing {want - set(got)}, advertised {sorted(channels)}")
-            raw = await asyncio.wait_for(ws.recv(), timeout=60)
-            if isinstance(raw, str):
-                m = json.loads(raw)
-                if m["op"] == "advertise":
-                    for c in m["channels"]:
-                        channels[c["topic"]] = c
-                        if c["topic"] in want and c["id"] not in subscribed:
-                            subscribed[c["id"]] = c["topic"]
-                            await ws.send(json.dumps({"op": "subscribe",
-                                                      "subscriptions": [{"id": c["id"], "channelId": c["id"]}]}))
-                continue
-            if raw[0] == 0x01:      # messageData: subscription id u32, log time u64, payload
-                sub, = struct.unpack_from("<I", raw, 1)
-                topic = subscribed[sub]
-                got[topic] = json.loads(raw[13:])
-                if topic.endswith("/entities") and any(e["id"].startswith("object/") for e in got[topic]["entities"]):
-                    entities = got[topic]
-            elif raw[0] == 0x04:    # fetchAsset response: request id u32, status u8, error length u32, error, data
-                req, status, elen = struct.unpack_from("<IBI", raw, 1)
-                asset = (req, status, raw[10 + elen:])
+        try:
+            loop = asyncio.get_running_loop()
+            end = loop.time() + 120
+            while entities is None or asset is None or not want <= set(got):
+                assert loop.time() < end, (f"after 120 s: entities {entities is not None}, asset {asset is not None}, "
+                                           f"missing {want - set(got)}, advertised {sorted(channels)}")
+                raw = await asyncio.wait_for(ws.recv(), timeout=60)
+                if isinstance(raw, str):
+                    m = json.loads(raw)
+                    if m["op"] == "advertise":
+                        for c in m["channels"]:
+                            channels[c["topic"]] = c
+                            if c["topic"] in want and c["id"] not in subscribed:
+                                subscribed[c["id"]] = c["topic"]
+                                await ws.send(json.dumps({"op": "subscribe",
+                                                          "subscriptions": [{"id": c["id"], "channelId": c["id"]}]}))
+                    continue
+                if raw[0] == 0x01:      # messageData: subscription id u32, log time u64, payload
+                    sub, = struct.unpack_from("<I", raw, 1)
+                    topic = subscribed[sub]
+                    got[topic] = json.loads(raw[13:])
+                    if topic.endswith("/entities") and any(e["id"].startswith("object/") for e in got[topic]["entities"]):
+                        entities = got[topic]
+                elif raw[0] == 0x04:    # fetchAsset response: request id u32, status u8, error length u32, error, data
+                    req, status, elen = struct.unpack_from("<IBI", raw, 1)
+                    asset = (req, status, raw[10 + elen:])
+        finally:
+            stop.set()
+            await frames_pub
         return channels, got, entities, asset
+
+
+def _frames(bus, key: str, stop) -> None:
+    """Camera frames on the bus (a stream, 10 per s) until ``stop`` is set."""
+    import cv2
+    import numpy as np
+    from bikvil_proto.perception import CameraInfo, FrameBatch
+    img = cv2.imencode(".png", np.full((8, 8, 3), 200, np.uint8))[1].tobytes()
+    fb = FrameBatch(task=topics.DEMO_FRAMES.parse(key)["task"], demo="d1", first=0, total=1, fps=30, objects=["cup"],
+                    camera=CameraInfo(width=8, height=8, fx=1, fy=1, cx=4, cy=4), rgb=[img], depth=[img])
+    while not stop.wait(0.1):
+        bus.put(key, fb)
 
 
 def test_bridge_publishes_scene_entities_transforms_and_description(live, make_bus):
@@ -132,6 +152,11 @@ def test_bridge_publishes_scene_entities_transforms_and_description(live, make_b
     assert got[f"{state_key}/robot_description"]["data"].lstrip().startswith(("<?xml", "<robot"))
     graph = got[f"{topics.TASK_MODEL.key(task=model.task)}/graph"]
     assert {n["name"] for n in graph["nodes"]} == {"plate", "cube", "left_hand"}
+    # camera frames as compressed images
+    image = got[f"{topics.DEMO_FRAMES.key(task=model.task, demo='d1')}/rgb"]
+    assert image["format"] == "png" and image["frame_id"] == "d1/camera" and image["data"]
+    assert channels[f"{topics.DEMO_FRAMES.key(task=model.task, demo='d1')}/rgb"]["schemaName"] == \
+        "foxglove.CompressedImage"
     # meshes reach the client as assets
     req, status, data = asset
     assert (req, status) == (7, 0) and len(data) > 1000
