@@ -34,7 +34,8 @@ EVERY = "*"   #: in a role's table: every topic
 
 #: role → verb → topic names (of topics.TOPICS) or EVERY
 ROLES: dict[str, dict[str, tuple[str, ...]]] = {
-    "ingest": {PUT: ("DEMO_STATUS", "DEMO_FRAMES", "DEMO_HANDS", "DEMO_TRAJECTORY", "PROGRESS"),
+    "ingest": {PUT: ("DEMO_STATUS", "DEMO_FRAMES", "DEMO_HANDS", "DEMO_TRAJECTORY", "PROGRESS",
+                     "CONTROLLER_HEARTBEAT"),   # the console's heartbeat while a page holds the lease
                SUB: ("DEMO_OBJECTS", "DEMO_HANDS", "DEMO_STATUS", "TASK_MODEL", "PROGRESS", "CONTROLLER_STATE",
                      "CONTROLLER_SCENE"),
                SERVE: ("INGEST_UPLOAD",),
