@@ -1,8 +1,8 @@
 """Randomised safety: seeded runs of random scenes, absurd targets, random commands and heartbeat losses on the
 kinematic plant never send a non-finite command nor break a joint position, velocity or acceleration limit.
 
-The fast tier runs 40 seeds (≈ 10 s); the full 1,000 are marked ``slow`` (make test-slow; ≈ 4 min), and
-``bench/bench_controller.py`` prints the counts of all 1,000."""
+The fast tier runs 100 seeds (≈ 10–20 s); the full 1,000 are marked ``slow`` (make test-slow; ≈ 100 s on this
+machine under load), and ``bench/bench_controller.py`` prints the counts of all 1,000."""
 import pytest
 
 import safety
@@ -25,7 +25,7 @@ def _check(c, n):
 
 
 def test_randomised_safety_fast(robot):
-    _check(safety.fuzz(40, robot), 40)
+    _check(safety.fuzz(100, robot), 100)
 
 
 @pytest.mark.slow
