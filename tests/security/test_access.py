@@ -10,7 +10,7 @@ from helpers import wait_for, wait_queryable, wait_subscribed
 
 from bikvil_proto import Ack, Header
 from bikvil_proto.controller import Command, Heartbeat
-from bikvil_proto.demo import DemoStatus
+from bikvil_proto.demo import DemoStatus, DemoUpload
 from bikvil_proto.model import Coordination, TaskModel, TaskModelUpdate
 from bikvil_shared import access, topics, trajectory
 
@@ -186,3 +186,16 @@ def test_viewer_reads_the_model_only(role_bus):
     ingest.put(topics.DEMO_FRAMES.key(task="t9", demo="d"), b"frames")
     assert wait_for(lambda: got == [5] and control, 5)
     assert frames == []
+
+
+def test_uploads_over_zenoh_only_from_operators(role_bus, secure_ingest):
+    proc, url, data = secure_ingest
+    operator, viewer = role_bus.open("operator"), role_bus.open("viewer")
+    assert wait_queryable(operator, str(topics.INGEST_UPLOAD.key()))
+    up = DemoUpload(task="pour", filename="t.npz", data=_traj("pour", 7), token=TOKEN)
+    with pytest.raises(TimeoutError):
+        viewer.request(topics.INGEST_UPLOAD.key(), up, timeout=1.5)
+    rep = operator.request(topics.INGEST_UPLOAD.key(), up, timeout=10)
+    assert isinstance(rep, Ack) and rep.detail["duplicate"] is False
+    ids = [d["id"] for t in httpx.get(f"{url}/v1/tasks", headers=AUTH).json() for d in t["demos"]]
+    assert ids == [rep.detail["demo"]]                 # one demo: the viewer's never arrived

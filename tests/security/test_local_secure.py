@@ -44,6 +44,7 @@ def test_local_stack_secure(tmp_path):
                 return False
         assert wait_for(up, 60)
         token = (data / "ingest" / "token").read_text().strip()
+        assert (data / "ingest" / "token").stat().st_mode & 0o077 == 0 and len(token) >= 43   # 256 bits, private
         assert httpx.get(f"{url}/v1/tasks").status_code == 401
         assert httpx.get(f"{url}/v1/tasks", headers={"Authorization": f"Bearer {token}"}).status_code == 200
         assert token in (tmp_path / "logs" / "ingest.log").read_text()      # printed once in the log
