@@ -43,8 +43,10 @@ def test_tiny_mask_is_refused_with_the_object_named():
     m = f.masks.copy()
     m[m == 2] = 0
     m[0, 0, 0] = 2
+    s = TrackingSettings()
+    s.masks.mask_source = "bundle"       # the bundle's masks are used only when asked for
     with pytest.raises(TrackingError, match="object plate: mask in frame 0 has 1 pixels"):
-        track_demo(dataclasses.replace(f, masks=m), TrackingSettings())
+        track_demo(dataclasses.replace(f, masks=m), s)
 
 
 def test_second_demo_without_a_model_geometric_fallback_or_refusal():
@@ -80,7 +82,7 @@ def test_points_hidden_in_a_later_demo_get_their_registered_place_and_follow_the
     ref = dataclasses.replace(ref, canonical=np.vstack([ref.canonical, under]))
     g, boxes2 = two_box_demo(T=6, demo="d1", shift=(0.02, -0.01))
     s = TrackingSettings()
-    ids = object_masks(g, s)
+    ids, _ = object_masks(g, s)
     uv, hidden = geometric_match(g, ids[0] == 1, ref, s, frame0_up(g, ids[0], s))
     assert np.isnan(uv[-60:]).all() and np.isfinite(uv[:-60]).all(axis=1).mean() > 0.95
     np.testing.assert_allclose(hidden[-60:], under + [0.02, -0.01, 0.0], atol=0.005)

@@ -109,7 +109,7 @@ def test_two_replicas_share_demos_without_doing_one_twice(bus_env, make_bus):
         assert set(names) <= live, live
         time.sleep(1.0)  # subscriptions propagate
         for task, _ in demos:
-            f, _ = two_box_demo(T=4, W=64, H=48, task=task, demo="d0")
+            f, _ = two_box_demo(T=4, W=96, H=72, task=task, demo="d0")  # objects big enough for depth masks
             publish(client, f, batch=2)
         assert got.wait(lambda: len(got.tracks) >= 4, 120), f"only {len(got.tracks)} of 4 demos tracked"
         time.sleep(2.0)  # a duplicate would arrive by now
@@ -145,7 +145,7 @@ def test_settings_from_environment_and_bad_values():
     s = TrackingSettings.from_env({"BIKVIL_TRACKING_N_POINTS": "120", "BIKVIL_TRACKING_FB_MAX_PX": "2.5",
                                    "BIKVIL_TRACKING_REACQUIRE": "off", "BIKVIL_TRACKING_SHARE_BY": "task"})
     assert (s.don.n_points, s.flow.fb_max_px, s.flow.reacquire, s.share_by) == (120, 2.5, False, "task")
-    with pytest.raises(ValueError, match="BIKVIL_TRACKING_N_POINTS='many' is not a int"):
+    with pytest.raises(ValueError, match="BIKVIL_TRACKING_N_POINTS='many' is not an integer"):
         TrackingSettings.from_env({"BIKVIL_TRACKING_N_POINTS": "many"})
     with pytest.raises(ValueError, match="SHARE_BY must be demo or task"):
         TrackingSettings.from_env({"BIKVIL_TRACKING_SHARE_BY": "random"})

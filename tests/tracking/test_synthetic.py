@@ -62,14 +62,14 @@ def test_cli_tracks_a_bundle(tmp_path, monkeypatch):
     sd.poses = {k: v[:8] for k, v in sd.poses.items()}
     sd.hands = {k: v[:8] for k, v in sd.hands.items()}
     sd.segment = (0, 8)
-    path = synth.write_bundle(sd, tmp_path, fmt="zip", width=160, height=120, video=False, with_flow=False)
+    path = synth.write_bundle(sd, tmp_path, fmt="zip", width=320, height=240, video=False, with_flow=False)
     monkeypatch.setenv("BIKVIL_DATA_DIR", str(tmp_path / "data"))
     app = typer.Typer()
     register(app)
     r = CliRunner().invoke(app, ["tracking", "bundle", str(path), "--out", str(tmp_path / "o.npz"), "--step", "2"])
     assert r.exit_code == 0, r.output
     z = np.load(tmp_path / "o.npz")
-    for o in ("spoon", "plate"):  # P = 300, or fewer when the object has fewer pixels at 160x120
+    for o in ("spoon", "plate"):  # P = 300, or fewer when the object has fewer pixels (the spoon at 320x240)
         P = z[f"canonical/{o}"].shape[0]
         assert 10 < P <= 300 and z[f"points/{o}"].shape == (4, P, 3) and z[f"valid/{o}"].shape == (4, P)
     (tmp_path / "bad.zip").write_bytes(b"PK not a zip")

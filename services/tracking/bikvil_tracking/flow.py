@@ -59,6 +59,25 @@ def make_backend(s: FlowSettings) -> FlowBackend:
     raise ValueError(f"unknown flow backend {s.backend!r} (use dis or raft)")
 
 
+class PairFlows:
+    """Forward and backward flow between frames t-1 and t of ``rgb`` (T, H, W, 3), computed once on first use and
+    kept (float16) so the mask propagation and the point tracking share them: ``flows(t) -> (fwd, bwd)``.
+    With ``keep`` False only the last pair is kept (a single pass over the video)."""
+
+    def __init__(self, rgb: np.ndarray, backend: FlowBackend, keep: bool = True):
+        self.rgb, self.backend, self.keep = rgb, backend, keep
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def __call__(self, t: int) -> tuple[np.ndarray, np.ndarray]:
+        if t not in self._cache:
+            if not self.keep:
+                self._cache.clear()
+            a, b = self.rgb[t - 1], self.rgb[t]
+            self._cache[t] = (self.backend(a, b).astype(np.float16), self.backend(b, a).astype(np.float16))
+        fwd, bwd = self._cache[t]
+        return fwd.astype(np.float32), bwd.astype(np.float32)
+
+
 def sample_bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Values of ``img`` (H, W, C) at float pixel positions ``pts`` (N, 2) = (u, v), bilinear, border replicated."""
     if len(pts) == 0:
@@ -117,14 +136,15 @@ def _step(prev: np.ndarray, live: np.ndarray, fwd: np.ndarray, bwd: np.ndarray, 
 
 def track_points(rgb: np.ndarray, start: dict[str, np.ndarray], masks: dict[str, np.ndarray] | None,
                  s: FlowSettings, backend: FlowBackend | None = None,
-                 progress: Callable[[int, int], None] | None = None,
+                 progress: Callable[[int, int], None] | None = None, flows: PairFlows | None = None,
                  ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Track each object's points from frame 0 through ``rgb`` (T, H, W, 3).
 
     ``start[obj]``: (P, 2) float pixel positions in frame 0 (NaN = not found); ``masks[obj]``: (T, H, W) bool or None
-    (no stay-in-mask check). Returns ``(uv, valid)``: per object (T, P, 2) float32 and (T, P) bool.
+    (no stay-in-mask check); ``flows``: flows already computed for these frames (else from ``backend``).
+    Returns ``(uv, valid)``: per object (T, P, 2) float32 and (T, P) bool.
     """
-    backend = backend or make_backend(s)
+    flows = flows or PairFlows(rgb, backend or make_backend(s), keep=False)
     T = rgb.shape[0]
     grow = None
     if s.mask_dilate_px > 0:
@@ -144,8 +164,7 @@ def track_points(rgb: np.ndarray, start: dict[str, np.ndarray], masks: dict[str,
         m = region(o, 0)
         valid[o][0] = ok & (inside(m, p) if m is not None else ok)
     for t in range(1, T):
-        fwd = backend(rgb[t - 1], rgb[t])
-        bwd = backend(rgb[t], rgb[t - 1])
+        fwd, bwd = flows(t)
         for o in start:
             uv[o][t], valid[o][t] = _step(uv[o][t - 1], valid[o][t - 1], fwd, bwd, region(o, t), s)
         if progress:

@@ -249,11 +249,15 @@ def fuse_poses(xyz: np.ndarray, poses: list[tuple[np.ndarray, np.ndarray] | None
 
 def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndarray, s: LiftSettings,
                 masks: np.ndarray | None = None, fps: float = 15.0,
-                hidden0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                hidden0: np.ndarray | None = None,
+                poses: list[tuple[np.ndarray, np.ndarray] | None] | None = None,
+                fuse_tol: float = 0.012) -> tuple[np.ndarray, np.ndarray]:
     """3-D trajectories of one object's tracked pixels.
 
     ``uv`` (T, P, 2), ``valid`` (T, P), ``depth`` (T, H, W) metres, ``masks`` (T, H, W) bool or None;
-    ``hidden0`` (P, 3) or None: frame-0 positions of points without a pixel, moved with the object.
+    ``hidden0`` (P, 3) or None: frame-0 positions of points without a pixel, moved with the object;
+    ``poses``: per frame the object's rigid pose (frame 0 → t) by another estimate (None entries: none),
+    fused by depth agreement within ``fuse_tol`` (:func:`fuse_poses`).
     Returns ``(xyz, valid)``: (T, P, 3) float32 metres, complete (moved by the object's robust rigid motion,
     then smoothed), and (T, P) bool = tracked, with depth, not a local outlier and a rigid inlier.
     """
@@ -277,4 +281,6 @@ def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndar
     if not ok.any():
         return np.zeros((T, P, 3), np.float32), ok
     filled, ok = rigid_tracks(xyz, ok, s, clouds, hidden0)
+    if poses is not None:
+        filled = fuse_poses(filled, poses, depth, K, fuse_tol, s.min_depth_m, masks, s.fuse_margin)
     return smooth(filled, s, fps).astype(np.float32), ok

@@ -5,7 +5,8 @@
 2. Per frame, pixels whose 3-D point lies more than ``min_height_m`` above the plane are clustered in 3-D
    (DBSCAN, radius ``cluster_eps_m`` but at least ``cluster_eps_spacing`` grid spacings on the table) on a
    strided grid; every above-plane pixel takes the label of its nearest clustered grid point.
-   What a cluster encloses in the image is filled (flat middles of plates and trays).
+   Hand pixels (skin, :mod:`.handmask`) are taken out first, so an arm holding an object falls apart from it.
+   What a cluster encloses in the image is filled (flat middles of plates and trays; not a hand lying on them).
    Clusters touching the image border are taken for the demonstrator's arms and skipped.
 3. Identity: in frame 0 the N largest clusters become the N objects of the bundle's list, ordered left to right
    in the image (the bundle lists objects left to right); afterwards each object takes the cluster whose 3-D
@@ -22,6 +23,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from sklearn.cluster import DBSCAN
 
+from .handmask import touches_border
 from .settings import MaskSettings
 
 
@@ -92,7 +94,8 @@ class DepthSegmenter:
         self.plane: tuple[np.ndarray, float] | None = None
         self.prev: np.ndarray | None = None  # (N, 3) centroids of the objects in the previous frame
 
-    def _clusters(self, depth: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    def _clusters(self, depth: np.ndarray, exclude: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, list[np.ndarray]]:
         s = self.s
         X = depth_points(depth, self.K)
         valid = (depth > 0) & (depth < s.max_depth_m)
@@ -101,6 +104,8 @@ class DepthSegmenter:
             self.plane = fit_plane(sub, s, self.rng)
         n, d = self.plane
         above = valid & ((X @ n + d) > s.min_height_m)
+        if exclude is not None:          # hand pixels: the arm falls apart from the object it holds
+            above &= ~exclude
         stride = s.stride if s.stride > 0 else max(1, depth.shape[1] // 320)
         grid = np.zeros_like(above)
         grid[::stride, ::stride] = True
@@ -127,13 +132,16 @@ class DepthSegmenter:
         clusters = [labels_img == i for i, c in zip(ids, counts) if c >= s.min_cluster_pixels]
         if s.fill_holes:
             clusters = [_filled(c) for c in clusters]
+            if exclude is not None:      # a hand lying on a plate is enclosed by it, not part of it
+                clusters = [c & ~exclude for c in clusters]
         if s.skip_border_clusters:
-            clusters = [c for c in clusters if not (c[0].any() or c[-1].any() or c[:, 0].any() or c[:, -1].any())]
+            clusters = [c for c in clusters if not touches_border(c)]
         return labels_img, clusters
 
-    def segment(self, depth: np.ndarray) -> np.ndarray:
-        """(H, W) uint8 object ids for one frame (0 = background, i = objects[i-1])."""
-        _, clusters = self._clusters(depth)
+    def segment(self, depth: np.ndarray, exclude: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) uint8 object ids for one frame (0 = background, i = objects[i-1]); ``exclude`` (H, W) bool:
+        pixels taken out before clustering (the hands, :func:`.handmask.skin_mask`)."""
+        _, clusters = self._clusters(depth, exclude)
         out = np.zeros(depth.shape, np.uint8)
         if not clusters:
             return out

@@ -1,7 +1,8 @@
 """The tracking core: a demo's frames in, per-object 3-D candidate point trajectories out (no I/O).
 
 Per object:
-1. mask: the bundle's masks, or table plane + 3-D clusters (:mod:`.masks`);
+1. mask from RGB-D alone: table plane + 3-D clusters in frame 0 (:mod:`.masks`), hands removed, then moved by
+   the object's rigid motion (:mod:`.propagate`); the bundle's masks only when ``mask_source`` = "bundle";
 2. candidate points in frame 0 (:mod:`.don.points`):
    a. the category's DON model knows the canonical point set (synthetic training) → each canonical point's
       descriptor is matched inside the mask; canonical = the model's points;
@@ -24,10 +25,11 @@ from bikvil_proto.perception import ObjectTracks
 
 from .don.model import DonModel
 from .don.points import descriptors_at, match_in_mask, sample_candidates
-from .flow import FlowBackend, track_points
+from .flow import FlowBackend, PairFlows, make_backend, track_points
 from .frames import DemoFrames, check_frames
 from .lift import backproject, lift_tracks, window_depth
 from .masks import MaskError, segment_demo, table_normal
+from .propagate import propagate_demo
 from .register import register
 from .settings import TrackingSettings
 
@@ -58,11 +60,20 @@ class DemoResult:
     new_refs: dict[str, CanonicalRef]
 
 
-def object_masks(f: DemoFrames, s: TrackingSettings) -> np.ndarray:
-    """(T, H, W) uint8 object ids: the bundle's, else made from depth."""
-    if f.masks is not None:
-        return f.masks
-    return segment_demo(f.depth, f.K, f.objects, s.masks, f.rgb)
+def object_masks(f: DemoFrames, s: TrackingSettings, flows: PairFlows | None = None,
+                 progress: Callable[[int, int], None] | None = None
+                 ) -> tuple[np.ndarray, dict[str, list] | None]:
+    """(T, H, W) uint8 object ids from RGB-D alone: found in frame 0 and propagated by each object's rigid
+    motion (``mask_source`` "propagate", :mod:`.propagate`), or re-clustered every frame ("cluster"); the
+    bundle's own masks only with "bundle" (for comparison; no default path uses them). Also per object the
+    propagation's poses (frame 0 → t; None for the other sources)."""
+    src = s.masks.mask_source
+    if src == "bundle" and f.masks is not None:
+        return f.masks, None
+    if src == "cluster":
+        return segment_demo(f.depth, f.K, f.objects, s.masks, f.rgb), None
+    flows = flows or PairFlows(f.rgb, make_backend(s.flow))
+    return propagate_demo(f.rgb, f.depth, f.K, f.objects, s.masks, s.lift, flows, progress)
 
 
 def frame0_up(f: DemoFrames, ids0: np.ndarray, s: TrackingSettings) -> np.ndarray | None:
@@ -147,7 +158,8 @@ def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] |
     models, refs = models or {}, refs or {}
     prog = progress or (lambda stage, done, total: None)
     prog("masks", 0, 1)
-    ids = object_masks(f, s)
+    flows = PairFlows(f.rgb, backend or make_backend(s.flow))
+    ids, poses = object_masks(f, s, flows, progress=lambda t, n: prog("masks", t, n))
     masks = {o: ids == i + 1 for i, o in enumerate(f.objects)}
     prog("masks", 1, 1)
     start, canon, hidden, new_refs = {}, {}, {}, {}
@@ -159,10 +171,11 @@ def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] |
         if ref is not None:
             new_refs[o] = ref
     uv, valid = track_points(f.rgb, start, masks, s.flow, backend,
-                             progress=lambda t, n: prog("flow", t, n))
+                             progress=lambda t, n: prog("flow", t, n), flows=flows)
     points, valid3 = {}, {}
     for k, o in enumerate(f.objects):
-        points[o], valid3[o] = lift_tracks(uv[o], valid[o], f.depth, f.K, s.lift, masks[o], f.fps, hidden[o])
+        points[o], valid3[o] = lift_tracks(uv[o], valid[o], f.depth, f.K, s.lift, masks[o], f.fps, hidden[o],
+                                           poses[o] if poses else None, s.masks.prop_depth_tol_m)
         prog("lift", k + 1, len(f.objects))
     tracks = ObjectTracks(
         task=f.task, demo=f.demo, time=NDArray.from_numpy(np.arange(f.T, dtype=np.float64) / max(f.fps, 1e-9)),

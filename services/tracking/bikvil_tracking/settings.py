@@ -1,6 +1,6 @@
 """Every threshold of the tracking service, with its default and a one-line meaning.
 
-Defaults follow the paper / DESIGN.md where they give a value; the rest are tuned on the synthetic renders.
+Defaults follow the paper (and its reference implementation) where they give a value; the rest are tuned on the synthetic renders.
 Override from the environment with ``BIKVIL_TRACKING_<FIELD>`` (e.g. ``BIKVIL_TRACKING_N_POINTS=200``).
 """
 from __future__ import annotations
@@ -25,6 +25,32 @@ class MaskSettings:
     cluster_eps_spacing: float = 2.2     #: DBSCAN radius at least this many grid spacings (stride on the table)
     cluster_min_points: int = 4          #: DBSCAN core-point size (after striding)
     min_cluster_pixels: int = 60         #: smaller clusters are noise (full-resolution pixels)
+    mask_source: str = "propagate"       #: "propagate" (default: frame-0 clusters, then each object's mask moved by
+                                         #: its rigid motion, propagate.py), "cluster" (re-cluster every frame, the
+                                         #: old path) or "bundle" (the bundle's masks when sent; for comparison only)
+    skin_hue_min_deg: float = 12.0       #: skin: HSV hue from (deg); rendered skin 23.6°, human skin 0–35° (HSV
+                                         #: skin-detection literature), narrowed to stay off wood and banana (≥ 33°)
+    skin_hue_max_deg: float = 32.0       #: skin: HSV hue up to (deg)
+    skin_sat_min: float = 0.22           #: skin: saturation from (rendered 0.38; white/grey objects < 0.2)
+    skin_sat_max: float = 0.55           #: skin: saturation up to (brown tray 0.64, orange objects > 0.6)
+    skin_val_min: float = 0.25           #: skin: value at least (darker pixels have no reliable hue)
+    skin_dilate_px: int = 2              #: grow the skin mask by this (px at 320 px width, scaled with the image)
+    skin_object_fraction: float = 0.3    #: an object whose frame-0 pixels are this much skin-coloured keeps them
+                                         #: (a wooden spoon): for it only depth tells hand from object
+    prop_depth_tol_m: float = 0.012      #: a pixel belongs to a propagated object when its depth is within this of
+                                         #: the depth the moved object predicts there (m); a finger on it is nearer
+    prop_dilate_px: int = 2              #: the moved object's silhouette is grown by this (px at 320 px width)
+    prop_samples: int = 400              #: flow correspondences per object and frame for its rigid motion
+    prop_min_matches: int = 12           #: a flow motion needs this many rigid inliers (and a hand this many pixels)
+    prop_hand_ring_px: int = 6           #: a hand touches an object: its skin this close to the object's last mask
+                                         #: (px at 320 width); the object may move with it
+    prop_hand_reach_px: int = 30         #: ... and move like the hand's depth within this of the object (px at 320
+                                         #: width; about a hand's length at 0.6 m): ICP of that skin's depth
+    prop_fb_px: float = 1.5              #: a flow correspondence must come back within this (px, forward-backward)
+    prop_still_m: float = 0.0015         #: a frame motion moving no object point farther than this is flow noise (m)
+    prop_refine_icp: bool = True         #: refine each frame's pose by trimmed ICP of the mask's depth to the object
+    prop_icp_iterations: int = 10        #: ... iterations
+    prop_max_model_points: int = 20000   #: object model points kept from frame 0 (subsampled beyond)
     sam_checkpoint: str = ""             #: path of a Segment Anything checkpoint; empty = depth clustering
     sam_model_type: str = "vit_b"        #: SAM backbone of that checkpoint (vit_b, vit_l, vit_h)
 
@@ -62,6 +88,8 @@ class LiftSettings:
     icp_still_m: float = 0.002           #: an ICP motion moving no point farther than this is noise: hold (m)
     rigid_replace: bool = True           #: objects are rigid: every point follows the object's robust rigid motion
     rigid_inlier_m: float = 0.01         #: a point farther than this from the rigid motion is an outlier (m)
+    fuse_margin: float = 0.1             #: the propagated mask's pose replaces the tracked points' motion in a frame
+                                         #: when it fits the depth better by this fraction of the points
     rigid_ransac_trials: int = 64        #: RANSAC point triples per frame for the rigid motion (0 = plain Kabsch)
 
 
@@ -101,6 +129,9 @@ class TrackingSettings:
         s = settings.load(cls, "tracking", env)
         if s.share_by not in ("demo", "task"):
             raise ValueError(f"BIKVIL_TRACKING_SHARE_BY must be demo or task, not {s.share_by!r}")
+        if s.masks.mask_source not in ("propagate", "cluster", "bundle"):
+            raise ValueError(f"BIKVIL_TRACKING_MASK_SOURCE must be propagate, cluster or bundle, "
+                             f"not {s.masks.mask_source!r}")
         if s.flow.backend not in ("dis", "raft"):
             raise ValueError(f"BIKVIL_TRACKING_BACKEND must be dis or raft, not {s.flow.backend!r}")
         return s

@@ -1,0 +1,294 @@
+"""Object masks that survive the hands' contact: found once in frame 0, then moved by each object's rigid motion.
+
+Re-clustering every frame loses an object as soon as a hand touches it (hand, arm and object become one depth
+cluster, or the object breaks into pieces under the fingers). Instead:
+
+1. Frame 0: table plane and 3-D clusters (:class:`.masks.DepthSegmenter`) with the hand pixels taken out first
+   (:func:`.handmask.skin_mask`). Each object's masked depth becomes its model: points ``M`` (N, 3) in the camera
+   frame of frame 0; its pose ``T_0 = I``.
+2. Frame t: the object's frame motion ``ΔT`` from optical flow: pixels p of its mask at t-1 (not skin) go to
+   ``q = p + F(p)`` (kept when the backward flow brings q back within ``prop_fb_px`` and q is not skin);
+   ``X_{t-1}(p) → X_t(q)`` by the depth of both frames; robust rigid fit (RANSAC over point triples, Kabsch on
+   the inliers, :func:`.lift.robust_rigid`). With fewer than ``prop_min_matches`` inliers (the hand hides the
+   held object) the correspondences come from the skin pixels within ``prop_hand_ring_px`` of the object's last
+   mask: a held object moves with the hand that holds it. Motions moving no model point by ``prop_still_m``
+   are flow noise and dropped (a still object does not drift). ``T_t = ΔT · T_{t-1}``.
+3. The mask at t: the model moved by ``T_t`` and projected (z-buffer, grown by ``prop_dilate_px``) predicts a
+   silhouette and a depth ``ẑ``; a pixel belongs to the object where it is not skin and its depth ``z`` is
+   within ``prop_depth_tol_m`` of ``ẑ`` (a finger lying on the object is nearer than that, the table behind a
+   lifted object farther). Where two objects predict a pixel, the one whose ``ẑ`` is nearest to ``z`` takes it.
+   With ``prop_refine_icp`` the pose is refined by trimmed ICP of that mask's depth onto the moved model
+   (started at the flow's pose) and the mask made again.
+
+Objects wholly hidden in a frame keep moving with the hand's pixels, or hold their pose.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from bikvil_shared.geometry import kabsch
+
+from .flow import PairFlows, sample_bilinear
+from .handmask import scaled_px, skin_mask
+from .lift import backproject, icp_step, masked_cloud, robust_rigid
+from .masks import DepthSegmenter, MaskError, depth_points
+from .settings import LiftSettings, MaskSettings
+
+Pose = tuple[np.ndarray, np.ndarray]          # (R (3, 3), t (3,)): frame-0 camera coordinates → frame t
+
+
+def compose(a: Pose, b: Pose) -> Pose:
+    """The pose a ∘ b (first b, then a)."""
+    return a[0] @ b[0], a[0] @ b[1] + a[1]
+
+
+def predicted_depth(points: np.ndarray, K: np.ndarray, shape: tuple[int, int], grow_px: int) -> np.ndarray:
+    """(H, W) float32 depth of ``points`` (N, 3) camera frame seen by the pinhole ``K``: the nearest point per
+    pixel (z-buffer); a pixel no point hits takes the mean depth of the hit pixels within ``grow_px`` (a
+    min filter would put a slanted surface too near); inf farther away."""
+    H, W = shape
+    z = points[:, 2]
+    front = z > 1e-3
+    u = np.round(K[0, 0] * points[front, 0] / z[front] + K[0, 2]).astype(np.int64)
+    v = np.round(K[1, 1] * points[front, 1] / z[front] + K[1, 2]).astype(np.int64)
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    zb = np.full(H * W, np.inf, np.float32)
+    np.minimum.at(zb, v[inside] * W + u[inside], z[front][inside].astype(np.float32))
+    zb = zb.reshape(H, W)
+    if grow_px > 0:                          # empty pixels near projected ones: the mean depth of those
+        seen = np.isfinite(zb)
+        k = (2 * grow_px + 1,) * 2
+        num = cv2.boxFilter(np.where(seen, zb, 0).astype(np.float32), -1, k, normalize=False)
+        cnt = cv2.boxFilter(seen.astype(np.float32), -1, k, normalize=False)
+        fill = ~seen & (cnt > 0)
+        zb[fill] = num[fill] / cnt[fill]
+    return zb
+
+
+def assign_pixels(depth: np.ndarray, zpred: list[np.ndarray], candidate: list[np.ndarray], tol: float
+                  ) -> np.ndarray:
+    """(H, W) uint8 ids: pixel → object i+1 whose predicted depth ``zpred[i]`` is nearest to the observed
+    ``depth`` there, when within ``tol`` and the pixel is a ``candidate[i]`` of that object; 0 elsewhere."""
+    out = np.zeros(depth.shape, np.uint8)
+    if not zpred:
+        return out
+    res = np.stack([np.where(c, np.abs(depth - z), np.inf) for z, c in zip(zpred, candidate)])  # (N, H, W)
+    best = np.argmin(res, axis=0)
+    ok = np.take_along_axis(res, best[None], 0)[0] <= tol
+    out[ok] = best[ok] + 1
+    return out
+
+
+def refine_icp(model: np.ndarray, view: np.ndarray, iterations: int, trim: float) -> Pose:
+    """Small correction (R, t) with view ≈ R · model + t: trimmed point-to-point ICP from no motion, every seen
+    point ``view`` matched to its nearest ``model`` point (a partial view lies on the object)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(model)
+    R, t = np.eye(3), np.zeros(3)
+    keep = max(3, int(trim * len(view)))
+    for _ in range(iterations):
+        d, j = tree.query((view - t) @ R)
+        sel = np.argsort(d)[:keep]
+        R, t = kabsch(model[j[sel]], view[sel])
+    return R, t
+
+
+class MaskPropagator:
+    """Per object: model points, pose and mask, moved frame by frame (call :meth:`step` for t = 1, 2, ...)."""
+
+    def __init__(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, objects: list[str], flows: PairFlows,
+                 s: MaskSettings, lift: LiftSettings):
+        self.rgb, self.depth, self.K, self.objects, self.flows, self.s, self.lift = rgb, depth, K, objects, flows, s, lift
+        self.W = depth.shape[2]
+        self.rng = np.random.default_rng(0)
+        self.skin = [skin_mask(rgb[0], s)]
+        self.skin_core = [skin_mask(rgb[0], s, grow=False)]
+        seg = DepthSegmenter(K, objects, s)
+        ids0 = seg.segment(depth[0], self.skin[0])
+        self.plane = seg.plane
+        self.ids = [ids0]
+        self.history: list[list[Pose]] = []
+        self.models, self.poses, self.skin_like, self.last = [], [], [], []
+        for i in range(len(objects)):
+            m = ids0 == i + 1
+            cloud = masked_cloud(depth[0], m, K, lift, max_points=s.prop_max_model_points)
+            if cloud is None:
+                raise MaskError(f"frame 0: object {objects[i]} has too few depth pixels")
+            self.models.append(cloud)
+            self.poses.append((np.eye(3), np.zeros(3)))
+            self.last.append(None)
+            self.skin_like.append(bool(m.any() and self.skin[0][m].mean() >= s.skin_object_fraction))
+        self.history.append(list(self.poses))
+
+    def X(self, t: int) -> np.ndarray:
+        """(H, W, 3) camera-frame points of frame t."""
+        return depth_points(self.depth[t], self.K)
+
+    def _pixels(self, mask: np.ndarray, n: int) -> np.ndarray:
+        """(≤ n, 2) float pixels (u, v) of ``mask``, evenly spread."""
+        v, u = np.nonzero(mask)
+        if len(v) > n:
+            k = np.linspace(0, len(v) - 1, n).astype(int)
+            v, u = v[k], u[k]
+        return np.stack([u, v], 1).astype(np.float64)
+
+    def _matches(self, t: int, p: np.ndarray, fwd: np.ndarray, bwd: np.ndarray, skin_t: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """3-D correspondences (X at t-1, Y at t) of pixels ``p`` of frame t-1 carried by the flow."""
+        H, W = skin_t.shape
+        q = p + sample_bilinear(fwd, p)
+        back = q + sample_bilinear(bwd, q)
+        qi = np.round(q).astype(np.int64)
+        ok = (np.linalg.norm(back - p, axis=1) <= self.s.prop_fb_px) & (qi[:, 0] >= 0) & (qi[:, 0] < W) \
+            & (qi[:, 1] >= 0) & (qi[:, 1] < H)
+        pi = np.round(p).astype(np.int64)
+        z0 = self.depth[t - 1][pi[:, 1], pi[:, 0]]
+        qc = np.clip(qi, 0, [W - 1, H - 1])
+        z1 = self.depth[t][qc[:, 1], qc[:, 0]]
+        ok &= (z0 > self.lift.min_depth_m) & (z1 > self.lift.min_depth_m) & ~skin_t[qc[:, 1], qc[:, 0]]
+        X = backproject(p[ok], z0[ok].astype(np.float64), self.K)
+        Y = backproject(q[ok], z1[ok].astype(np.float64), self.K)
+        return X, Y
+
+    def _flow_motion(self, t: int, pixels: np.ndarray, fwd: np.ndarray, bwd: np.ndarray, skin_t: np.ndarray
+                     ) -> Pose | None:
+        """Robust rigid motion of ``pixels`` (H, W) bool of frame t-1 by the flow (None: too few inliers)."""
+        n = self.s.prop_min_matches
+        if pixels.sum() < n:
+            return None
+        X, Y = self._matches(t, self._pixels(pixels, self.s.prop_samples), fwd, bwd, skin_t)
+        if len(X) < n:
+            return None
+        R, tr, inl = robust_rigid(X, Y, self.lift, self.rng)
+        return (R, tr) if inl.sum() >= n else None
+
+    def _hand_motion(self, t: int, touch: np.ndarray) -> Pose | None:
+        """Rigid motion from t-1 to t of the hand touching an object (``touch``: its skin pixels next to the
+        object at t-1): trimmed ICP of the hand's depth near the object (within ``prop_hand_reach_px``) at t-1
+        onto the skin's depth at t. Skin has little texture for optical flow, but its 3-D shape moves rigidly
+        with a closed grip."""
+        s = self.s
+        if touch.sum() < s.prop_min_matches:
+            return None
+        n, lab = cv2.connectedComponents(self.skin[t - 1].astype(np.uint8), connectivity=8)
+        hand = np.isin(lab, np.unique(lab[touch & (lab > 0)]))
+        r = scaled_px(s.prop_hand_reach_px, self.W)
+        near = cv2.dilate(touch.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
+        a = masked_cloud(self.depth[t - 1], hand & near.astype(bool) & self.skin_core[t - 1], self.K, self.lift,
+                         max_points=1500)
+        wide = cv2.dilate(near, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2)).astype(bool)
+        b = masked_cloud(self.depth[t], wide & self.skin_core[t], self.K, self.lift, max_points=1500)
+        if a is None or b is None:
+            return None
+        return icp_step(a, b, self.lift)
+
+    def _hypotheses(self, t: int, i: int, fwd: np.ndarray, bwd: np.ndarray, skin_t: np.ndarray) -> list[Pose]:
+        """Candidate frame motions ΔT of object i from t-1 to t: its own pixels' flow, the touching hand's flow
+        (a held object moves with the hand), the last frame's motion, no motion."""
+        s = self.s
+        prev = self.ids[t - 1] == i + 1
+        no_skin = np.zeros_like(skin_t)
+        own = self._flow_motion(t, prev if self.skin_like[i] else prev & ~self.skin[t - 1], fwd, bwd,
+                                no_skin if self.skin_like[i] else skin_t)
+        r = scaled_px(s.prop_hand_ring_px, self.W)
+        ring = cv2.dilate(prev.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
+        hand = self._hand_motion(t, ring.astype(bool) & self.skin[t - 1] & ~prev)
+        hyps = [h for h in (own, hand, self.last[i]) if h is not None]
+        return hyps + [(np.eye(3), np.zeros(3))]
+
+    def _score(self, t: int, points: np.ndarray) -> int:
+        """Depth agreement of an object's moved model ``points`` with frame t: pixels where the observed depth
+        matches the predicted one, minus pixels where the observed surface lies behind it (the object cannot be
+        there: we would see it). Nearer observations (an occluding hand) count for neither."""
+        sub = points[np.linspace(0, len(points) - 1, min(len(points), 3000)).astype(int)]
+        zp = predicted_depth(sub, self.K, self.depth.shape[1:], 0)
+        hit = np.isfinite(zp)
+        z = self.depth[t][hit]
+        zp = zp[hit]
+        tol = self.s.prop_depth_tol_m
+        seen = z > self.lift.min_depth_m
+        return int((seen & (np.abs(z - zp) <= tol)).sum() - (seen & (z > zp + tol)).sum())
+
+    def _mask(self, t: int, poses: list[Pose], skin_t: np.ndarray) -> np.ndarray:
+        s = self.s
+        grow = scaled_px(s.prop_dilate_px, self.W)
+        d = self.depth[t]
+        n, off = self.plane
+        above = (d > self.lift.min_depth_m) & (self.X(t) @ n + off > s.min_height_m)
+        zpred, cand = [], []
+        for m, (R, tr) in zip(self.models, poses):
+            cur = m @ R.T + tr
+            zpred.append(predicted_depth(cur, self.K, skin_t.shape, grow))
+            # the grown rim only above the table; the model's own pixels also at table height (a plate's floor)
+            cand.append(above | np.isfinite(predicted_depth(cur, self.K, skin_t.shape, 0)))
+        ids = assign_pixels(d, zpred, cand, s.prop_depth_tol_m)
+        for i, like in enumerate(self.skin_like):          # skin off the objects that do not look like skin
+            if not like:
+                ids[(ids == i + 1) & skin_t] = 0
+        return ids
+
+    def step(self, t: int) -> np.ndarray:
+        """(H, W) uint8 object ids at frame t (after frames 0..t-1)."""
+        s = self.s
+        fwd, bwd = self.flows(t)
+        skin_t = skin_mask(self.rgb[t], s)
+        self.skin.append(skin_t)
+        self.skin_core.append(skin_mask(self.rgb[t], s, grow=False))
+        poses = []
+        for i, (m, pose) in enumerate(zip(self.models, self.poses)):
+            cur = m @ pose[0].T + pose[1]
+            best = None
+            for d in self._hypotheses(t, i, fwd, bwd, skin_t):
+                if np.linalg.norm(cur @ d[0].T + d[1] - cur, axis=1).max() < s.prop_still_m:
+                    d = (np.eye(3), np.zeros(3))
+                sc = self._score(t, cur @ d[0].T + d[1])
+                if best is None or sc > best[0]:
+                    best = (sc, d)
+            poses.append(compose(best[1], pose))
+        ids = self._mask(t, poses, skin_t)
+        if s.prop_refine_icp:
+            moved = False
+            for i, m in enumerate(self.models):
+                view = masked_cloud(self.depth[t], ids == i + 1, self.K, self.lift, max_points=1500)
+                if view is None:
+                    continue
+                cur = m @ poses[i][0].T + poses[i][1]
+                sub = cur[np.linspace(0, len(cur) - 1, min(len(cur), 4000)).astype(int)]
+                c = refine_icp(sub, view, s.prop_icp_iterations, self.lift.icp_trim)
+                if np.linalg.norm(cur @ c[0].T + c[1] - cur, axis=1).max() >= s.prop_still_m:
+                    poses[i] = compose(c, poses[i])
+                    moved = True
+            if moved:
+                ids = self._mask(t, poses, skin_t)
+        self.last = [None if np.allclose(p[0], q[0]) and np.allclose(p[1], q[1])
+                     else compose(p, inverse(q)) for p, q in zip(poses, self.poses)]
+        self.poses = poses
+        self.history.append(poses)
+        self.ids.append(ids)
+        return ids
+
+
+def inverse(p: Pose) -> Pose:
+    return p[0].T, -p[0].T @ p[1]
+
+
+def propagate_demo(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, objects: list[str], s: MaskSettings,
+                   lift: LiftSettings, flows: PairFlows, progress: Callable[[int, int], None] | None = None
+                   ) -> tuple[np.ndarray, dict[str, list[Pose]]]:
+    """(T, H, W) uint8 object ids of a whole demo by rigid propagation from frame 0, and per object its poses
+    (frame-0 camera coordinates → frame t). MaskError when frame 0 does not show the bundle's objects."""
+    try:
+        p = MaskPropagator(rgb, depth, K, objects, flows, s, lift)
+    except MaskError as e:
+        raise MaskError(f"{e} (frame 0)") from None
+    out = np.zeros(depth.shape, np.uint8)
+    out[0] = p.ids[0]
+    for t in range(1, depth.shape[0]):
+        out[t] = p.step(t)
+        if progress:
+            progress(t, depth.shape[0] - 1)
+    return out, {o: [h[i] for h in p.history] for i, o in enumerate(objects)}
