@@ -134,7 +134,7 @@ class BiKAC:
         durations = [t.msg.vmp.duration for p in self.plans.values() for t in p.tasks if t.msg.vmp is not None]
         self.duration = max(self.s.min_duration, self.s.time_scale * max(durations, default=0.0))
         self._vmps: dict[int, FastVMP] = {}
-        self._batches: dict[str, KeypointBatch] = {}   # side → its keypoint tasks as arrays (keypoints.py)
+        self._batches: dict[tuple, KeypointBatch] = {}   # sides → their keypoint tasks as arrays (keypoints.py)
         self._static_frames: dict = {}       # virtual masters: (R, o) in the base frame, once
         self._object_frames: dict = {}       # (R, o) of a frame in its object's own frame, once (rigid objects)
         self._cycle_frames: dict = {}
@@ -226,7 +226,8 @@ class BiKAC:
 
     # -- keypoint tasks --------------------------------------------------------------------------
     def _keypoint_tasks(self, stack: TaskStack, side: str, J: np.ndarray, T: np.ndarray,
-                        errors: dict[str, float]) -> None:
+                        errors: dict[str, float], pending: list) -> None:
+        """Pose tasks now; the hand's keypoint tasks go to ``pending`` (one batch for both hands)."""
         s = self.transport_phase()
         sdot = -1.0 / self.duration if 0.0 < s < 1.0 or (s == 1.0 and self.transport_t0 is not None) else 0.0
         obj = self.plans[side].obj
@@ -247,15 +248,32 @@ class BiKAC:
                 goal_hint = np.asarray(task.msg.vmp.goal, float) if task.msg.vmp is not None and \
                     len(task.msg.vmp.goal) == 3 else xl
                 self._vmps[id(task)] = FastVMP(self._tables[id(task)], xl, task.constraint.closest(goal_hint))
-        if not frames:
+        if frames:
+            pending.append((side, frames, T, J))
+
+    def _flush_keypoints(self, stack: TaskStack, pending: list, errors: dict[str, float]) -> None:
+        """The keypoint tasks of every transporting hand in one :class:`KeypointBatch`."""
+        if not pending:
             return
-        batch = self._batches.get(side)
+        key = tuple(p[0] for p in pending)
+        batch = self._batches.get(key)
         if batch is None:
-            tasks = [t for t in self.plans[side].tasks if t.constraint.type != "pose"]
-            batch = self._batches[side] = KeypointBatch(
-                tasks, [self.kp_tcp[(obj, t.keypoint)] for t in tasks], [self._vmps[id(t)] for t in tasks],
-                [self.s.priority_decay ** t.priority for t in tasks])
-        A, b, w, err = batch.rows(frames, T, J, s, sdot, self.s.k_p, self.s.w_track, self.s.w_manifold)
+            tasks, kps, hands = [], [], []
+            for h, (side, _, _, _) in enumerate(pending):
+                obj = self.plans[side].obj
+                for t in self.plans[side].tasks:
+                    if t.constraint.type != "pose":
+                        tasks.append(t)
+                        kps.append(self.kp_tcp[(obj, t.keypoint)])
+                        hands.append(h)
+            batch = self._batches[key] = KeypointBatch(
+                tasks, kps, [self._vmps[id(t)] for t in tasks], [self.s.priority_decay ** t.priority for t in tasks],
+                hands)
+        s = self.transport_phase()
+        sdot = -1.0 / self.duration if 0.0 < s < 1.0 or (s == 1.0 and self.transport_t0 is not None) else 0.0
+        frames = [f for p in pending for f in p[1]]
+        A, b, w, err = batch.rows(frames, [p[2] for p in pending], [p[3] for p in pending], s, sdot, self.s.k_p,
+                                  self.s.w_track, self.s.w_manifold)
         stack.add_rows(A, b, w)
         errors.update(zip(batch.names, err.tolist()))
 
@@ -303,6 +321,7 @@ class BiKAC:
         w_free = min(self._free_weight(sd) for sd in SIDES)
         stack.add_diagonal(st.k_p * (rb.home - q), st.w_posture * w_free)
         errors: dict[str, float] = {}
+        pending: list = []     # transporting hands' keypoint tasks, batched after the loop
         events: list[str] = []
         for side in SIDES:
             J = rb.tcp_jacobian(side)
@@ -339,7 +358,7 @@ class BiKAC:
                     stack.add(J, st.k_p * err, st.w_follow)
                     errors[f"{side}:follow"] = _norm(err[:3])
                 else:
-                    self._keypoint_tasks(stack, side, J, T, errors)
+                    self._keypoint_tasks(stack, side, J, T, errors, pending)
                     if not self.plans[side].tasks:
                         self._hold(stack, side, J, T)
                     else:  # a weak preference for the grasp-time orientation where constraints leave it free
@@ -364,6 +383,7 @@ class BiKAC:
                     self._set_phase(side, "done", events)
             else:  # done / idle
                 self._hold(stack, side, J, T)
+        self._flush_keypoints(stack, pending, errors)
         self._advance_transport(errors, events)
         lb, ub = velocity_bounds(q, self.v_prev, rb.lower, rb.upper, rb.vmax, rb.amax, dt)
         dq = stack.solve(lb, ub, st.qp)

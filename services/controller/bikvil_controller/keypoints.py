@@ -1,6 +1,6 @@
-"""The keypoint tasks of one transporting hand, all constraints at once (n tasks → a handful of array operations).
+"""The keypoint tasks of the transporting hands, all constraints at once (n tasks → a handful of array operations).
 
-For task i with master frame (R_i, o_i) (base frame), keypoint p_i fixed in the TCP frame (T = [R_t, p_t]),
+For task i with master frame (R_i, o_i) (base frame), keypoint p_i fixed in its hand's TCP frame (T = [R_t, p_t]),
 r_i = R_t p_i, x_i = r_i + p_t, x̄_i = R_iᵀ(x_i − o_i), VMP ȳ_i(s) = h_i(s) + f_i(s) (h piecewise linear through
 the VMP's anchors, f its learned shape: :class:`.vmp_table.FastVMP`) and residual e_i:
 
@@ -23,10 +23,13 @@ _LINEAR = ("p2p", "p2l", "p2P")
 
 
 class KeypointBatch:
-    """Constant per-task arrays of one hand's keypoint tasks (built once, when every task has its VMP)."""
+    """Constant per-task arrays of the hands' keypoint tasks (built once, when every task has its VMP);
+    ``hands[i]``: which of the hands given to :meth:`rows` task i belongs to."""
 
-    def __init__(self, tasks: list, kp_tcp: list[np.ndarray], vmps: list[FastVMP], w_p: list[float]):
+    def __init__(self, tasks: list, kp_tcp: list[np.ndarray], vmps: list[FastVMP], w_p: list[float],
+                 hands: list[int] | None = None):
         n = len(tasks)
+        self.hands = np.zeros(n, dtype=int) if hands is None else np.asarray(hands, dtype=int)
         self.tasks = tasks
         self.names = [t.name for t in tasks]
         self.kp = np.array(kp_tcp, dtype=float)                        # (n, 3) keypoints in the TCP frame
@@ -48,15 +51,19 @@ class KeypointBatch:
         self.a = np.array([t.constraint.anchor for t in tasks])
         self.nonlinear = [i for i, t in enumerate(tasks) if t.constraint.type not in _LINEAR]
 
-    def rows(self, frames: list[tuple[np.ndarray, np.ndarray]], T: np.ndarray, J: np.ndarray, s: float,
-             sdot: float, k_p: float, w_track: float, w_manifold: float
+    def rows(self, frames: list[tuple[np.ndarray, np.ndarray]], Ts: list[np.ndarray], Js: list[np.ndarray],
+             s: float, sdot: float, k_p: float, w_track: float, w_manifold: float
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(A (3n, nv), b (3n,), row weights (3n,), residual norms (n,)) of this cycle."""
+        """(A (3n, nv), b (3n,), row weights (3n,), residual norms (n,)) of this cycle; ``Ts``, ``Js``: each
+        hand's TCP pose and Jacobian."""
         n = len(self.tasks)
         R = np.array([f[0] for f in frames])                           # (n, 3, 3)
         o = np.array([f[1] for f in frames])                           # (n, 3)
-        r = self.kp @ T[:3, :3].T
-        xl = (R.transpose(0, 2, 1) @ (r + T[:3, 3] - o)[:, :, None])[:, :, 0]   # Rᵀ (x − o)
+        T = np.array(Ts)[self.hands]                                   # (n, 4, 4) each task's TCP
+        J = np.array(Js)[self.hands]                                   # (n, 6, nv)
+        Rt = T[:, :3, :3]
+        r = (Rt @ self.kp[:, :, None])[:, :, 0]
+        xl = (R.transpose(0, 2, 1) @ (r + T[:, :3, 3] - o)[:, :, None])[:, :, 0]   # Rᵀ (x − o)
         sc = 0.0 if s < 0.0 else 1.0 if s > 1.0 else s
         n1 = TABLE_SIZE - 1
         x = sc * n1
@@ -81,6 +88,5 @@ class KeypointBatch:
         ws = w1 + w2
         bl = (w1[:, None] * (dyl * sdot - k_p * (xl - yl)) - (w2 * k_p)[:, None] * e) / np.maximum(ws, 1e-300)[:, None]
         b = (R @ bl[:, :, None])[:, :, 0]
-        Rt = T[:3, :3]
-        A = J[:3] - Rt @ (self.K @ (Rt.T @ J[3:]))                     # (n, 3, nv)
+        A = J[:, :3] - Rt @ (self.K @ (Rt.transpose(0, 2, 1) @ J[:, 3:]))   # (n, 3, nv)
         return A.reshape(3 * n, -1), b.reshape(-1), np.repeat(ws, 3), np.sqrt((e * e).sum(axis=1))
