@@ -66,7 +66,8 @@ def test_console_upload_learn_graph_run_estop(stack, browser, shot, tmp_path):
     drv.find_element(By.ID, "scratch-files").send_keys("\n".join(str(f) for f in files))
     drv.execute_script("const dt = new DataTransfer(); for (const f of document.getElementById('scratch-files').files)"
                        " dt.items.add(f); document.getElementById('drop').dispatchEvent("
-                       "new DragEvent('drop', {dataTransfer: dt, bubbles: true, cancelable: true}));")
+                       "new DragEvent('drop', {dataTransfer: dt, bubbles: true, cancelable: true}));"
+                       "document.getElementById('scratch-files').remove();")
     until(lambda: len(drv.find_elements(By.CSS_SELECTOR, "#uploads li[data-demo]")) == N_DEMOS, "3 accepted uploads")
     ids = [li.get_attribute("data-demo") for li in drv.find_elements(By.CSS_SELECTOR, "#uploads li[data-demo]")]
     shot(drv, "01_uploaded")
@@ -103,6 +104,7 @@ def test_console_upload_learn_graph_run_estop(stack, browser, shot, tmp_path):
           "a hand's phase")
     until(lambda: "moving" in seen("arms"), "the arms moving")
     until(lambda: drv.find_elements(By.CSS_SELECTOR, "#ctl-errors tr"), "constraint errors")
+    until(lambda: drv.find_elements(By.CSS_SELECTOR, "#view3d canvas"), "the 3-D view (WebGL)")
     time.sleep(0.5)     # let the 3-D view draw a few states for the screenshot (nothing is asserted on it)
     shot(drv, "03_running")
 

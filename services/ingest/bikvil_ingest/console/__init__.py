@@ -18,7 +18,9 @@ def include(app: FastAPI, svc, settings: ConsoleSettings | None = None) -> Hub |
         return None
     from .routes import console_router
 
-    hub = Hub(svc.bus, s, svc.settings.store_dir).start()
+    hub = Hub(svc.bus, s, svc.settings.store_dir)
+    hub.views.models.update(svc.models)     # the models ingest has kept (constraints in the 3-D view)
+    hub.start()
     app.include_router(console_router(hub))
     app.state.console = hub
     return hub

@@ -8,7 +8,8 @@ Events (JSON objects with a ``kind``), pushed to every open page (``/v1/console/
 - ``state`` {robot, state, phase, errors, progress, links, keypoints, …} ← ``bikvil/controller/*/state``,
   at most ``state_hz`` per robot; ``links``: every URDF link's pose (16 numbers, row-major, base frame) by
   forward kinematics of the joint state (:mod:`bikvil_shared.urdf`); ``keypoints``: each object's current
-  keypoints (base frame, m) from the scene the controller accepted (``bikvil/controller/*/scene``)
+  keypoints (base frame, m) from the scene the controller accepted (``bikvil/controller/*/scene``);
+  ``constraints``: polylines of the task model's constraints in their masters' current frames
 - ``resync`` {}: the page fell behind (its queue overflowed) and should reload its view.
 
 Heartbeats: while a page holds a robot's lease (renewed by ``POST …/heartbeat``), a thread publishes a Heartbeat
@@ -209,7 +210,9 @@ def state_event(st: ControllerState, views: FoxgloveChannels) -> dict:
     robot, _ = robot_model()
     links = {n: [round(float(v), 5) for v in T.ravel()]
              for n, T in robot.link_poses(urdf.armar_q(st.joint_names, st.q)).items()}
-    kps = {n: [[round(float(v), 4) for v in p] for p in pts] for n, pts in views.keypoints(st).items()}
+    kp = views.keypoints(st)
+    kps = {n: [[round(float(v), 4) for v in p] for p in pts] for n, pts in kp.items()}
+    lines = [[[round(p[k], 4) for k in "xyz"] for p in ln["points"]] for ln in views.constraint_lines(st.task, kp)]
     return {"kind": "state", "robot": st.robot, "state": st.state, "task": st.task, "plant": st.plant,
             "t": _finite(st.t), "phase": dict(st.phase), "errors": {k: _finite(v) for k, v in st.errors.items()},
             "progress": _finite(st.progress), "message": st.message, "halted_at": _finite(st.halted_at),
@@ -217,4 +220,5 @@ def state_event(st: ControllerState, views: FoxgloveChannels) -> dict:
             "operator": getattr(st, "operator", ""),
             "tcp": {k: [_finite(v) for v in T] for k, T in st.tcp.items()},
             "objects": {k: [_finite(v) for v in T] for k, T in st.objects.items()},
-            "dq_max": max((abs(v) for v in st.dq if v == v), default=0.0), "links": links, "keypoints": kps}
+            "dq_max": max((abs(v) for v in st.dq if v == v), default=0.0), "links": links, "keypoints": kps,
+            "constraints": lines}

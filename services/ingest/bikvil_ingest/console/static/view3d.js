@@ -1,8 +1,8 @@
 // 3-D view of the robot (its URDF's collision meshes, placed by the link poses the server computes from the
-// joint state), the objects' keypoints and the TCPs; three.js vendored in vendor/three-bundle.min.js (MIT).
+// joint state), the objects' keypoints, the model's constraints (blue polylines) and the TCPs; three.js vendored in vendor/three-bundle.min.js (MIT).
 import * as THREE from "three-bundle";
 
-const COLOURS = { robot: 0xb8c0cc, hand: 0xd9a07a, keypoint: 0x3fbf6a, tcp: 0xe04040 };
+const COLOURS = { robot: 0xb8c0cc, hand: 0xd9a07a, keypoint: 0x3fbf6a, tcp: 0xe04040, constraint: 0x4d7cff };
 
 export async function createView(box, auth) {
   const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
@@ -11,9 +11,9 @@ export async function createView(box, auth) {
   const scene = new THREE.Scene(); scene.background = new THREE.Color(0x20242c);
   THREE.Object3D.DEFAULT_UP.set(0, 0, 1);
   const camera = new THREE.PerspectiveCamera(45, 1, 0.05, 50);
-  camera.up.set(0, 0, 1); camera.position.set(2.6, -1.6, 1.9);
+  camera.up.set(0, 0, 1); camera.position.set(2.0, -1.2, 1.7);
   const controls = new THREE.OrbitControls(camera, renderer.domElement);
-  controls.target.set(0.3, 0, 1.0); controls.update();
+  controls.target.set(0.4, 0, 0.95); controls.update();
   scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2.2));
   const sun = new THREE.DirectionalLight(0xffffff, 1.5); sun.position.set(2, -2, 4); scene.add(sun);
   const grid = new THREE.GridHelper(4, 20, 0x555555, 0x383838); grid.rotation.x = Math.PI / 2; scene.add(grid);
@@ -46,14 +46,22 @@ export async function createView(box, auth) {
   const kpMat = new THREE.PointsMaterial({ color: COLOURS.keypoint, size: 0.015 });
   const tcpMat = new THREE.MeshBasicMaterial({ color: COLOURS.tcp });
   const tcps = {};
+  const conGroup = new THREE.Group(); scene.add(conGroup);
+  const conMat = new THREE.LineBasicMaterial({ color: COLOURS.constraint });
 
+  const reset = (g) => { for (const c of g.children) c.geometry.dispose(); g.clear(); };
   let dirty = true;
   function update(ev) {
     for (const [name, T] of Object.entries(ev.links || {})) if (links[name]) links[name].matrix.set(...T);
-    kpGroup.clear();
+    reset(kpGroup);
     for (const pts of Object.values(ev.keypoints || {})) {
       const geo = new THREE.BufferGeometry(); geo.setAttribute("position", new THREE.Float32BufferAttribute(pts.flat(), 3));
       kpGroup.add(new THREE.Points(geo, kpMat));
+    }
+    reset(conGroup);
+    for (const line of ev.constraints || []) {
+      const geo = new THREE.BufferGeometry(); geo.setAttribute("position", new THREE.Float32BufferAttribute(line.flat(), 3));
+      conGroup.add(new THREE.Line(geo, conMat));
     }
     for (const [side, T] of Object.entries(ev.tcp || {})) {
       if (!tcps[side]) { tcps[side] = new THREE.Mesh(new THREE.SphereGeometry(0.015), tcpMat); scene.add(tcps[side]); }
