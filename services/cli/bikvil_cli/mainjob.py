@@ -38,20 +38,24 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def demo_stage(url: str, demo_id: str) -> str:
+def _auth(token: str) -> dict:
+    return {"Authorization": f"Bearer {token}"} if token else {}
+
+
+def demo_stage(url: str, demo_id: str, token: str = "") -> str:
     import httpx
 
     try:
-        return httpx.get(f"{url}/v1/demos/{demo_id}", timeout=10).json().get("stage", "")
+        return httpx.get(f"{url}/v1/demos/{demo_id}", headers=_auth(token), timeout=10).json().get("stage", "")
     except (httpx.HTTPError, ValueError):
         return ""
 
 
-def demo_problem(url: str, demo_id: str) -> str:
+def demo_problem(url: str, demo_id: str, token: str = "") -> str:
     import httpx
 
     try:
-        j = httpx.get(f"{url}/v1/demos/{demo_id}", timeout=10).json()
+        j = httpx.get(f"{url}/v1/demos/{demo_id}", headers=_auth(token), timeout=10).json()
         return f"{j.get('name', demo_id)}: {(j.get('messages') or ['?'])[-1]}"
     except (httpx.HTTPError, ValueError) as e:
         return f"{demo_id}: {e}"
@@ -232,11 +236,13 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
                       DemoTrajectory)
         url = f"http://127.0.0.1:{http_port}"
         wait_http(url, 120)
+        from bikvil_ingest.auth import local_token
+        token = local_token(env)     # the token the local ingest generated in its data directory (or "")
         end = time.time() + 120
         while time.time() < end and not set(NEEDED) <= {s for s, _ in bus.alive()}:
             time.sleep(0.5)
         t1 = time.time()
-        ids = [upload(url, task, b)["id"] for b in res.bundles]
+        ids = [upload(url, task, b, token)["id"] for b in res.bundles]
         typer.echo(f"uploaded {len(ids)} bundles to {url}")
         with typer.progressbar(length=demos, label="perception + learning") as bar:
             finished: dict[str, str] = {}
@@ -244,7 +250,7 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
             while time.time() < end and len(finished) < len(ids):
                 for i in ids:
                     if i not in finished:
-                        stage = demo_stage(url, i)
+                        stage = demo_stage(url, i, token)
                         if stage in ("learned", "failed"):
                             finished[i] = stage
                             bar.update(1)
@@ -255,7 +261,7 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         failed = [i for i, st in finished.items() if st == "failed"]
         if failed:
             res.notes.append(f"{len(failed)} demo(s) failed in perception/learning: "
-                             + "; ".join(demo_problem(url, i) for i in failed))
+                             + "; ".join(demo_problem(url, i, token) for i in failed))
         if len(finished) < len(ids):
             raise TimeoutError(f"{len(ids) - len(finished)} demo(s) still in the pipeline after {timeout:.0f} s; "
                                f"see {stack.log_dir}")
@@ -292,7 +298,7 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
 
         snap_path, _, sd_new = snapshot(task, seed, out / "new_scene", width, height)
         t2 = time.time()
-        scene = perceive_http(url, task, snap_path)        # the head camera's snapshot, perceived
+        scene = perceive_http(url, task, snap_path, token)        # the head camera's snapshot, perceived
         res.timings["scene_perception_s"] = time.time() - t2
         (out / "scene.json").write_text(json.dumps(msgspec.to_builtins(scene), indent=1))
         res.notes.append(f"new scene: perceived {', '.join(o.name for o in scene.objects)} from the head camera "

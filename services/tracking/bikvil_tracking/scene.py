@@ -71,10 +71,12 @@ class SceneSettings:
     scale_range: float = 0.2         #: instances differ in size: the reference is scaled by the ratio of the
                                      #: footprint widths, clipped to 1 ± this (0 = never scaled)
     refine_shift_m: float = 0.04     #: free-space refinement: shifts up to this along the table (m); 0 = off
-    refine_step_m: float = 0.005     #: ... on a grid of this step (m)
+    refine_size_frac: float = 0.25   #: ... or up to this fraction of the object's largest width (large trays)
+    refine_step_m: float = 0.005     #: ... the final grid step (m; a coarse grid of reach / 8 comes first)
     refine_yaw_deg: float = 10.0     #: ... and turns up to this about the table normal (deg)
     refine_yaw_step_deg: float = 5.0 #: ... in steps of this (deg)
     free_tol_m: float = 0.01         #: a point violates free space when the camera sees this far behind it (m)
+    table_tol_m: float = 0.001       #: ... or this far behind it where the pixel is bare table (m)
     refine_flip: bool = False        #: ... also tries the object turned by 180° (an axis registered the wrong way)
     yaw_starts: int = 0              #: > 0: refine by the upright ICP (:func:`yaw_icp`) from this many turns;
                                      #: 0 = off (on the synthetic snapshots it did not lower the keypoint error)
@@ -249,44 +251,60 @@ def _scale(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, plane: tuple[n
 
 
 def free_space_refine(src: np.ndarray, R: np.ndarray, t: np.ndarray, depth: np.ndarray, K: np.ndarray,
-                      up: np.ndarray, ss: "SceneSettings") -> tuple[np.ndarray, np.ndarray]:
+                      up: np.ndarray, ss: "SceneSettings", table: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Shift and turn the registration on the table so that the reference points stay where the camera does not
     see through them: a point x (camera frame) projected to pixel p violates free space when the depth seen there
-    is farther than x_z + ``free_tol_m`` (the camera sees the table behind where the object should be); points
-    behind nearer surfaces (the object's far side, a hand) are neutral. Searched: shifts on a grid of
-    ``refine_step_m`` within ± ``refine_shift_m`` along the table and turns of ± ``refine_yaw_deg`` about the
-    table normal through the points' centroid (and those turned by 180° with ``refine_flip``: a footprint
+    is farther than x_z + ``free_tol_m`` (the camera sees the table behind where the object should be), or
+    farther at all (by ``table_tol_m``) where the pixel is bare ``table`` (H, W bool: a flat mat is only 3 mm
+    high); points behind nearer surfaces (the object's far side, a hand) are neutral. Searched, coarse then fine: shifts
+    along the table within ± max(``refine_shift_m``, ``refine_size_frac`` × the object's largest width) on a
+    grid of reach / 8, then within one coarse step on a grid of ``refine_step_m``; turns of ± ``refine_yaw_deg``
+    about the table normal through the points' centroid (and those turned by 180° with ``refine_flip``: a footprint
     axis registered the wrong way round); the fewest violations win, the smallest change among ties."""
     if ss.refine_shift_m <= 0:
         return R, t
+    from bikvil_shared.geometry import rotation_about
+
     H, W = depth.shape
-    moved = src @ R.T + t
-    c = moved.mean(axis=0)
     F = table_frame(up)
-    steps = np.arange(-ss.refine_shift_m, ss.refine_shift_m + 1e-9, ss.refine_step_m)
-    gx, gy = np.meshgrid(steps, steps)
-    shifts = gx.ravel()[:, None] * F[0] + gy.ravel()[:, None] * F[1]                      # (S, 3)
-    yaws = np.deg2rad(np.arange(-ss.refine_yaw_deg, ss.refine_yaw_deg + 1e-9, max(ss.refine_yaw_step_deg, 1e-3)))
+
+    def search(R, t, reach: float, step: float, yaws: np.ndarray):
+        moved = src @ R.T + t
+        c = moved.mean(axis=0)
+        steps = np.arange(-reach, reach + 1e-9, step)
+        gx, gy = np.meshgrid(steps, steps)
+        shifts = gx.ravel()[:, None] * F[0] + gy.ravel()[:, None] * F[1]                  # (S, 3)
+        best = None
+        for yaw in yaws:
+            Rz = rotation_about(up, yaw)
+            X = ((moved - c) @ Rz.T + c)[None] + shifts[:, None]                          # (S, P, 3)
+            z = np.maximum(X[..., 2], 1e-6)
+            u = np.clip(np.round(K[0, 0] * X[..., 0] / z + K[0, 2]).astype(int), -1, W)
+            v = np.clip(np.round(K[1, 1] * X[..., 1] / z + K[1, 2]).astype(int), -1, H)
+            inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+            uc, vc = np.clip(u, 0, W - 1), np.clip(v, 0, H - 1)
+            seen = depth[vc, uc]
+            through = seen > z + ss.free_tol_m
+            if table is not None:
+                through |= table[vc, uc] & (seen > z + ss.table_tol_m)
+            viol = np.round((inside & (seen > 0) & through).mean(axis=1), 3)                # (S,)
+            change = np.linalg.norm(shifts, axis=1) + abs(yaw) * 0.1
+            k = np.lexsort((change, viol))[0]
+            if best is None or (viol[k], change[k]) < best[0]:
+                best = ((viol[k], change[k]), Rz, shifts[k])
+        _, Rz, d = best
+        return Rz @ R, Rz @ (t - c) + c + d
+
+    q = (src @ R.T + t) @ F[:2].T
+    reach = max(ss.refine_shift_m, ss.refine_size_frac * float(np.ptp(q, axis=0).max()))
+    coarse = max(ss.refine_step_m, reach / 8)
+    yaw_step = max(ss.refine_yaw_step_deg, 1e-3)
+    yaws = np.deg2rad(np.arange(-ss.refine_yaw_deg, ss.refine_yaw_deg + 1e-9, yaw_step))
     if ss.refine_flip:
         yaws = np.r_[yaws, yaws + np.pi]
-    best = None
-    for yaw in yaws:
-        from bikvil_shared.geometry import rotation_about
-        Rz = rotation_about(up, yaw)
-        X = ((moved - c) @ Rz.T + c)[None] + shifts[:, None]                              # (S, P, 3)
-        z = np.maximum(X[..., 2], 1e-6)
-        u = np.round(K[0, 0] * X[..., 0] / z + K[0, 2]).astype(int)
-        v = np.round(K[1, 1] * X[..., 1] / z + K[1, 2]).astype(int)
-        inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-        seen = depth[np.clip(v, 0, H - 1), np.clip(u, 0, W - 1)]
-        viol = (inside & (seen > 0) & (seen > z + ss.free_tol_m)).mean(axis=1)             # (S,)
-        change = np.linalg.norm(shifts, axis=1) + abs(yaw) * 0.1
-        for k in np.lexsort((change, np.round(viol, 3))):
-            if best is None or (round(viol[k], 3), change[k]) < best[0]:
-                best = ((round(viol[k], 3), change[k]), Rz, shifts[k])
-            break
-    _, Rz, d = best
-    return Rz @ R, Rz @ (t - c) + c + d
+    R, t = search(R, t, reach, coarse, yaws)
+    return search(R, t, coarse, ss.refine_step_m, np.deg2rad([-yaw_step / 2, 0.0, yaw_step / 2]))
 
 
 def _fit_cost(ref_pts: np.ndarray, ref_feat: np.ndarray, moved: np.ndarray, cloud: np.ndarray,
@@ -323,6 +341,8 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, base_from_camera
         raise SceneError(f"object {objects[0][0]!r} (category {objects[0][1]!r}) not found: nothing stands on the "
                          "table in the snapshot")
     snap_frame = table_frame(up)
+    from .masks import depth_points
+    table_px = (d > 0) & (np.abs(depth_points(d, K) @ plane[0] + plane[1]) < ss.min_height_m)
     clouds = [masked_cloud(d, c, K, s.lift, ss.max_points) for c in clusters]
     feats = [None if c is None else _features(c, snap_frame) for c in clouds]
     names = [n for n, _ in objects]
@@ -341,7 +361,7 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, base_from_camera
                 continue
             scale = _scale(src, ref, clouds[k], plane, feats[k], rf, ss)
             R, t = _register(src, ref, cloud, plane, scale, s, ss)
-            R, t = free_space_refine(src, R, t, d, K, up, ss)
+            R, t = free_space_refine(src, R, t, d, K, up, ss, table_px)
             reg[(n, k)] = (R, t)
             costs[n][k] = _fit_cost(src, rf, src @ R.T + t, cloud, s, ss, feats[k])
     best = _assign(names, refs, clusters, costs, reg, ss)
