@@ -49,7 +49,22 @@ class TrackingService:
         self.bus.watch_alive(self._on_alive)
         self.worker.start()
         self.bus.subscribe(topics.DEMO_FRAMES, self.on_batch)
+        self.bus.queryable(topics.SCENE_PERCEIVE.all(), self.on_scene)
         return self
+
+    def on_scene(self, key: str, req) -> object:
+        """Scene perception (:mod:`.scene`) of a SceneRequest with the task's canonical references; a SceneError
+        (a ValueError) is answered as an ErrorReply that names what is missing."""
+        from .scene import SceneSettings, answer
+
+        if req is None:
+            raise ValueError("a scene query needs a SceneRequest payload")
+        task = topics.SCENE_PERCEIVE.parse(key)["task"]
+        if req.task != task:
+            raise ValueError(f"the request is for task {req.task!r} but was sent on {key}")
+        objs = sorted(p.stem for p in (self.store.root / task).glob("*.npz")) if (self.store.root / task).is_dir() \
+            else []
+        return answer(req, self.store.load(task, objs), self.s, SceneSettings.from_env())
 
     def stop(self) -> None:
         self.worker.stop(10)
