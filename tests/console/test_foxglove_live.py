@@ -1,6 +1,8 @@
 """The live Foxglove bridge over a real router and a real controller, seen by a WebSocket client speaking
 ``foxglove.websocket.v1`` (offered under both its names, ``foxglove.sdk.v1`` and ``foxglove.websocket.v1``): channels advertised with the export's schemas, a subscription receives a scene update
-with the scene's objects and keypoints, the robot description and its transforms; meshes are served as assets."""
+with the scene's objects and keypoints, the robot description and its transforms, camera frames; meshes are
+served as assets; a recording of the same bus exported by `bikvil export-foxglove` has the same channels and
+schemas."""
 from __future__ import annotations
 
 import asyncio
@@ -13,7 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from helpers import free_port, wait_port, wait_queryable, wait_subscribed
+from helpers import free_port, wait_for, wait_port, wait_queryable, wait_subscribed
 
 from bikvil_proto import Ack
 from bikvil_proto.controller import Command, ControllerState
@@ -37,18 +39,27 @@ def _handmade():
 def live(bus_env, tmp_path):
     port = free_port()
     env = dict(bus_env, BIKVIL_CONSOLE_FOXGLOVE_PORT=str(port), BIKVIL_CONSOLE_FOXGLOVE_HOST="127.0.0.1")
-    logs = [open(tmp_path / n, "wb") for n in ("bridge.log", "controller.log")]
+    logs = [open(tmp_path / n, "wb") for n in ("bridge.log", "controller.log", "recorder.log")]
     procs = [subprocess.Popen([sys.executable, "-m", "bikvil_ingest.console.foxglove_live"], env=env,
                               stdout=logs[0], stderr=subprocess.STDOUT),
              subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT,
-                               "--heartbeat-timeout", "0.5"], env=env, stdout=logs[1], stderr=subprocess.STDOUT)]
+                               "--heartbeat-timeout", "0.5"], env=env, stdout=logs[1], stderr=subprocess.STDOUT),
+             subprocess.Popen([sys.executable, "-m", "bikvil_recorder", "--out", str(tmp_path / "rec")], env=env,
+                              stdout=logs[2], stderr=subprocess.STDOUT)]
+
+    def stop_recorder():
+        procs[2].terminate()
+        procs[2].wait(30)
+        return tmp_path / "rec"
+
     try:
         wait_port(port, 60)
-        yield port, tmp_path
+        yield port, stop_recorder
     finally:
         for p in procs:
-            p.terminate()
-            p.wait(15)
+            if p.poll() is None:
+                p.terminate()
+                p.wait(15)
 
 
 async def _session(port: int, bus, model, scene):
@@ -124,11 +135,12 @@ def _frames(bus, key: str, stop) -> None:
 
 
 def test_bridge_publishes_scene_entities_transforms_and_description(live, make_bus):
-    port, tmp = live
+    port, stop_recorder = live
     hm = _handmade()
     model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
     scene = hm.scene_of(world)
     bus = make_bus("foxtest")
+    assert wait_for(lambda: bus.alive("recorder", timeout=0.5), timeout=60), "no recorder"
     assert wait_queryable(bus, str(controller_key(topics.CONTROLLER_CMD, ROBOT, "t")), 60), "no controller"
     assert wait_subscribed(bus, str(topics.TASK_MODEL.key(task=model.task)), 60), "the bridge does not listen"
     channels, got, entities, asset = asyncio.run(_session(port, bus, model, scene))
@@ -160,3 +172,18 @@ def test_bridge_publishes_scene_entities_transforms_and_description(live, make_b
     # meshes reach the client as assets
     req, status, data = asset
     assert (req, status) == (7, 0) and len(data) > 1000
+
+    # a recording of the same bus exported for Foxglove has the same channels with the same schemas
+    from mcap.reader import make_reader
+    from bikvil_recorder.foxglove import export
+    rec = stop_recorder()
+    out = rec.parent / "fox.mcap"
+    assert export(rec, out) > 0
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    exported = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+    for topic in got:
+        live_ch = channels[topic]
+        assert topic in exported, f"{topic} is live but not in the export"
+        assert exported[topic].name == live_ch["schemaName"]
+        assert json.loads(exported[topic].data) == json.loads(live_ch["schema"])
