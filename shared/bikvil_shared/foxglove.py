@@ -3,14 +3,17 @@ bridge (``python -m bikvil_ingest.console.foxglove_live``), so a recording and t
 
 Every channel is JSON with a JSON Schema. For a bus message on key ``K`` (:meth:`FoxgloveChannels.convert`):
 
-| channel | schema | from |
-|---|---|---|
-| ``K`` | the message's tag (``msgspec.json.schema`` of its Struct) | every known message |
-| ``K/rgb`` | ``foxglove.CompressedImage`` (frame ``<demo>/camera``) | FrameBatch: one per RGB image |
-| ``bikvil/controller/<robot>/state/tf`` | ``foxglove.FrameTransforms``: every URDF joint parent → child, ``world`` → ``object/<name>`` | ControllerState |
-| ``bikvil/controller/<robot>/state/entities`` | ``foxglove.SceneUpdate``: objects' keypoints, their names, the TCPs, the model's constraints (targets, lines, planes, curves in the master's current frame) | ControllerState (+ the scene and model seen before) |
-| ``bikvil/controller/<robot>/state/robot_description`` | ``std_msgs/String`` (the URDF, ``package://armar/`` meshes) | the first state of a robot |
-| ``bikvil/task/<task>/model/graph`` | ``bikvil.ModelGraphView``: nodes, edges with constraint types, coordination | TaskModelUpdate |
+- ``K``: schema the message's tag (``msgspec.json.schema`` of its Struct), for every known message;
+- ``K/rgb``: ``foxglove.CompressedImage`` (frame ``<demo>/camera``), one per RGB image of a FrameBatch;
+- ``bikvil/controller/<robot>/state/tf``: ``foxglove.FrameTransforms`` from a ControllerState: every URDF joint
+  parent → child, ``world`` → ``object/<name>``;
+- ``bikvil/controller/<robot>/state/entities``: ``foxglove.SceneUpdate`` from a ControllerState (and the scene and
+  model seen before): objects' keypoints and names, the TCPs, the model's constraints (targets, lines, planes,
+  curves in the master's current frame);
+- ``bikvil/controller/<robot>/state/robot_description``: ``std_msgs/String``, the URDF (``package://armar/``
+  meshes), with the first state of a robot;
+- ``bikvil/task/<task>/model/graph``: ``bikvil.ModelGraphView`` (nodes, edges with constraint types,
+  coordination) from a TaskModelUpdate.
 
 Frames: the URDF root link ``world`` is the robot base frame (x forward, y left, z up; m); objects' poses and points
 are in it (the controller's convention). A master's frame (R, o) is rebuilt from its current keypoints by Kabsch
@@ -190,9 +193,10 @@ class FoxgloveChannels:
         for name, T in self.object_poses(st).items():
             tfs.append({"timestamp": stamp(t_ns), "parent_frame_id": robot.root, "child_frame_id": f"object/{name}",
                         "translation": _point(T[:3, 3]), "rotation": quaternion(T[:3, :3])})
-        out.append(Out(f"{topics.CONTROLLER_STATE.key(robot=st.robot)}/tf", "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA,
+        key = topics.CONTROLLER_STATE.key(robot=st.robot)
+        out.append(Out(f"{key}/tf", "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA,
                        json.dumps({"transforms": tfs}).encode(), t_ns))
-        out.append(Out(f"{topics.CONTROLLER_STATE.key(robot=st.robot)}/entities", "foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA,
+        out.append(Out(f"{key}/entities", "foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA,
                        json.dumps({"deletions": [], "entities": self.entities(st, robot.root, t_ns)}).encode(), t_ns))
         return out
 

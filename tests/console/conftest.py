@@ -55,7 +55,8 @@ class Stack:
                 p.wait()
 
     def tail(self) -> str:
-        return "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}" for f in sorted(self.logs.glob("*.log")))
+        return "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}"
+                         for f in sorted(self.logs.glob("*.log")))
 
 
 @pytest.fixture

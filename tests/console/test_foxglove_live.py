@@ -1,8 +1,8 @@
 """The live Foxglove bridge over a real router and a real controller, seen by a WebSocket client speaking
-``foxglove.websocket.v1`` (offered under both its names, ``foxglove.sdk.v1`` and ``foxglove.websocket.v1``): channels advertised with the export's schemas, a subscription receives a scene update
-with the scene's objects and keypoints, the robot description and its transforms, camera frames; meshes are
-served as assets; a recording of the same bus exported by `bikvil export-foxglove` has the same channels and
-schemas."""
+``foxglove.websocket.v1`` (offered under both its names, ``foxglove.sdk.v1`` and ``foxglove.websocket.v1``):
+channels advertised with the export's schemas, a subscription receives a scene update with the scene's objects and
+keypoints, the robot description and its transforms, camera frames; meshes are served as assets; a recording of
+the same bus exported by `bikvil export-foxglove` has the same channels and schemas."""
 from __future__ import annotations
 
 import asyncio
@@ -111,7 +111,8 @@ async def _session(port: int, bus, model, scene):
                     sub, = struct.unpack_from("<I", raw, 1)
                     topic = subscribed[sub]
                     got[topic] = json.loads(raw[13:])
-                    if topic.endswith("/entities") and any(e["id"].startswith("object/") for e in got[topic]["entities"]):
+                    if topic.endswith("/entities") and \
+                            any(e["id"].startswith("object/") for e in got[topic]["entities"]):
                         entities = got[topic]
                 elif raw[0] == 0x04:    # fetchAsset response: request id u32, status u8, error length u32, error, data
                     req, status, elen = struct.unpack_from("<IBI", raw, 1)
