@@ -327,7 +327,7 @@ class BiKAC:
             J = rb.tcp_jacobian(side)
             T = Ts[side]
             w_free = self._free_weight(side)
-            stack.add(J[3:], np.zeros(3), st.w_spin * w_free)
+            w_keep, b_keep = 0.0, None    # the grasp-time orientation task, merged with the spin damping below
             ph, age = self.phase[side], self.t - self.phase_start[side]
             if ph in ("approach", "grasp", "retreat", "release") and age > st.phase_timeout and not self.failed:
                 self.failed = f"{side} hand: phase {ph} did not finish within {st.phase_timeout} s"
@@ -363,7 +363,7 @@ class BiKAC:
                         self._hold(stack, side, J, T)
                     else:  # a weak preference for the grasp-time orientation where constraints leave it free
                         Rh = self.hold_pose[side][:3, :3]
-                        stack.add(J[3:], st.k_p * pin.log3(Rh @ T[:3, :3].T), st.w_keep_orientation * w_free)
+                        w_keep, b_keep = st.w_keep_orientation * w_free, st.k_p * pin.log3(Rh @ T[:3, :3].T)
             elif ph == "release":
                 self._hold(stack, side, J, T)
                 if self.closed[side]:
@@ -383,6 +383,12 @@ class BiKAC:
                     self._set_phase(side, "done", events)
             else:  # done / idle
                 self._hold(stack, side, J, T)
+            # angular damping w_s‖J_ω v‖² and w_k‖J_ω v − b_k‖² share J_ω: (w_s + w_k)‖J_ω v − w_k b_k/(w_s + w_k)‖²
+            w_spin = st.w_spin * w_free
+            if w_keep > 0:
+                stack.add(J[3:], b_keep * (w_keep / (w_spin + w_keep)), w_spin + w_keep)
+            else:
+                stack.add(J[3:], np.zeros(3), w_spin)
         self._flush_keypoints(stack, pending, errors)
         self._advance_transport(errors, events)
         lb, ub = velocity_bounds(q, self.v_prev, rb.lower, rb.upper, rb.vmax, rb.amax, dt)
