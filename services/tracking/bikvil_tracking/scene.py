@@ -10,9 +10,11 @@ fixed, in that demo's camera frame, with its table normal).
    heights: ``min_height_m`` (low enough for a 3 mm table mat) and ``stack_height_m``, so that an object lying
    on a mat is split from it (:func:`segment_snapshot`); clusters touching the border are arms, not objects.
 2. **Register** every reference onto every cluster with tracking's registration (:func:`.register.register`:
-   turned on the table when the object has a footprint axis, then trimmed ICP), the reference first scaled by
-   s = the geometric mean ratio of the footprint widths (another instance of the category is a little larger or
-   smaller; clipped to 1 ± ``scale_range``). It gives x_snapshot ≈ s R x_ref + t (camera frames).
+   turned on the table when the object has a footprint axis, then trimmed ICP), the reference first scaled to
+   the instance seen (:func:`_scale`: footprint widths along the table, heights along its normal; clipped to
+   1 ± ``scale_range``). It gives x_snapshot ≈ M x_ref + t, M = R S (camera frames).
+   **Free space** (:func:`free_space_refine`): shifts along the table and small turns so that the registered
+   points do not lie where the camera sees through them (occluders in front are neutral).
 3. **Fit cost** of a pair: c = d̄ / ``fit_tol_m`` + Σₖ |ln((fₖ + ε) / (fₖʳᵉᶠ + ε))| / ``size_tol``, where d̄ is
    the trimmed mean distance of the cluster's points to the registered reference (a seen surface lies on the
    object) and f = (largest, smallest footprint width on the table, height extent), ε = 1 cm.
@@ -20,11 +22,11 @@ fixed, in that demo's camera frame, with its table normal).
    Σ c + ``layout_weight`` · Σ_pairs |‖cᵢ − cⱼ‖ − ‖cᵢʳᵉᶠ − cⱼʳᵉᶠ‖| / ``layout_scale_m`` — the shapes fit and the
    objects keep the first demo's layout (centroid distances) as closely as possible; clusters left over are
    distractors. An object whose best pair costs more than ``max_cost`` is missing: :class:`SceneError` names it.
-5. **Keypoints**: the reference points moved by (R, t); each one within ``DonSettings.fallback_max_m`` of the
+5. **Keypoints**: the reference points moved by (M, t); each one within ``DonSettings.fallback_max_m`` of the
    seen surface snaps to it, the others (hidden) keep the registered place.
 
 Output frames: the object frame has its origin at the reference points' centroid and the axes of the first
-demo's table frame (z = table normal), so the keypoints in the object frame are the same for every scene;
+demo's table frame (z = table normal) turned by the rotation of M (polar factor), so the keypoints in the object frame are the same for every scene;
 poses are object → robot base. The Scene's ``base_from_world`` is the identity (its world is the base frame).
 """
 from __future__ import annotations
@@ -40,7 +42,7 @@ from bikvil_proto.common import NDArray
 from bikvil_proto.controller import Scene, SceneObject
 
 from .lift import masked_cloud
-from .masks import DepthSegmenter, MaskError
+from .masks import DepthSegmenter, MaskError, depth_points
 from .pipeline import CanonicalRef
 from .register import register, table_frame
 from .settings import TrackingSettings
@@ -78,8 +80,6 @@ class SceneSettings:
     free_tol_m: float = 0.01         #: a point violates free space when the camera sees this far behind it (m)
     table_tol_m: float = 0.001       #: ... or this far behind it where the pixel is bare table (m)
     refine_flip: bool = False        #: ... also tries the object turned by 180° (an axis registered the wrong way)
-    yaw_starts: int = 0              #: > 0: refine by the upright ICP (:func:`yaw_icp`) from this many turns;
-                                     #: 0 = off (on the synthetic snapshots it did not lower the keypoint error)
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> "SceneSettings":
@@ -166,70 +166,13 @@ def segment_snapshot(depth: np.ndarray, K: np.ndarray, s: TrackingSettings, ss: 
     return out, plane
 
 
-def yaw_icp(src: np.ndarray, view: np.ndarray, yaw0: float, t0: np.ndarray, iters: int, trim: float
-            ) -> tuple[float, np.ndarray, float]:
-    """Yaw ψ (about z) and translation t with view ≈ Rz(ψ) src + t, both in table coordinates (z = height above
-    the table): objects stand upright on it, so only a turn on the table and a shift along it are free (t_z
-    stays ``t0``'s). Every view point is matched to its
-    nearest reference point (a partial view lies on the object) and the closest ``trim`` of the pairs kept;
-    each step is a 2-D Kabsch in the table plane and a mean shift. Returns (ψ, t, trimmed mean residual m)."""
-    tree = cKDTree(src)
-    keep = max(3, int(trim * len(view)))
-    psi, t = yaw0, np.asarray(t0, float).copy()
-    for _ in range(iters):
-        c, s_ = np.cos(psi), np.sin(psi)
-        Rz = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
-        _, j = tree.query((view - t) @ Rz)
-        d = np.linalg.norm((view - t) @ Rz - src[j], axis=1)
-        sel = np.argsort(d)[:keep]
-        a, b = src[j[sel]], view[sel]
-        am, bm = a.mean(axis=0), b.mean(axis=0)
-        H = (a[:, :2] - am[:2]).T @ (b[:, :2] - bm[:2])
-        psi = float(np.arctan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1]))
-        c, s_ = np.cos(psi), np.sin(psi)
-        Rz = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
-        t = np.r_[(bm - Rz @ am)[:2], t[2]]             # the height is fixed: the object stands on the table
-    c, s_ = np.cos(psi), np.sin(psi)
-    Rz = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
-    d, _ = tree.query((view - t) @ Rz)
-    return psi, t, float(np.sort(d)[:keep].mean())
-
-
-def _rz(psi: float) -> np.ndarray:
-    c, s_ = np.cos(psi), np.sin(psi)
-    return np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
-
-
-def _register(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, plane: tuple[np.ndarray, float],
-              scale: np.ndarray, s: TrackingSettings, ss: "SceneSettings") -> tuple[np.ndarray, np.ndarray]:
-    """(M, t) with x_snapshot ≈ M x_ref + t, M = R·S, S = ``scale`` (3×3, about the reference centroid): tracking's
-    registration, then :func:`yaw_icp` in table coordinates (x, y on the table, z = height above it; the
-    reference's height is counted from its lowest points, 1st percentile, since it stood on the table too),
-    started from it and from ``yaw_starts`` turns; the lowest residual wins."""
-    up, dplane = plane
+def _register(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, up: np.ndarray, scale: np.ndarray,
+              s: TrackingSettings) -> tuple[np.ndarray, np.ndarray]:
+    """(M, t) with x_snapshot ≈ M x_ref + t, M = R·S, S = ``scale`` (3×3, about the reference centroid):
+    tracking's registration of the scaled reference onto the cluster's cloud."""
     c = src.mean(axis=0)
-    sc = c + (src - c) @ scale.T
-    R0, t0 = register(sc, ref.up, cloud, up, s.lift, s.don)
-    if ref.up is None or ss.yaw_starts <= 0:
-        return R0 @ scale, t0 + R0 @ (c - scale @ c)
-    A, Bf = table_frame(ref.up), table_frame(up)
-    qa, qb = sc @ A.T, cloud @ Bf.T
-    o_s = np.r_[qa[:, :2].mean(axis=0), np.percentile(qa[:, 2], 1)]
-    o_d = np.r_[qb[:, :2].mean(axis=0), -dplane]
-    s_t, d_t = qa - o_s, qb - o_d                        # table coordinates, z = height above the table
-    Rt = Bf @ R0 @ A.T                                   # the registration's turn in table coordinates
-    yaw_r = float(np.arctan2(Rt[1, 0], Rt[0, 0]))
-    best = None
-    starts = [yaw_r + 2 * np.pi * i / max(1, ss.yaw_starts) for i in range(max(1, ss.yaw_starts))]
-    for y0 in starts:
-        t0_ = np.r_[d_t[:, :2].mean(axis=0) - (s_t @ _rz(y0).T)[:, :2].mean(axis=0), 0.0]
-        psi, t, res = yaw_icp(s_t, d_t, y0, t0_, s.lift.icp_iterations, s.lift.icp_trim)
-        if best is None or res < best[0] - 1e-6:
-            best = (res, psi, t)
-    _, psi, t = best
-    R = Bf.T @ _rz(psi) @ A                             # x_snap = Bᵀ (Rz (A x − o_s) + t + o_d)
-    t_cam = Bf.T @ (t + o_d - _rz(psi) @ o_s)
-    return R @ scale, t_cam + R @ (c - scale @ c)
+    R0, t0 = register(c + (src - c) @ scale.T, ref.up, cloud, up, s.lift, s.don)
+    return R0 @ scale, t0 + R0 @ (c - scale @ c)
 
 
 def _scale(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, plane: tuple[np.ndarray, float],
@@ -341,7 +284,6 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, base_from_camera
         raise SceneError(f"object {objects[0][0]!r} (category {objects[0][1]!r}) not found: nothing stands on the "
                          "table in the snapshot")
     snap_frame = table_frame(up)
-    from .masks import depth_points
     table_px = (d > 0) & (np.abs(depth_points(d, K) @ plane[0] + plane[1]) < ss.min_height_m)
     clouds = [masked_cloud(d, c, K, s.lift, ss.max_points) for c in clusters]
     feats = [None if c is None else _features(c, snap_frame) for c in clouds]
@@ -360,7 +302,7 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, base_from_camera
             if size > ss.max_cost:     # far too big or too small: not worth registering
                 continue
             scale = _scale(src, ref, clouds[k], plane, feats[k], rf, ss)
-            R, t = _register(src, ref, cloud, plane, scale, s, ss)
+            R, t = _register(src, ref, cloud, up, scale, s)
             R, t = free_space_refine(src, R, t, d, K, up, ss, table_px)
             reg[(n, k)] = (R, t)
             costs[n][k] = _fit_cost(src, rf, src @ R.T + t, cloud, s, ss, feats[k])
