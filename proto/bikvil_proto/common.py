@@ -105,3 +105,17 @@ class Progress(Message, tag="progress.v2"):
     total: Finite
     message: str = ""
     header: Header = msgspec.field(default_factory=Header)
+
+
+class ServiceStatus(Message, tag="service.status.v1"):
+    """One service instance's counters and stage latencies (reply on ``bikvil/status/<service>/<instance>``).
+
+    ``counts``: e.g. ``rejected`` (bad bus payloads), ``retries``, ``failures`` and per-stage variants
+    (``retries.learner``). ``latency_s``: per stage, ``{"count", "sum", "max"}`` in seconds (monotonic clock)."""
+
+    service: Name
+    instance: Name
+    uptime_s: NonNegative = 0.0
+    counts: dict[str, Count] = {}
+    latency_s: dict[str, dict[str, NonNegative]] = {}
+    header: Header = msgspec.field(default_factory=Header)

@@ -75,3 +75,12 @@ class DemoStatus(Message, tag="demo.status.v2"):
         """What a service publishes when it gives up on a demo."""
         return cls(task=task, demo=demo, stage="failed", service=service, message=message,
                    header=Header(source=source or service))
+
+
+class DemoInventory(Message, tag="demo.inventory.v1"):
+    """The learner's reconciliation request to ingest (``bikvil/ingest/reconcile``): the demos it holds per task.
+    Ingest hands over again every demo whose trajectory is ready but that is missing here, and answers with an
+    Ack whose ``detail["resent"]`` lists them."""
+
+    have: dict[Name, list[Name]] = {}
+    header: Header = msgspec.field(default_factory=Header)

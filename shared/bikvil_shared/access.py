@@ -38,23 +38,24 @@ ROLES: dict[str, dict[str, tuple[str, ...]]] = {
                      "CONTROLLER_HEARTBEAT"),   # the console's heartbeat while a page holds the lease
                SUB: ("DEMO_OBJECTS", "DEMO_HANDS", "DEMO_STATUS", "TASK_MODEL", "PROGRESS", "CONTROLLER_STATE",
                      "CONTROLLER_SCENE"),
-               SERVE: ("INGEST_UPLOAD",),
+               SERVE: ("INGEST_UPLOAD", "INGEST_RECONCILE", "SERVICE_STATUS"),
                # the web console (in ingest) shows graphs, asks tracking for new scenes and operates the robot
                # as operator "console"
-               QUERY: ("TASK_MODEL", "TASK_GRAPH", "SCENE_PERCEIVE", "CONTROLLER_CMD")},
+               QUERY: ("TASK_MODEL", "TASK_GRAPH", "SCENE_PERCEIVE", "CONTROLLER_CMD", "LEARNER_DEMO")},
     "tracking": {PUT: ("DEMO_OBJECTS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES",),
-                 SERVE: ("SCENE_PERCEIVE",)},
-    "handpose": {PUT: ("DEMO_HANDS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES",)},
+                 SERVE: ("SCENE_PERCEIVE", "SERVICE_STATUS")},
+    "handpose": {PUT: ("DEMO_HANDS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES",), SERVE: ("SERVICE_STATUS",)},
     "learner": {PUT: ("TASK_MODEL", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_TRAJECTORY",),
-                SERVE: ("TASK_MODEL", "TASK_GRAPH")},
+                SERVE: ("TASK_MODEL", "TASK_GRAPH", "LEARNER_DEMO", "SERVICE_STATUS"), QUERY: ("INGEST_RECONCILE",)},
     "controller": {PUT: ("CONTROLLER_STATE", "CONTROLLER_SCENE", "ROBOT_JOINT_TARGETS", "PROGRESS"),
                    SUB: ("TASK_MODEL", "CONTROLLER_HEARTBEAT", "ROBOT_JOINT_STATES"),
-                   SERVE: ("CONTROLLER_CMD",), QUERY: ("TASK_MODEL",)},
+                   SERVE: ("CONTROLLER_CMD", "SERVICE_STATUS"), QUERY: ("TASK_MODEL",)},
     "recorder": {SUB: (EVERY,)},
     "foxglove": {SUB: (EVERY,)},      # the live Foxglove view (read-only)
     "bridge": {PUT: ("ROBOT_JOINT_STATES",), SUB: ("ROBOT_JOINT_TARGETS",)},
     "operator": {PUT: ("CONTROLLER_HEARTBEAT",), SUB: (EVERY,),
-                 QUERY: ("INGEST_UPLOAD", "TASK_MODEL", "TASK_GRAPH", "SCENE_PERCEIVE", "CONTROLLER_CMD")},
+                 QUERY: ("INGEST_UPLOAD", "TASK_MODEL", "TASK_GRAPH", "SCENE_PERCEIVE", "CONTROLLER_CMD",
+                         "SERVICE_STATUS")},
     "viewer": {SUB: ("TASK_MODEL",), QUERY: ("TASK_MODEL", "TASK_GRAPH")},
 }
 #: operator names of roles that command the controller but are not operators themselves

@@ -112,11 +112,21 @@ class Bus:
         topics.check_name("instance", self.instance)
         self.session = zenoh.open(zenoh_config(self.config, service))
         self.rejected: Counter[str] = Counter()
+        from .metrics import Metrics
+        self.metrics = Metrics(service, self.instance, self)   #: counts and latencies (status query, /metrics)
         self._entities: list[Any] = []
         self._lock = threading.Lock()
         self._closed = False
-        self.token = self.session.liveliness().declare_token(
-            topics.ALIVE.key(service=service, instance=self.instance)) if announce else None
+        self.token = None
+        if announce:
+            self.announce()
+
+    def announce(self) -> None:
+        """Declare the liveliness token (once). A service calls it only after its subscribers and queryables
+        exist (:func:`bikvil_shared.service.run`): whoever reacts to the token then reaches them."""
+        if self.token is None:
+            self.token = self.session.liveliness().declare_token(
+                topics.ALIVE.key(service=self.service, instance=self.instance))
 
     # -- publishing -------------------------------------------------------------------------------
     def publisher(self, key: Any, block: bool = True) -> Publisher:

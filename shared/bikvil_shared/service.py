@@ -21,10 +21,12 @@ def run(service: str, start: Callable[[Bus], Callable[[], None] | None], config:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    bus = Bus(service, config)
+    bus = Bus(service, config, announce=False)
     stopper = None
     try:
+        bus.metrics.serve(bus)   # bikvil/status/<service>/<instance>: counts and stage latencies
         stopper = start(bus)
+        bus.announce()   # alive only once start(bus) declared every subscriber and queryable
         log.info("%s up as %s", service, bus.instance)
         while not stop_evt.wait(0.5):
             pass

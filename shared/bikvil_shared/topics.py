@@ -20,9 +20,9 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
-from bikvil_proto.common import Ack, ErrorReply, Progress
+from bikvil_proto.common import Ack, ErrorReply, Progress, ServiceStatus
 from bikvil_proto.controller import Command, ControllerState, Heartbeat, JointStates, JointTargets, Scene
-from bikvil_proto.demo import DemoStatus, DemoTrajectory, DemoUpload
+from bikvil_proto.demo import DemoInventory, DemoStatus, DemoTrajectory, DemoUpload
 from bikvil_proto.model import ModelGraph, TaskModelUpdate
 from bikvil_proto.perception import FrameBatch, HandTracks, ObjectTracks, SceneRequest
 
@@ -121,6 +121,15 @@ TASK_MODEL: Topic[TaskModelUpdate] = Topic(f"{ROOT}/task/{{task}}/model", TaskMo
 TASK_GRAPH: Topic[ModelGraph] = Topic(f"{ROOT}/task/{{task}}/graph", ModelGraph,
                                       "query: the latest model's HMSR graph as SVG (answered by the learner)",
                                       reply=ModelGraph | ErrorReply)
+LEARNER_DEMO: Topic[DemoTrajectory] = Topic(f"{ROOT}/learner/demo/{{task}}/{{demo}}", DemoTrajectory,
+                                            "query: ingest hands a demo's trajectory to the learner, acked once "
+                                            "stored (detail: stored, in_model)", reply=Ack | ErrorReply)
+INGEST_RECONCILE: Topic[DemoInventory] = Topic(f"{ROOT}/ingest/reconcile", DemoInventory,
+                                               "query: the learner's demos; ingest re-hands the ready ones it lacks",
+                                               reply=Ack | ErrorReply)
+SERVICE_STATUS: Topic[ServiceStatus] = Topic(f"{ROOT}/status/{{component}}/{{instance}}", ServiceStatus,
+                                             "query (no payload): a service's counters and stage latencies",
+                                             reply=ServiceStatus)
 PROGRESS: Topic[Progress] = Topic(f"{ROOT}/progress/{{service}}/{{task}}/{{job}}", Progress,
                                   "progress of long work of a service on a task (job: the demo, or 'model')")
 SCENE_PERCEIVE: Topic[SceneRequest] = Topic(f"{ROOT}/scene/{{task}}/perceive", SceneRequest,

@@ -7,6 +7,7 @@ and queue work.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 
 from bikvil_proto import Header, Progress, decode, encode
@@ -18,7 +19,7 @@ from bikvil_shared import topics, trajectory
 from bikvil_shared.bus import Bus
 from bikvil_shared.worker import Worker
 
-from . import bundles, frames, pipeline, recordings, trust
+from . import bundles, frames, pipeline, recordings, stages, trust
 from .auth import ensure_token
 from .errors import IngestError, bad
 from .settings import IngestSettings
@@ -47,6 +48,14 @@ class IngestService:
         #: the slow work (sending frames, assembling), in order, on one thread: ("resume" | "assemble", demo id)
         self._jobs = Worker("ingest", self._do, on_error=self._job_failed)
         self.started = time.time()
+        from bikvil_shared.metrics import Metrics
+        self.metrics = bus.metrics if bus is not None else Metrics("ingest", "local")
+        self.retry = stages.RetryPolicy(settings.retry_base_s, settings.retry_factor, settings.retry_cap_s,
+                                        settings.max_attempts)
+        self._queued: set[str] = set()      #: demos with a "resume" job queued (the ticker adds no second one)
+        self._tick_stop = threading.Event()
+        self._ticker = threading.Thread(target=self._tick, name="ingest-deadlines", daemon=True)
+        self._sent_at: dict[str, float] = {}   #: demo → monotonic time its frames / trajectory went out
 
     # -- lifecycle --------------------------------------------------------------------------------
     def start(self) -> None:
@@ -56,15 +65,35 @@ class IngestService:
             self.bus.subscribe(topics.TASK_MODEL, self._on_model)
             self.bus.subscribe(topics.DEMO_STATUS, self._on_status)
             self.bus.queryable(topics.INGEST_UPLOAD, self._on_upload_query)
+            self.bus.queryable(topics.INGEST_RECONCILE, self._on_reconcile)
             self.bus.watch_alive(self._on_alive, history=False)
         self._jobs.start()
         if self.settings.republish_on_start:
             for rec in list(self.store.demos.values()):
                 if rec.stage not in ("learned", "failed"):
-                    self._jobs.put(("resume", rec.id))
+                    self._queue_resume(rec.id)
+        self._ticker.start()
 
     def stop(self) -> None:
+        self._tick_stop.set()
         self._jobs.stop(10)
+
+    def _queue_resume(self, did: str) -> None:
+        if did not in self._queued:
+            self._queued.add(did)
+            self._jobs.put(("resume", did))
+
+    def _tick(self) -> None:
+        """Resume every demo whose hand-over deadline passed (:func:`stages.due_demos`)."""
+        while not self._tick_stop.wait(self.settings.retry_tick_s):
+            try:
+                for did in stages.due_demos(list(self.store.demos.values()), time.time()):
+                    if did not in self._queued:
+                        rec = self.store.get(did)
+                        log.info("demo %s: deadline of stage %s passed, resuming", did, rec.stage if rec else "?")
+                        self._queue_resume(did)
+            except Exception:  # noqa: BLE001 - the ticker never dies
+                log.exception("deadline check failed")
 
     def queued(self) -> int:
         """Jobs (frame sending, assembling) not finished yet."""
@@ -95,7 +124,7 @@ class IngestService:
             self.store.add(rec, data)
         log.info("accepted %s %s of task %s as %s", c.kind, c.filename, c.task, rec.id)
         self._status(rec)
-        self._jobs.put(("resume", rec.id))
+        self._queue_resume(rec.id)
         return rec, False
 
     def _on_upload_query(self, key: str, req):
@@ -112,11 +141,37 @@ class IngestService:
                    detail={"demo": rec.id, "sha256": rec.sha256, "task": rec.task, "kind": rec.kind,
                            "duplicate": dup, "stage": rec.stage})
 
+    def _on_reconcile(self, key: str, req):
+        """The learner lists the demos it holds (DemoInventory): every demo whose trajectory is ready here but
+        is missing there is handed over again (a learned one goes back to ``trajectory``)."""
+        from bikvil_proto import Ack, ErrorReply
+        from bikvil_proto.demo import DemoInventory
+        if not isinstance(req, DemoInventory):
+            return ErrorReply(code="bad_request", message=f"{key}: expected a DemoInventory (demo.inventory.v1)")
+        resent = []
+        for rec in list(self.store.demos.values()):
+            ready = rec.stage in ("trajectory", "learned") and (
+                rec.kind == "trajectory" or self.store.get_result(rec.id, "trajectory.npz") is not None)
+            if not ready or rec.id in set(req.have.get(rec.task, ())):
+                continue
+            if rec.stage == "learned":
+                self._status(self.store.update(rec.id, stage="trajectory", message="the learner lacks this demo "
+                                               "(reconciliation): handing it over again"))
+            resent.append(rec.id)
+            self._queue_resume(rec.id)
+        if resent:
+            log.info("reconciliation: the learner lacks %d demos, handing them over: %s", len(resent), resent)
+            self.metrics.count("reconciled", len(resent))
+        return Ack(message=f"{len(resent)} demos handed over again", detail={"resent": sorted(resent)})
+
     def republish(self, demo_id: str) -> DemoRecord:
         rec = self.store.get(demo_id)
         if rec is None:
             raise IngestError(404, "not_found", f"no demo {demo_id!r}", "id")
-        self._jobs.put(("resume", rec.id))
+        with self.store.lock:
+            rec.attempts.clear()   # asked for explicitly: a fresh round of attempts
+        self.store.schedule(rec.id, 0.0)
+        self._queue_resume(rec.id)
         return rec
 
     # -- queries ----------------------------------------------------------------------------------
@@ -188,7 +243,7 @@ class IngestService:
         for rec in list(self.store.demos.values()):
             if rec.stage in stages:
                 log.info("%s %s appeared: re-sending demo %s (at %s)", service, instance, rec.id, rec.stage)
-                self._jobs.put(("resume", rec.id))
+                self._queue_resume(rec.id)
 
     def _on_status(self, key: str, msg: DemoStatus) -> None:
         """Another service giving up on a demo (DemoStatus stage="failed": tracking, handpose, the learner) fails
@@ -220,12 +275,15 @@ class IngestService:
         for did in pipeline.learned_demos(msg.model.demos, ours):
             rec = self.store.get(did)
             if rec and rec.stage != "learned":
+                self.store.schedule(did, 0.0)
                 self._status(self.store.update(did, stage="learned", done="trajectory",
                                                message=f"in task model revision {msg.revision}"))
 
     # -- work -------------------------------------------------------------------------------------
     def _do(self, job: tuple[str, str]) -> None:
         kind, did = job
+        if kind == "resume":
+            self._queued.discard(did)
         rec = self.store.get(did)
         if rec is None:
             return
@@ -241,6 +299,8 @@ class IngestService:
             self._fail(job[1], f"{type(e).__name__}: {e}")
 
     def _fail(self, did: str, message: str) -> None:
+        self.metrics.count("failures")
+        self.store.schedule(did, 0.0)
         self._status(self.store.update(did, stage="failed", message=message))
 
     def _resume(self, rec: DemoRecord) -> None:
@@ -277,11 +337,18 @@ class IngestService:
             if self.bus is not None:
                 self.bus.put(topics.DEMO_HANDS.key(task=rec.task, demo=rec.id), ht)
         stage = pipeline.waiting_stage(rec.stages_done) or "trajectory"
+        if not self._may_attempt(rec, stages.PERCEPTION, "no tracking/handpose result within "
+                                 f"{self.settings.perception_deadline_s:.0f} s of sending the frames"):
+            return
+        rec = self.store.schedule(rec.id, time.time() + self.settings.perception_deadline_s, stages.PERCEPTION)
         rec = self.store.update(rec.id, stage=stage, message=f"sending {len(p.indices)} frames "
-                                f"(step {p.step}, {p.camera.width}x{p.camera.height})")
+                                f"(step {p.step}, {p.camera.width}x{p.camera.height}), attempt "
+                                f"{rec.attempts[stages.PERCEPTION]}")
+        self._sent_at[rec.id] = time.monotonic()
         self._status(rec)
         if self.bus is None:
             return
+        t0 = time.monotonic()
         key = topics.DEMO_FRAMES.key(task=rec.task, demo=rec.id)
         prog_key = topics.PROGRESS.key(service="ingest", task=rec.task, job=rec.id)
         sent = 0
@@ -293,6 +360,7 @@ class IngestService:
             sent += len(fb.rgb)
             self.bus.put(prog_key, Progress(job=rec.id, stage="frames", done=sent, total=len(p.indices),
                                             message=f"{rec.task}/{rec.id}"), block=False)
+        self.metrics.observe("frames", time.monotonic() - t0)
 
     def _assemble(self, rec: DemoRecord) -> None:
         if pipeline.waiting_stage(rec.stages_done) is not None:
@@ -318,15 +386,65 @@ class IngestService:
             self._fail(rec.id, f"perception results do not form a valid trajectory: {e}")
             return
         self.store.put_result(rec.id, "trajectory.npz", trajectory.to_bytes(d))
+        if rec.id in self._sent_at:
+            self.metrics.observe("perception", time.monotonic() - self._sent_at.pop(rec.id))
         self._publish_trajectory(rec, d)
 
+    def _may_attempt(self, rec: DemoRecord, stage: str, why: str) -> bool:
+        """False (and the demo failed) once ``stage`` used up its attempts; a further attempt is a retry."""
+        n = rec.attempts.get(stage, 0)
+        if n >= self.retry.max_attempts:
+            self._fail(rec.id, f"{stage} gave up after {n} attempts: {why}")
+            return False
+        if n:
+            self.metrics.count("retries", stage=stage)
+        return True
+
     def _publish_trajectory(self, rec: DemoRecord, d: trajectory.Demo) -> None:
+        """Hand the trajectory to the learner by an acknowledged query (:data:`topics.LEARNER_DEMO`); the learner
+        acks once the demo is on its disk. A transient failure is retried with backoff (the deadline ticker), a
+        permanent one fails the demo with the learner's reason (:mod:`bikvil_ingest.stages`)."""
         rec = self.store.update(rec.id, stage="trajectory", done="trajectory" if rec.kind == "trajectory" else None,
-                                message=f"trajectory published ({d.T} steps, objects {sorted(d.points)}, "
+                                message=f"trajectory ready ({d.T} steps, objects {sorted(d.points)}, "
                                         f"hands {sorted(d.hands)})")
-        if self.bus is not None:
-            self.bus.put(topics.DEMO_TRAJECTORY.key(task=rec.task, demo=rec.id), d.to_message())
         self._status(rec)
+        if self.bus is None:
+            return
+        # a notice for observers (the main job, recorders); the learner stores a demo once, whichever comes first
+        self.bus.put(topics.DEMO_TRAJECTORY.key(task=rec.task, demo=rec.id), d.to_message())
+        n = rec.attempts.get(stages.LEARNER, 0)
+        if n:
+            self.metrics.count("retries", stage=stages.LEARNER)
+        rec = self.store.schedule(rec.id, time.time() + self.settings.handover_timeout_s + 1.0, stages.LEARNER)
+        attempt = rec.attempts[stages.LEARNER]
+        t0 = time.monotonic()
+        try:
+            reply = self.bus.request(topics.LEARNER_DEMO.key(task=rec.task, demo=rec.id), d.to_message(),
+                                     timeout=self.settings.handover_timeout_s)
+            out = stages.classify(reply)
+        except (TimeoutError, RuntimeError, DecodeError, OSError) as e:
+            out = stages.classify(error=e)
+        self.metrics.observe("learner_handover", time.monotonic() - t0)
+        if out.kind == "ok":
+            detail = out.detail or {}
+            self.store.schedule(rec.id, time.time() + self.settings.learn_deadline_s)
+            if detail.get("in_model") or detail.get("duplicate_of"):
+                why = (f"same content as demo {detail['duplicate_of']}" if detail.get("duplicate_of")
+                       else f"already in the learner's model (revision {detail.get('revision')})")
+                self.store.schedule(rec.id, 0.0)
+                self._status(self.store.update(rec.id, stage="learned", message=why))
+                return
+            self._status(self.store.update(rec.id, message=f"learner stored the trajectory (attempt {attempt}; "
+                                           f"{detail.get('stored', 'stored')}), waiting for its model"))
+            return
+        wait, msg = stages.after_failure(stages.LEARNER, attempt, out, self.retry)
+        log.warning("demo %s: %s", rec.id, msg)
+        if wait is None:
+            self._fail(rec.id, msg)
+            return
+        self.metrics.count("transient_failures", stage=stages.LEARNER)
+        self.store.schedule(rec.id, time.time() + wait)
+        self._status(self.store.update(rec.id, message=msg))
 
     def _status(self, rec: DemoRecord) -> None:
         if self.bus is None:

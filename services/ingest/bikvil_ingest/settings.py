@@ -71,6 +71,22 @@ class IngestSettings:
     """Frames per FrameBatch message."""
     republish_on_start: bool = True
     """On start, re-publish demos still waiting for perception or the learner."""
+    handover_timeout_s: float = 10.0
+    """Seconds the learner has to acknowledge a handed-over trajectory (it acks once stored on its disk)."""
+    retry_base_s: float = 0.5
+    """Backoff after the first failed hand-over; doubled (``retry_factor``) per attempt up to ``retry_cap_s``."""
+    retry_factor: float = 2.0
+    """Growth of the backoff per failed attempt."""
+    retry_cap_s: float = 30.0
+    """Longest backoff between two hand-over attempts."""
+    max_attempts: int = 10
+    """Hand-over attempts per stage (perception, learner) before a demo fails with the last reason."""
+    perception_deadline_s: float = 600.0
+    """Seconds after its frames were sent by which tracking and handpose must have answered; else re-sent."""
+    learn_deadline_s: float = 300.0
+    """Seconds after the learner stored a demo by which a model naming it must arrive; else handed over again."""
+    retry_tick_s: float = 1.0
+    """How often the deadlines of the demos are checked."""
     max_revision_step: int = 1000
     """Largest step from the stored model revision to an accepted one (updates missed while ingest was down);
     a forged far-ahead revision is refused (see trust.py)."""
@@ -103,3 +119,9 @@ class IngestSettings:
                      "max_upload_bytes"):
             if getattr(self, attr) < (0 if attr == "port" else 1):
                 raise ValueError(f"ingest setting {attr} must be positive, got {getattr(self, attr)}")
+        for attr in ("handover_timeout_s", "retry_base_s", "retry_cap_s", "max_attempts", "perception_deadline_s",
+                     "learn_deadline_s", "retry_tick_s"):
+            if not getattr(self, attr) > 0:
+                raise ValueError(f"ingest setting {attr} must be > 0, got {getattr(self, attr)}")
+        if not self.retry_factor >= 1:
+            raise ValueError(f"ingest setting retry_factor must be >= 1, got {self.retry_factor}")

@@ -67,6 +67,9 @@ class DemoRecord:
     objects: list[str] = field(default_factory=list)
     hands: list[str] = field(default_factory=list)
     has_hand_keypoints: bool = False
+    #: hand-over attempts per stage ("perception", "learner") and the Unix time the current one must be done by
+    attempts: dict[str, int] = field(default_factory=dict)
+    due: float = 0.0
     created: float = field(default_factory=time.time)
     updated: float = field(default_factory=time.time)
 
@@ -172,6 +175,24 @@ class DemoStore:
             try:
                 self._save()
             except OSError as e:   # undo in memory what could not be kept on disk
+                self.demos[demo_id] = before
+                if _full(e):
+                    raise StorageFull(f"the state of demo {demo_id}") from None
+                raise
+            return r
+
+    def schedule(self, demo_id: str, due: float, attempt_of: str = "") -> DemoRecord:
+        """Persist the demo's deadline ``due`` (Unix s; 0: none) and, with ``attempt_of``, one more attempt at
+        that hand-over stage (:mod:`bikvil_ingest.stages`)."""
+        with self.lock:
+            r = self.demos[demo_id]
+            before = copy.deepcopy(r)
+            r.due = float(due)
+            if attempt_of:
+                r.attempts[attempt_of] = r.attempts.get(attempt_of, 0) + 1
+            try:
+                self._save()
+            except OSError as e:
                 self.demos[demo_id] = before
                 if _full(e):
                     raise StorageFull(f"the state of demo {demo_id}") from None

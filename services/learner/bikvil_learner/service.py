@@ -25,8 +25,8 @@ from typing import Callable
 import msgspec
 
 from bikvil_proto import Progress, encode
-from bikvil_proto.common import ErrorReply, Header
-from bikvil_proto.demo import DemoStatus, DemoTrajectory
+from bikvil_proto.common import Ack, ErrorReply, Header
+from bikvil_proto.demo import DemoInventory, DemoStatus, DemoTrajectory
 from bikvil_proto.model import ModelGraph, TaskModel, TaskModelUpdate
 from bikvil_shared import topics
 from bikvil_shared.config import data_dir
@@ -108,6 +108,10 @@ class LearnerService:
         self._queue = Worker("learner", self._handle, batch=True, batch_wait=self.st.batch_wait)
         self._pubs: dict[str, object] = {}
         self._last_progress: dict[str, float] = {}
+        self._add_lock = threading.Lock()     #: the hand-over queryable and the worker both store demos
+        self._stop = threading.Event()
+        self._reconciler = threading.Thread(target=self._reconcile_loop, name="learner-reconcile", daemon=True)
+        self.metrics = getattr(bus, "metrics", None)
 
     # -- bus side (thin) -------------------------------------------------------------------------------------
     def start(self) -> None:
@@ -123,12 +127,74 @@ class LearnerService:
                     continue
                 self._status(task, demo, "", "failed", f"stored demo file skipped: {msg}")
         self.bus.subscribe(topics.DEMO_TRAJECTORY, self._on_trajectory)
+        self.bus.queryable(topics.LEARNER_DEMO, self._on_handover)
         self.bus.queryable(topics.TASK_MODEL, self._on_query)
         self.bus.queryable(topics.TASK_GRAPH, self._on_graph_query)
         self._queue.start()
+        self._reconciler.start()
 
     def stop(self) -> None:
+        self._stop.set()
         self._queue.stop(30)
+
+    # -- delivery guarantee ----------------------------------------------------------------------------------
+    def _on_handover(self, key: str, msg) -> object:
+        """Ingest hands over a demo (``topics.LEARNER_DEMO``): acked once the demo is on disk, learned later on
+        the worker. Detail: ``stored`` (new | replaced | unchanged), ``in_model`` (the latest model names it),
+        ``duplicate_of`` (same content as another stored demo). A bad trajectory is refused (permanent)."""
+        names = topics.LEARNER_DEMO.parse(key)
+        if not isinstance(msg, DemoTrajectory):
+            return ErrorReply(code="bad_request", message=f"{key}: expected a DemoTrajectory")
+        if (msg.task, msg.demo) != (names["task"], names["demo"]):
+            return ErrorReply(code="bad_request", message=f"{key}: message is for {msg.task}/{msg.demo}")
+        try:
+            d = Demo.from_message(msg)
+            with self._add_lock:
+                added = self.core.add(d)
+        except TrajectoryError as e:
+            return ErrorReply(code="refused", message=f"{key}: {e}")
+        except OSError as e:   # a full disk here is transient: ingest retries
+            return ErrorReply(code="internal", message=f"demo not stored: {e}")
+        up = self.core.latest(d.task)
+        in_model = up is not None and d.demo in up.model.demos
+        stored, dup = added.status, ""
+        if added.status == "duplicate":
+            stored = "unchanged" if added.duplicate_of == d.demo else "duplicate"
+            dup = "" if added.duplicate_of == d.demo else added.duplicate_of
+        if stored in ("new", "replaced"):
+            self._queue.put(("stored", (d, added)))
+        elif stored == "unchanged" and not in_model:
+            self._queue.put(("relearn", d.task))
+        return Ack(message=f"stored ({stored})", detail={"stored": stored, "in_model": in_model,
+                                                         "revision": up.revision if up else 0,
+                                                         **({"duplicate_of": dup} if dup else {})})
+
+    def reconcile(self) -> list[str]:
+        """Ask ingest (``topics.INGEST_RECONCILE``) to hand over every ready demo this learner lacks; the ids
+        ingest re-sends (empty when ingest is not reachable)."""
+        have = {t: self.core.store.names(t) for t in self.core.store.tasks()}
+        try:
+            rep = self.bus.request(topics.INGEST_RECONCILE, DemoInventory(have=have, header=Header(
+                source=self.bus.instance)), timeout=self.st.reconcile_timeout_s)
+        except (TimeoutError, RuntimeError, ValueError) as e:
+            log.info("reconciliation with ingest skipped: %s", e)
+            return []
+        resent = list(rep.detail.get("resent", [])) if isinstance(rep, Ack) else []
+        if resent:
+            log.info("reconciliation: ingest hands over %d demos this learner lacked: %s", len(resent), resent)
+            if self.metrics is not None:
+                self.metrics.count("reconciled", len(resent))
+        return resent
+
+    def _reconcile_loop(self) -> None:
+        """At start (once the bus declarations are out) and every ``reconcile_interval_s``."""
+        first = True
+        while not self._stop.wait(0.5 if first else self.st.reconcile_interval_s):
+            first = False
+            try:
+                self.reconcile()
+            except Exception:  # noqa: BLE001 - never kills the loop
+                log.exception("reconciliation failed")
 
     def _on_trajectory(self, key: str, msg: DemoTrajectory) -> None:
         names = topics.DEMO_TRAJECTORY.parse(key)
@@ -196,12 +262,19 @@ class LearnerService:
             if kind == "relearn":
                 todo.setdefault(item, [])
                 continue
+            if kind == "stored":   # handed over and stored already (acked)
+                d, added = item
+                todo.setdefault(d.task, []).append((d.demo, added.sha256, added.status))
+                continue
             d: Demo = item
             try:
-                added = self.core.add(d)
+                with self._add_lock:
+                    added = self.core.add(d)
             except (TrajectoryError, OSError) as e:
                 self._status(d.task, d.demo, "", "failed", f"not stored: {e}")
                 continue
+            if added.status == "duplicate" and added.duplicate_of == d.demo:
+                continue   # this very demo again (ingest's notice after a hand-over): stored and learned once
             if added.status == "duplicate":
                 note = f"same content as demo {added.duplicate_of}; kept once"
                 log.info("%s/%s: %s", d.task, d.demo, note)

@@ -103,6 +103,8 @@ class ServiceSettings:
 
     batch_wait: float = 0.3         #: seconds to wait after a demo for more of a burst before learning once
     progress_interval: float = 0.1  #: least seconds between two Progress messages of one task
+    reconcile_interval_s: float = 30.0  #: seconds between two reconciliations with ingest's store (and at start)
+    reconcile_timeout_s: float = 5.0    #: seconds ingest has to answer a reconciliation
 
 
 @dataclass
