@@ -22,6 +22,7 @@ import numpy as np
 
 from .bundle_frames import PngFrames, StereoDepth, StereoSettings, frames_of
 from .bundle_store import BundleError, BundleLimits, Store, open_store
+from .camera import PinholeCamera
 from .topics import check_name
 
 __all__ = ["BundleError", "BundleLimits", "StereoSettings", "BundleMeta", "CameraIntrinsics", "Bundle",
@@ -50,21 +51,8 @@ class BundleMeta:
         return dict(self.objects)
 
 
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """Pinhole intrinsics of the (left, rectified) colour camera; depth pixels × ``depth_scale`` = metres."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-    depth_scale: float = 0.001
-
-    @property
-    def K(self) -> np.ndarray:
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], float)
+#: pinhole intrinsics of the (left, rectified) colour camera; depth pixels × ``depth_scale`` = metres
+CameraIntrinsics = PinholeCamera
 
 
 def _json(store: Store, name: str) -> dict:
@@ -187,7 +175,7 @@ def _parse_stereo(store: Store, settings: StereoSettings) -> tuple[StereoDepth, 
     sd = StereoDepth(cams[0][0], cams[0][1], cams[1][0], cams[1][1], R, T, cams[0][2], settings)
     w, h = cams[0][2]
     K = sd.K
-    return sd, CameraIntrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], w, h, 1.0)
+    return sd, CameraIntrinsics(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2], 1.0)
 
 
 class Bundle:
@@ -209,7 +197,8 @@ class Bundle:
                 raise BundleError(f"{self.label}: camera.json: missing (needed for intrinsics and depth_scale; "
                                   "stereo bundles give stereo.json instead)")
             f = _Fields(store, "camera.json", _json(store, "camera.json"))
-            self.camera = CameraIntrinsics(*_intrinsics(f), depth_scale=f.positive("depth_scale"))
+            fx, fy, cx, cy, w, h = _intrinsics(f)
+            self.camera = CameraIntrinsics(w, h, fx, fy, cx, cy, depth_scale=f.positive("depth_scale"))
             if store.exists("depth.mp4"):
                 raise BundleError(f"{self.label}: depth.mp4: depth must be 16-bit: give depth.mkv (FFV1 "
                                   "gray16le) or depth/000000.png 16-bit PNGs")

@@ -71,7 +71,7 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
     if len(depth) != T or (masks is not None and len(masks) not in (0, T)):
         raise HandposeError(f"{where}: {T} rgb frames but {len(depth)} depth frames"
                             + (f" and {len(masks)} masks" if masks is not None else ""))
-    masks = masks if masks else None
+    masks = masks if masks is not None and len(masks) else None
     own = detector is None
     det = detector or HandDetector(s)
     try:
