@@ -43,3 +43,19 @@ def test_ingest_controller_recorder_bus():
     assert (b.mode, b.connect, b.multicast) == ("client", ["tcp/a:1", "tcp/b:2"], True)
     with pytest.raises(ValueError, match="BIKVIL_ZENOH_MODE='mesh'"):
         BusConfig.from_env({"BIKVIL_ZENOH_MODE": "mesh"})
+
+
+def test_learner_cli_settings_file_is_checked(tmp_path):
+    import typer
+    from typer.testing import CliRunner
+
+    from bikvil_learner.cli import register
+    app = typer.Typer()
+    register(app)
+    f = tmp_path / "learner.toml"
+    f.write_text('[pce]\np2p_spread = "wide"\n')
+    r = CliRunner().invoke(app, ["learn", str(tmp_path), "--settings", str(f)])
+    assert r.exit_code != 0 and "pce.p2p_spread='wide' is not a number" in r.output and "Traceback" not in r.output
+    f.write_text('[pce]\nno_such_threshold = 1\n')
+    r = CliRunner().invoke(app, ["learn", str(tmp_path), "--settings", str(f)])
+    assert r.exit_code != 0 and "unknown setting" in r.output
