@@ -41,7 +41,8 @@ ROLES: dict[str, dict[str, tuple[str, ...]]] = {
                SERVE: ("INGEST_UPLOAD", "INGEST_RECONCILE", "SERVICE_STATUS"),
                # the web console (in ingest) shows graphs, asks tracking for new scenes and operates the robot
                # as operator "console"
-               QUERY: ("TASK_MODEL", "TASK_GRAPH", "SCENE_PERCEIVE", "CONTROLLER_CMD", "LEARNER_DEMO")},
+               QUERY: ("TASK_MODEL", "TASK_GRAPH", "SCENE_PERCEIVE", "CONTROLLER_CMD", "LEARNER_DEMO",
+                       "SERVICE_STATUS")},
     "tracking": {PUT: ("DEMO_OBJECTS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES",),
                  SERVE: ("SCENE_PERCEIVE", "SERVICE_STATUS")},
     "handpose": {PUT: ("DEMO_HANDS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES",), SERVE: ("SERVICE_STATUS",)},

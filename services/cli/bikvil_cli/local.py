@@ -97,6 +97,55 @@ class LocalStack:
     def exited(self) -> dict[str, int]:
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
 
+    def restart_dead(self, now: float, backoff: "Backoff") -> list[str]:
+        """Start again every service (or the router) that exited, once its backoff has passed; one line per
+        event (what died, when it is restarted) for ``bikvil up`` to print."""
+        said = []
+        for n, rc in self.exited().items():
+            wait = backoff.died(n, now)
+            if wait is not None:
+                said.append(f"{n} exited with code {rc} (see {self.log_dir / (n + '.log')}); restarting it in "
+                            f"{wait:.1f} s")
+            if backoff.ready(n, now):
+                cmd = ([sys.executable, "-m", "bikvil_router", "--listen", self.endpoint] if n == "router"
+                       else service_command(n))
+                if cmd is None:
+                    continue
+                self._spawn(n, cmd)
+                said.append(f"{n} restarted (restart {backoff.count[n]})")
+        return said
+
+
+class Backoff:
+    """Restart backoff per process: the ``k``-th restart in a row waits min(cap_s, base_s · 2^(k-1)) seconds;
+    a process that then stays up ``reset_s`` seconds starts again at ``base_s``."""
+
+    def __init__(self, base_s: float = 1.0, cap_s: float = 30.0, reset_s: float = 60.0):
+        self.base_s, self.cap_s, self.reset_s = base_s, cap_s, reset_s
+        self.count: dict[str, int] = {}
+        self._due: dict[str, float] = {}
+        self._started: dict[str, float] = {}
+
+    def died(self, name: str, now: float) -> float | None:
+        """Record a death (once per death); the seconds until the restart, None when already recorded."""
+        if name in self._due:
+            return None
+        if now - self._started.get(name, -1e18) >= self.reset_s:
+            self.count[name] = 0
+        k = self.count.get(name, 0) + 1
+        wait = min(self.cap_s, self.base_s * 2 ** (k - 1))
+        self._due[name] = now + wait
+        return wait
+
+    def ready(self, name: str, now: float) -> bool:
+        """True (and the restart counted) once the backoff of a dead process has passed."""
+        if name not in self._due or now < self._due[name]:
+            return False
+        del self._due[name]
+        self.count[name] = self.count.get(name, 0) + 1
+        self._started[name] = now
+        return True
+
     def stop(self, timeout: float = 10.0) -> None:
         for n, p in reversed(list(self.procs.items())):
             if p.poll() is None:
@@ -108,6 +157,20 @@ class LocalStack:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+def topics_status():
+    from bikvil_shared import topics
+    return topics.SERVICE_STATUS.all()
+
+
+def status_line(st) -> str:
+    """One service's counters and mean stage latencies: ``rejected 0 retries 2 failures 0 | learn 1.20 s (3)``."""
+    c = st.counts
+    head = " ".join(f"{k} {c.get(k, 0)}" for k in ("rejected", "retries", "failures"))
+    lat = ", ".join(f"{k} {v['sum'] / v['count']:.2f} s ({int(v['count'])})"
+                    for k, v in sorted(st.latency_s.items()) if v.get("count"))
+    return head + (f" | {lat}" if lat else "")
 
 
 def register(app: typer.Typer) -> None:
@@ -152,11 +215,11 @@ def register(app: typer.Typer) -> None:
         if secure:
             typer.echo(f"secure: clients join with `bikvil --certs {certs} --role operator ...`; the ingest token "
                        f"is in {data_dir() / 'ingest' / 'token'} (printed once in ingest.log)")
+        backoff = Backoff()   # a service (or the router) that dies is started again, with backoff
         while not stopping["flag"]:
             time.sleep(0.5)
-            for n, rc in stack.exited().items():
-                typer.echo(f"{n} exited with code {rc} (see {stack.log_dir / (n + '.log')})", err=True)
-                stack.procs.pop(n)
+            for line in stack.restart_dead(time.monotonic(), backoff):
+                typer.echo(f"bikvil up: {line}", err=True)
         typer.echo("stopping ...")
         stack.stop()
         typer.echo("all stopped")
@@ -175,10 +238,13 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(1)
         try:
             live = bus.alive(timeout=timeout)
+            statuses = {(s.service, s.instance): s for s in bus.request_all(topics_status(), timeout=timeout)
+                        if type(s).__name__ == "ServiceStatus"}
         finally:
             bus.close()
         if not live:
             typer.echo("no live services")
             raise typer.Exit(1)
         for svc, inst in live:
-            typer.echo(f"{svc:12s} {inst}")
+            typer.echo(f"{svc:12s} {inst}" + (f"  {status_line(statuses[(svc, inst)])}" if (svc, inst) in statuses
+                                               else ""))

@@ -51,6 +51,8 @@ class HandposeService:
 
     def _fail(self, task: str, demo: str, message: str) -> None:
         """Give up on a demo: a DemoStatus ``failed`` with the reason (the one way failures travel)."""
+        if getattr(self.bus, "metrics", None) is not None:
+            self.bus.metrics.count("failures")
         self.bus.put(topics.DEMO_STATUS.key(task=task, demo=demo),
                      DemoStatus.failure(task, demo, "handpose", message, self.bus.instance))
 

@@ -152,4 +152,6 @@ def create_app(svc: IngestService) -> FastAPI:
     include_console(app, svc)
     from .scenes_http import router as scenes_router
     app.include_router(scenes_router(svc))
+    from .metrics_http import metrics_router
+    app.include_router(metrics_router(svc))
     return app

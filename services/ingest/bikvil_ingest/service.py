@@ -404,10 +404,12 @@ class IngestService:
         """Hand the trajectory to the learner by an acknowledged query (:data:`topics.LEARNER_DEMO`); the learner
         acks once the demo is on its disk. A transient failure is retried with backoff (the deadline ticker), a
         permanent one fails the demo with the learner's reason (:mod:`bikvil_ingest.stages`)."""
+        first = rec.stage != "trajectory"
         rec = self.store.update(rec.id, stage="trajectory", done="trajectory" if rec.kind == "trajectory" else None,
                                 message=f"trajectory ready ({d.T} steps, objects {sorted(d.points)}, "
-                                        f"hands {sorted(d.hands)})")
-        self._status(rec)
+                                        f"hands {sorted(d.hands)})" if first else None)
+        if first:
+            self._status(rec)
         if self.bus is None:
             return
         # a notice for observers (the main job, recorders); the learner stores a demo once, whichever comes first

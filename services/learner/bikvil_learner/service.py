@@ -228,6 +228,8 @@ class LearnerService:
     def _status(self, task: str, demo: str, sha: str, stage: str, message: str = "") -> None:
         if stage == "failed":
             log.error("%s/%s: %s", task, demo, message)
+            if self.metrics is not None:
+                self.metrics.count("failures")
         try:
             self.bus.put(topics.DEMO_STATUS.key(task=task, demo=demo),
                          DemoStatus(task=task, demo=demo, sha256=sha, stage=stage, kind="trajectory", service="learner",
@@ -292,6 +294,8 @@ class LearnerService:
         t0 = time.perf_counter()
         before = self.core.latest(task)
         up = self.core.relearn(task, progress=self._progress(task), exclude=exclude)
+        if self.metrics is not None:
+            self.metrics.observe("learn", time.perf_counter() - t0)
         if up is before:               # published only when the model changed
             log.info("%s unchanged after re-learning from %d demos in %.2f s: revision %d kept", task,
                      up.model.n_demos, time.perf_counter() - t0, up.revision)

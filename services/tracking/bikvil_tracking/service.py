@@ -78,6 +78,8 @@ class TrackingService:
 
     def fail(self, task: str, demo: str, message: str) -> None:
         """Give up on a demo: a DemoStatus ``failed`` with the reason (the one way failures travel)."""
+        if getattr(self.bus, "metrics", None) is not None:
+            self.bus.metrics.count("failures")
         try:
             self.bus.put(topics.DEMO_STATUS.key(task=task, demo=demo),
                          DemoStatus.failure(task, demo, "tracking", message, self.bus.instance))
