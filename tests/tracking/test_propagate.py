@@ -1,5 +1,7 @@
 """Masks from RGB-D alone through a grasp: hand removal, an arm merging with the held object cut at the hand,
 each object's mask moved by its rigid motion (toy tabletop with a skin-coloured hand and a sleeve)."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -75,3 +77,18 @@ def test_tracked_points_follow_the_held_object_without_masks(demo):
     err = np.linalg.norm(res.tracks.points["cup"].to_numpy()[-1] - moved, axis=1)
     print(f"cup after the grasp: median 3-D error {1000 * np.median(err):.1f} mm")
     assert np.median(err) < 0.012          # measured 7.2 mm (after the release, with the flow points)
+
+
+def test_bundle_masks_are_not_used_unless_asked_for_and_the_setting_is_checked():
+    from .scene import two_box_demo
+
+    f, _ = two_box_demo(T=3)
+    empty = f.masks * 0                         # masks that would refuse the demo if they were read
+    res = track_demo(dataclasses.replace(f, masks=empty), TrackingSettings())
+    assert all((res.masks[0] == i + 1).sum() > 100 for i in range(len(f.objects)))
+    s = TrackingSettings()
+    s.masks.mask_source = "bundle"
+    with pytest.raises(ValueError, match="object cup: mask in frame 0 has 0 pixels"):
+        track_demo(dataclasses.replace(f, masks=empty), s)
+    with pytest.raises(ValueError, match="BIKVIL_TRACKING_MASK_SOURCE must be propagate, cluster or bundle"):
+        TrackingSettings.from_env({"BIKVIL_TRACKING_MASK_SOURCE": "sam"})
