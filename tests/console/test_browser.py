@@ -73,17 +73,19 @@ def test_console_upload_learn_graph_run_estop(stack, browser, shot, tmp_path):
     shot(drv, "01_uploaded")
 
     # every demo reaches `learned` (live, from the bus)
-    stages = lambda: [e.text for e in drv.find_elements(By.CSS_SELECTOR, ".demo .stage")]  # noqa: E731
-    until(lambda: len(stages()) == N_DEMOS and all(s == "learned" for s in stages()), "every demo learned", 300)
-    assert {e.get_attribute("data-demo") for e in drv.find_elements(By.CSS_SELECTOR, ".demo")} == set(ids)
+    # (read by script: the list is re-rendered on every event, so element handles go stale)
+    stages = lambda: drv.execute_script(  # noqa: E731
+        "return [...document.querySelectorAll('.demo')]"
+        ".map(e => [e.dataset.demo, e.querySelector('.stage').textContent])")
+    until(lambda: sorted(stages()) == sorted([i, "learned"] for i in ids), "every demo learned", 300)
 
     # the model: graph picture from the learner, constraints, coordination, revisions
-    drv.find_element(By.CSS_SELECTOR, f"h4[data-task='{TASK}']").click()
+    until(lambda: drv.find_element(By.CSS_SELECTOR, f"h4[data-task='{TASK}']").click() or True, "the task's title")
     until(lambda: drv.execute_script("const i = document.getElementById('graph-img');"
                                      "return i && i.complete && i.naturalWidth > 0"), "the graph picture", 120)
     until(lambda: "revision" in text("#model-revision"), "the model revision")
-    assert text("#coordination")
-    assert drv.find_elements(By.CSS_SELECTOR, "#constraints .master"), "no constraint listed"
+    until(lambda: "uncoordinated unimanual" in text("#coordination"), "the coordination")
+    until(lambda: drv.find_elements(By.CSS_SELECTOR, "#constraints .master"), "a master's constraints")
     until(lambda: drv.find_elements(By.CSS_SELECTOR, "#revisions li"), "the revision history")
     shot(drv, "02_model")
 

@@ -60,25 +60,47 @@ function renderTasks() {
       t.model_revision != null ? `model r${t.model_revision}` : "no model yet"));
     h.addEventListener("click", () => openTask(t.task));
     const div = el("div", { class: "task" }, h);
-    for (const d of t.demos) div.append(el("div", { class: "demo", "data-demo": d.id, title: d.message || "" },
-      el("span", {}, `${d.filename || d.id} `, el("span", { class: "muted" }, d.id)), el("span", { class: `stage ${d.stage}` }, d.stage)));
+    for (const d of t.demos) {
+      const busy = d.progress && d.stage !== "learned" && d.stage !== "failed";
+      div.append(el("div", { class: "demo", "data-demo": d.id, title: d.message || "" },
+        el("span", {}, `${d.filename || d.id} `, el("span", { class: "muted" }, d.id)),
+        el("span", {}, el("span", { class: "muted" }, busy ? `${d.progress} ` : ""), el("span", { class: `stage ${d.stage}` }, d.stage))));
+    }
     box.append(div);
     sel.append(el("option", { value: t.task }, t.task));
   }
   if (keep) sel.value = keep;
 }
+// the server's demo list; a reply older than an event seen meanwhile is not trusted over it: events mark what they
+// changed (d.seen) and a refresh keeps those until a refresh started after them confirms
+let refreshes = 0;
 async function refresh() {
+  const started = ++refreshes;
   try {
     const tasks = await api("/v1/tasks");
+    if (started !== refreshes) return;              // a newer refresh is on its way
+    const old = state.tasks;
     state.tasks = Object.fromEntries(tasks.map((t) => [t.task, t]));
+    for (const t of Object.values(old)) for (const d of t.demos) {
+      const n = state.tasks[t.task] && state.tasks[t.task].demos.find((x) => x.id === d.id);
+      if (n && d.seen > started) { n.stage = d.stage; n.message = d.message; n.seen = d.seen; }
+    }
     renderTasks();
   } catch (e) { $("tasks").textContent = String(e); }
 }
+setInterval(refresh, 10000);
 function onDemo(ev) {
   const t = state.tasks[ev.task] || (state.tasks[ev.task] = { task: ev.task, model_revision: null, demos: [] });
   let d = t.demos.find((x) => x.id === ev.demo);
   if (!d) { d = { id: ev.demo, filename: "", kind: "" }; t.demos.push(d); }
-  d.stage = ev.stage; d.message = ev.message;
+  d.stage = ev.stage; d.message = ev.message; d.seen = refreshes + 1;
+  renderTasks();
+}
+
+function onProgress(ev) {   // perception's progress on a demo (job = the demo id)
+  const t = state.tasks[ev.task]; const d = t && t.demos.find((x) => x.id === ev.job);
+  if (!d || !(ev.total > 0)) return;
+  d.progress = `${ev.service} ${Math.round((100 * ev.done) / ev.total)} %`;
   renderTasks();
 }
 
@@ -127,7 +149,7 @@ function renderRevisions(revs) {
 }
 function onModel(ev) {
   const t = state.tasks[ev.task] || (state.tasks[ev.task] = { task: ev.task, demos: [] });
-  t.model_revision = ev.revision; renderTasks();
+  t.model_revision = ev.revision; renderTasks(); refresh();
   if (state.task === ev.task) openTask(ev.task);
 }
 
@@ -220,6 +242,7 @@ function dispatch(ev) {
   else if (ev.kind === "demo") onDemo(ev);
   else if (ev.kind === "model") onModel(ev);
   else if (ev.kind === "state") onState(ev);
+  else if (ev.kind === "progress") onProgress(ev);
   else if (ev.kind === "resync") refresh();
 }
 
