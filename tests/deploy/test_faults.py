@@ -304,3 +304,169 @@ def _stages(url: str, ids: list[str]) -> str:
         return ", ".join(f"{i}: {_stage(url, i)}" for i in ids)
     except Exception as e:
         return f"(ingest unreachable: {e})"
+
+
+# ---- the fault matrix: SIGKILL at seeded moments of a six-demo upload, for every pipeline process ------------------
+# A "moment" is the n-th DemoStatus seen on the bus (every stage change of every demo), drawn from a seeded generator:
+# reproducible without fixed sleeps. After each kill the process is started again. Disk full during an upload is
+# tests/security/test_enospc.py (507, nothing kept, a retry accepted as new).
+import hashlib  # noqa: E402
+import random  # noqa: E402
+import threading  # noqa: E402
+
+#: faster retries and deadlines than the defaults, so a run after faults finishes in test time
+FAST_RETRY = {"BIKVIL_INGEST_RETRY_BASE_S": "0.2", "BIKVIL_INGEST_RETRY_CAP_S": "2", "BIKVIL_INGEST_RETRY_TICK_S": "0.2",
+              "BIKVIL_INGEST_MAX_ATTEMPTS": "1000",
+              "BIKVIL_INGEST_LEARN_DEADLINE_S": "30", "BIKVIL_INGEST_PERCEPTION_DEADLINE_S": "120"}
+MATRIX_DEMOS = 6
+
+
+def _demo_ids(files) -> list[str]:
+    return [hashlib.sha256(f.read_bytes()).hexdigest()[:12] for f in files]
+
+
+def _reference_model(files, ids):
+    """The fault-free model: the learner's own learn() on the same trajectories as the service gets them."""
+    from bikvil_learner.learn import learn
+    from bikvil_learner.settings import Settings
+    from bikvil_shared import trajectory
+    from bikvil_shared.trajectory import Demo
+
+    demos = []
+    for f, i in zip(files, ids):
+        d = trajectory.load(f.read_bytes(), where=f.name)
+        d.task, d.demo = TASK, i
+        demos.append(Demo.from_message(d.to_message()))
+    return learn(sorted(demos, key=lambda d: d.demo), Settings.load())
+
+
+class Uploader(threading.Thread):
+    """Uploads the files one by one; a refused connection (ingest just killed) is retried until 200/201."""
+
+    def __init__(self, url: str, files):
+        super().__init__(daemon=True)
+        self.url, self.files, self.ids, self.error = url, files, [], None
+
+    def run(self) -> None:
+        import httpx
+
+        try:
+            for f in self.files:
+                end = time.monotonic() + 180
+                while True:
+                    try:
+                        with f.open("rb") as fh:
+                            r = httpx.post(f"{self.url}/v1/demos", data={"task": TASK}, files={"file": (f.name, fh)},
+                                           timeout=120)
+                        if r.status_code in (200, 201):
+                            self.ids.append(r.json()["id"])
+                            break
+                    except httpx.HTTPError:
+                        pass
+                    if time.monotonic() > end:
+                        raise TimeoutError(f"upload of {f.name} never accepted")
+                    time.sleep(0.2)   # a retry interval, not a wait for an event
+        except Exception as e:  # noqa: BLE001
+            self.error = e
+
+
+def _statuses(job: Job) -> list:
+    from bikvil_proto.demo import DemoStatus
+    from bikvil_shared import topics
+
+    seen: list = []
+    job.watch.subscribe(topics.DEMO_STATUS.all(task=TASK), lambda k, m: seen.append(m), DemoStatus)
+    return seen
+
+
+def _restart_router(job: Job) -> float:
+    """SIGKILL the router, start it on the same port; seconds until every service's token is back."""
+    port = int(job.endpoint.rsplit(":", 1)[1])
+    job.router.send_signal(signal.SIGKILL)
+    job.router.wait(10)
+    job.router = start_router(port)
+    t0 = time.monotonic()
+    probe = Bus("fault-probe", BusConfig(mode="client", connect=[job.endpoint]), announce=False)
+    try:
+        ok = wait_for(lambda: set(job.services) <= {s for s, _ in probe.alive(timeout=0.5)}, timeout=30, interval=0.05)
+    finally:
+        probe.close()
+    assert ok, f"services not back after the router restart: {job.services}"
+    return time.monotonic() - t0
+
+
+def run_matrix(tmp_path, victim: str, n_kills: int, seed: int, bundles: bool) -> None:
+    files = synth(tmp_path / "synth", MATRIX_DEMOS if not bundles else FAULT_DEMOS, trajectories_only=not bundles)
+    services = PIPELINE if bundles else ["ingest", "learner"]
+    os.environ.update(FAST_RETRY)
+    try:
+        job = Job(tmp_path, services)
+    finally:
+        for k in FAST_RETRY:
+            os.environ.pop(k, None)
+    rng = random.Random(seed)
+    per_demo = 6 if bundles else 4          # DemoStatus messages one demo causes (about)
+    moments = sorted(rng.sample(range(1, per_demo * len(files)), n_kills))
+    seen = _statuses(job)
+    up = Uploader(job.url, files)
+    try:
+        up.start()
+        for m in moments:
+            wait_for(lambda: len(seen) >= m or (not up.is_alive() and len(up.ids) == len(files)
+                                                and all(_stage(job.url, i) == "learned" for i in up.ids)),
+                     timeout=300, interval=0.05)
+            if victim == "router":
+                back = _restart_router(job)
+                assert back < RECONNECT_LIMIT_S, f"services back {back:.1f} s after the router (limit 5 s)"
+            else:
+                job.procs.kill9(victim)
+                job.procs.start(victim)
+        up.join(300)
+        assert up.error is None and len(up.ids) == len(files), f"uploads: {up.error} {up.ids}"
+        job.ids = up.ids
+        assert sorted(job.ids) == sorted(_demo_ids(files))
+        job.assert_complete(len(files), timeout=600)
+        final = [m for m in job.models if sorted(m.model.demos) == sorted(job.ids)]
+        assert final, f"no model of exactly the {len(files)} demos: {[m.model.demos for m in job.models]}"
+        model = final[-1].model
+        assert len(model.demos) == len(set(model.demos)) == len(files), f"a demo learned twice: {model.demos}"
+        stored = sorted(p.stem for p in (tmp_path / "data" / "learner" / TASK / "demos").glob("*.npz"))
+        assert stored == sorted(job.ids), f"the learner's store: {stored}"
+        import httpx
+        text = httpx.get(f"{job.url}/metrics", timeout=10).text      # the pipeline's counters (Prometheus)
+        assert f'bikvil_demos{{stage="learned"}} {len(files)}' in text, text
+        assert 'bikvil_stage_seconds_count{service="ingest"' in text and 'service="learner"' in text, text
+        if not bundles:
+            from bikvil_learner.service import same_model
+            assert same_model(model, _reference_model(files, _demo_ids(files))), \
+                f"the model after {victim} kills differs from the fault-free model"
+    finally:
+        job.close()
+
+
+#: the fast tier: one seeded kill per process
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("victim", ["ingest", "learner", "router"])
+def test_fault_one_kill_trajectories(tmp_path, victim):
+    run_matrix(tmp_path, victim, n_kills=1, seed=14, bundles=False)
+
+
+@pytest.mark.timeout(1800)
+@pytest.mark.parametrize("victim", ["tracking", "handpose"])
+def test_fault_one_kill_bundles(tmp_path, victim):
+    run_matrix(tmp_path, victim, n_kills=1, seed=14, bundles=True)
+
+
+#: the full tier: five seeded moments per process
+@pytest.mark.slow
+@pytest.mark.timeout(2400)
+@pytest.mark.parametrize("victim", ["ingest", "learner", "router"])
+def test_fault_matrix_trajectories(tmp_path, victim):
+    run_matrix(tmp_path, victim, n_kills=5, seed=1400, bundles=False)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+@pytest.mark.parametrize("victim", ["tracking", "handpose"])
+def test_fault_matrix_bundles(tmp_path, victim):
+    run_matrix(tmp_path, victim, n_kills=5, seed=1400, bundles=True)
