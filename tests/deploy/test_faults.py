@@ -435,7 +435,9 @@ def run_matrix(tmp_path, victim: str, n_kills: int, seed: int, bundles: bool) ->
         import httpx
         text = httpx.get(f"{job.url}/metrics", timeout=10).text      # the pipeline's counters (Prometheus)
         assert f'bikvil_demos{{stage="learned"}} {len(files)}' in text, text
-        assert 'bikvil_stage_seconds_count{service="ingest"' in text and 'service="learner"' in text, text
+        assert 'bikvil_stage_seconds_count{service="ingest"' in text, text
+        assert wait_for(lambda: 'stage="learn"' in httpx.get(f"{job.url}/metrics", timeout=10).text, timeout=60,
+                        interval=0.5), "the learner's latencies never appeared in /metrics"
         if not bundles:
             from bikvil_learner.service import same_model
             assert same_model(model, _reference_model(files, _demo_ids(files))), \

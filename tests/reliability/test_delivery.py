@@ -160,3 +160,28 @@ def test_liveliness_only_after_subscribers_and_queryables(bus_env, make_bus):
         p.wait(20)
         pub.undeclare()
         q.undeclare()
+
+
+def test_bikvil_status_shows_counts(router, make_bus):
+    """``bikvil status`` lists a live service with its counters and latencies (from its status queryable)."""
+    import typer
+    from typer.testing import CliRunner
+
+    from bikvil_cli import local
+
+    svc = make_bus("relstat", announce=False)
+    svc.metrics.count("retries", 3, stage="learner")
+    svc.metrics.observe("learner_handover", 0.5)
+    svc.metrics.serve(svc)
+    svc.announce()
+    app = typer.Typer()
+    app.callback()(lambda: None)
+    local.register(app)
+    out = ""
+    for _ in range(20):   # until the fresh client sees the token and the queryable
+        r = CliRunner().invoke(app, ["status", "--connect", router, "--timeout", "1"])
+        out = r.output
+        if "relstat" in out and "retries 3" in out:
+            break
+    line = next((x for x in out.splitlines() if x.startswith("relstat")), "")
+    assert "rejected 0 retries 3 failures 0" in line and "learner_handover 0.50 s (1)" in line, out

@@ -161,10 +161,8 @@ class LearnerService:
         if added.status == "duplicate":
             stored = "unchanged" if added.duplicate_of == d.demo else "duplicate"
             dup = "" if added.duplicate_of == d.demo else added.duplicate_of
-        if stored in ("new", "replaced"):
-            self._queue.put(("stored", (d, added)))
-        elif stored == "unchanged" and not in_model:
-            self._queue.put(("relearn", d.task))
+        if stored in ("new", "replaced"):   # an unchanged demo not yet in a model is in a queued or running learn
+            self._queue.put(("stored", (d, added)))   # (or in the re-learn of every task at start)
         return Ack(message=f"stored ({stored})", detail={"stored": stored, "in_model": in_model,
                                                          "revision": up.revision if up else 0,
                                                          **({"duplicate_of": dup} if dup else {})})
