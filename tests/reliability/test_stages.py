@@ -80,3 +80,28 @@ def test_metrics_never_negative():
     m = Metrics("x", "x-1")
     m.observe("s", -1.0)
     assert m.status().latency_s["s"]["sum"] == 0.0
+
+
+def test_local_stack_restarts_a_killed_router(tmp_path):
+    """``bikvil up``'s loop: a SIGKILLed process is started again after its backoff, and it says so."""
+    import os
+    import signal
+    import time
+
+    from bikvil_cli.local import LocalStack
+    from helpers import free_port, wait_for, wait_port
+
+    stack = LocalStack(free_port(), services=[], log_dir=tmp_path / "logs", env=dict(os.environ)).start()
+    try:
+        first = stack.procs["router"]
+        os.kill(first.pid, signal.SIGKILL)
+        first.wait(10)
+        said: list[str] = []
+        b = Backoff(base_s=0.1)
+        assert wait_for(lambda: said.extend(stack.restart_dead(time.monotonic(), b)) or
+                        stack.procs["router"] is not first, timeout=10)
+        assert any("router exited with code -9" in s and "restarting it in 0.1 s" in s for s in said), said
+        assert any("router restarted (restart 1)" in s for s in said), said
+        wait_port(stack.port, 30)
+    finally:
+        stack.stop()

@@ -115,6 +115,18 @@ class LocalStack:
                 said.append(f"{n} restarted (restart {backoff.count[n]})")
         return said
 
+    def stop(self, timeout: float = 10.0) -> None:
+        for n, p in reversed(list(self.procs.items())):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        end = time.time() + timeout
+        for p in self.procs.values():
+            try:
+                p.wait(max(0.1, end - time.time()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
 
 class Backoff:
     """Restart backoff per process: the ``k``-th restart in a row waits min(cap_s, base_s · 2^(k-1)) seconds;
@@ -145,18 +157,6 @@ class Backoff:
         self.count[name] = self.count.get(name, 0) + 1
         self._started[name] = now
         return True
-
-    def stop(self, timeout: float = 10.0) -> None:
-        for n, p in reversed(list(self.procs.items())):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        end = time.time() + timeout
-        for p in self.procs.values():
-            try:
-                p.wait(max(0.1, end - time.time()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
 
 
 def topics_status():
