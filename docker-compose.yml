@@ -176,7 +176,8 @@ services:
     image: bikvil/controller:${BIKVIL_TAG:-0.1.0}
     build:
       <<: *build
-      args: {SERVICE: controller, BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}
+      # Pinocchio's wheels link the system's OpenMP
+      args: {SERVICE: controller, APT_LIBS: libgomp1, BASE_IMAGE: "${BASE_IMAGE:-python:3.11-slim}"}
     command: ["python", "-m", "bikvil_controller", "--robot", "armar6"]
     environment:
       <<: *bikvil-env

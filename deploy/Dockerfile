@@ -11,7 +11,8 @@
 #
 # BASE_IMAGE: any Debian-based image with Python 3.11 (the wheelhouse's Python): python:3.11-slim (default, from a
 # registry) or bikvil/base:bookworm (deploy/base/make-base-image.sh, no registry). APT_LIBS: the Debian libraries the
-# service's wheels need beyond the base (handpose: libgl1 libglib2.0-0 for MediaPipe's OpenCV), installed with apt
+# service's wheels need beyond the base (handpose: libgl1 libglib2.0-0 for MediaPipe's OpenCV; controller: libgomp1
+# for Pinocchio), installed with apt
 # from the base image's mirror when missing.
 # Layers, from the most to the least stable: base + user, the service's pinned third-party wheels (rebuilt only when
 # its closure changes; built on the bare base, so a change of the runtime stage reinstalls nothing), the bikvil code

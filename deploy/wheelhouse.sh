@@ -26,7 +26,9 @@ start=$(date +%s)
 mkdir -p "$WH/bikvil" "$WH/deps" "$WH/req"
 rm -f "$WH"/bikvil/*.whl
 
-# 1. our packages as wheels (no deps: they come from the index below)
+# 1. our packages as wheels (no deps: they come from the index below); fixed zip times, so unchanged code gives
+#    byte-identical wheels and the images' code layers stay cached
+export SOURCE_DATE_EPOCH="${SOURCE_DATE_EPOCH:-315532800}"
 dirs="./proto ./shared ./services/handpose"
 for s in $MAIN_SERVICES; do dirs="$dirs ./services/$s"; done
 # (with the venv's setuptools when it has one: an isolated build env per package costs ~10 s each)

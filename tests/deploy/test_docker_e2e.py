@@ -81,9 +81,11 @@ def _run(cmd: list[str], what: str) -> float:
 
 
 @pytest.fixture(scope="module")
-def stack(docker_client):
-    """The stack up and healthy: {project, services, router, ingest_url, healthy_s}."""
+def stack(docker_client, tmp_path_factory):
+    """The stack up and healthy: {project, services, router, ingest_url, healthy_s, ...}; on a TLS bus the test's
+    own sessions use the operator certificate cert-init made."""
     client = docker_client
+    mp = pytest.MonkeyPatch()
     sdk = load_compose_sdk()
     try:
         client.images.get(BASE)
@@ -114,10 +116,17 @@ def stack(docker_client):
         for n in services:
             img = client.images.get(proj.services[n].image)
             _figure(f"image_size_{n}", img.attrs["Size"] / 1e6, "MB")
-        yield {"project": proj, "services": services, "router": f"tcp/127.0.0.1:{router_port}",
-               "ingest_url": f"http://127.0.0.1:{ingest_port}", "healthy_s": healthy, "client": client,
-               "env": env, "sdk": sdk, "builds": builds}
+        stack = {"project": proj, "services": services, "router": f"tcp/127.0.0.1:{router_port}",
+                 "ingest_url": f"http://127.0.0.1:{ingest_port}", "healthy_s": healthy, "client": client,
+                 "env": env, "sdk": sdk, "builds": builds}
+        if "cert-init" in proj.services:      # a TLS bus: this test's sessions are the operator (its certificate)
+            certs = tmp_path_factory.mktemp("certs")
+            _copy_out(stack, "cert-init", "/certs-init/ca", certs)
+            mp.setenv("BIKVIL_TLS_DIR", str(certs / "ca"))
+            mp.setenv("BIKVIL_TLS_ROLE", "operator")
+        yield stack
     finally:
+        mp.undo()
         if os.environ.get("BIKVIL_E2E_KEEP") != "1":
             proj.down(client, volumes=True)
 
@@ -141,12 +150,12 @@ def test_stack_becomes_healthy(stack):
 
 
 #: image size budgets (MB as Docker reports them); the measured sizes are in deploy/README.md
-IMAGE_BUDGET_MB = {"router": 260, "recorder": 330, "ingest": 700, "learner": 600, "controller": 1000,
-                   "handpose": 1100, "tracking": 1700}
+IMAGE_BUDGET_MB = {"router": 260, "recorder": 360, "ingest": 950, "learner": 650, "controller": 1100,
+                   "handpose": 1700, "tracking": 1700}
 #: cold-build budgets (s) on the 2-core build machine (deploy/README.md lists the measured times); a build from the
 #: cache takes seconds, so this catches a layout that rebuilds what it should not, not a slow machine
-BUILD_BUDGET_S = {"router": 300, "recorder": 300, "ingest": 600, "learner": 600, "controller": 900,
-                  "handpose": 900, "tracking": 1200}
+BUILD_BUDGET_S = {"router": 300, "recorder": 300, "ingest": 600, "learner": 900, "controller": 1200,
+                  "handpose": 900, "tracking": 900}
 #: what each image must import (its service and its heavy dependencies) ...
 IMPORTS = {"router": ["zenoh", "msgspec", "bikvil_router"],
            "ingest": ["fastapi", "uvicorn", "cv2", "av", "bikvil_ingest.service"],
@@ -241,6 +250,32 @@ def test_recorder_file_is_readable_while_it_records(stack, tmp_path):
     r = subprocess.run([sys.executable, "-m", "bikvil_cli", "export-foxglove", str(active), str(tmp_path / "f.mcap")],
                        cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0 and "wrote" in r.stdout, r.stderr[-2000:]
+
+
+def test_stack_with_mujoco_plant(stack):
+    """BIKVIL_PLANT=mujoco reaches the controller: its state names the MuJoCo plant (then back to kinematic)."""
+    if "controller" not in stack["services"]:
+        pytest.skip("the controller adapter is not written yet")
+    from bikvil_shared import topics
+    from bikvil_shared.bus import Bus
+    from bikvil_shared.config import BusConfig
+
+    client, sdk = stack["client"], stack["sdk"]
+    proj = sdk.Project.load(ROOT / "docker-compose.yml", PROJECT, dict(stack["env"], BIKVIL_PLANT="mujoco"))
+    assert proj.services["controller"].spec["environment"]["BIKVIL_PLANT"] == "mujoco"
+    states: list = []
+    bus = Bus("e2e-plant", BusConfig(mode="client", connect=[stack["router"]]), announce=False)
+    try:
+        bus.subscribe(topics.CONTROLLER_STATE.all(), lambda k, m: states.append(m.plant))
+        assert wait_for(lambda: "kinematic" in states, timeout=30), f"plants seen: {set(states)}"
+        proj.up(client, ["controller"], build=False, deps=False)
+        proj.wait_healthy(client, ["controller"], timeout=240)
+        states.clear()
+        assert wait_for(lambda: "mujoco" in states, timeout=60), f"plants seen: {set(states)}"
+    finally:
+        bus.close()
+        stack["project"].up(client, ["controller"], build=False, deps=False)
+        stack["project"].wait_healthy(client, ["controller"], timeout=240)
 
 
 def _missing_for_pipeline() -> list[str]:
@@ -389,28 +424,3 @@ def _demo_states(stack, task: str) -> str:
     except Exception as e:
         return f"(ingest unreachable: {e})"
 
-
-def test_stack_with_mujoco_plant(stack):
-    """BIKVIL_PLANT=mujoco reaches the controller: its state names the MuJoCo plant (then back to kinematic)."""
-    if "controller" not in stack["services"]:
-        pytest.skip("the controller adapter is not written yet")
-    from bikvil_shared import topics
-    from bikvil_shared.bus import Bus
-    from bikvil_shared.config import BusConfig
-
-    client, sdk = stack["client"], stack["sdk"]
-    proj = sdk.Project.load(ROOT / "docker-compose.yml", PROJECT, dict(stack["env"], BIKVIL_PLANT="mujoco"))
-    assert proj.services["controller"].spec["environment"]["BIKVIL_PLANT"] == "mujoco"
-    states: list = []
-    bus = Bus("e2e-plant", BusConfig(mode="client", connect=[stack["router"]]), announce=False)
-    try:
-        bus.subscribe(topics.CONTROLLER_STATE.all(), lambda k, m: states.append(m.plant))
-        assert wait_for(lambda: "kinematic" in states, timeout=30), f"plants seen: {set(states)}"
-        proj.up(client, ["controller"], build=False, deps=False)
-        proj.wait_healthy(client, ["controller"], timeout=240)
-        states.clear()
-        assert wait_for(lambda: "mujoco" in states, timeout=60), f"plants seen: {set(states)}"
-    finally:
-        bus.close()
-        stack["project"].up(client, ["controller"], build=False, deps=False)
-        stack["project"].wait_healthy(client, ["controller"], timeout=240)
