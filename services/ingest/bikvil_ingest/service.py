@@ -56,6 +56,7 @@ class IngestService:
         self._tick_stop = threading.Event()
         self._ticker = threading.Thread(target=self._tick, name="ingest-deadlines", daemon=True)
         self._sent_at: dict[str, float] = {}   #: demo → monotonic time its frames / trajectory went out
+        self._busy_at: dict[str, float] = {}   #: demo → Unix time tracking or handpose last reported progress on it
 
     # -- lifecycle --------------------------------------------------------------------------------
     def start(self) -> None:
@@ -64,6 +65,8 @@ class IngestService:
             self.bus.subscribe(topics.DEMO_HANDS, self._on_hands)
             self.bus.subscribe(topics.TASK_MODEL, self._on_model)
             self.bus.subscribe(topics.DEMO_STATUS, self._on_status)
+            for svc in pipeline.PERCEPTION_SERVICES:   # perception's progress on a demo extends its deadline
+                self.bus.subscribe(topics.PROGRESS.all(service=svc), self._on_perception_progress)
             self.bus.queryable(topics.INGEST_UPLOAD, self._on_upload_query)
             self.bus.queryable(topics.INGEST_RECONCILE, self._on_reconcile)
             self.bus.watch_alive(self._on_alive, history=False)
@@ -87,10 +90,15 @@ class IngestService:
         """Resume every demo whose hand-over deadline passed (:func:`stages.due_demos`)."""
         while not self._tick_stop.wait(self.settings.retry_tick_s):
             try:
-                for did in stages.due_demos(list(self.store.demos.values()), time.time()):
+                now = time.time()
+                for did in stages.due_demos(list(self.store.demos.values()), now):
+                    if now - self._busy_at.get(did, -1e18) < self.settings.perception_deadline_s:
+                        continue   # perception is still working on it
                     if did not in self._queued:
                         rec = self.store.get(did)
                         log.info("demo %s: deadline of stage %s passed, resuming", did, rec.stage if rec else "?")
+                        if rec is not None:
+                            rec.due = 0.0   # in memory: not due again until the resumed attempt sets its deadline
                         self._queue_resume(did)
             except Exception:  # noqa: BLE001 - the ticker never dies
                 log.exception("deadline check failed")
@@ -280,6 +288,9 @@ class IngestService:
                                                message=f"in task model revision {msg.revision}"))
 
     # -- work -------------------------------------------------------------------------------------
+    def _on_perception_progress(self, key: str, msg: Progress) -> None:
+        self._busy_at[topics.PROGRESS.parse(key)["job"]] = time.time()
+
     def _do(self, job: tuple[str, str]) -> None:
         kind, did = job
         if kind == "resume":
