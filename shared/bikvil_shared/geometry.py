@@ -28,7 +28,7 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) 
         w = w / w.sum(axis=-1, keepdims=True)
     cs = np.einsum("...n,...nd->...d", w, src)
     cd = np.einsum("...n,...nd->...d", w, dst)
-    H = np.einsum("...n,...ni,...nj->...ij", w, src - cs[..., None, :], dst - cd[..., None, :])
+    H = np.swapaxes(w[..., None] * (src - cs[..., None, :]), -1, -2) @ (dst - cd[..., None, :])   # Σ w s dᵀ
     U, _, Vt = np.linalg.svd(H)
     d = np.sign(np.linalg.det(np.swapaxes(Vt, -1, -2) @ np.swapaxes(U, -1, -2)))
     D = np.zeros(H.shape)

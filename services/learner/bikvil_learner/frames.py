@@ -72,4 +72,4 @@ def frame_poses(frames: CandidateFrames, points: np.ndarray) -> tuple[np.ndarray
 
 def to_local(R: np.ndarray, o: np.ndarray, x: np.ndarray) -> np.ndarray:
     """x_local = Rᵀ(x − o) for frames (..., F, 3, 3), (..., F, 3) and points (..., Q, 3) → (..., F, Q, 3)."""
-    return np.einsum("...fji,...fqj->...fqi", R, x[..., None, :, :] - o[..., :, None, :])
+    return (x[..., None, :, :] - o[..., :, None, :]) @ R          # row vectors: (x − o)ᵀ R = (Rᵀ(x − o))ᵀ

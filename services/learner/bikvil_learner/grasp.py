@@ -31,9 +31,10 @@ class Grasp:
 
 def grasp_steps(hand: np.ndarray, obj: np.ndarray, st: GraspSettings) -> np.ndarray:
     """Contact-and-firm steps (N, T) of a hand (N, T, 21, 3) on an object's points (N, T, P, 3)."""
-    sq = ((hand ** 2).sum(-1)[..., :, None] + (obj ** 2).sum(-1)[..., None, :]
-          - 2.0 * np.matmul(hand, np.swapaxes(obj, -1, -2)))                  # (N, T, 21, P) squared
-    contact = sq.min(axis=(2, 3)) < st.contact_distance ** 2
+    h2, o2 = (hand ** 2).sum(-1), (obj ** 2).sum(-1)
+    # squared hand-point distances (T, 21, P), one demo at a time so 50 demos × 300 points stay small in memory
+    contact = np.stack([(h2[n][:, :, None] + o2[n][:, None, :] - 2.0 * np.matmul(hand[n], np.swapaxes(obj[n], -1, -2)))
+                        .min(axis=(1, 2)) for n in range(hand.shape[0])]) < st.contact_distance ** 2
     if not contact.any():
         return contact
     ref = hand[:, :, st.reference_joint]                                       # (N, T, 3)

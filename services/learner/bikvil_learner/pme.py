@@ -74,6 +74,14 @@ def _poly(t: np.ndarray) -> np.ndarray:
     return np.hstack([np.ones((t.shape[0], 1)), t])
 
 
+def _dist(t: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """Euclidean distances (n, m) between parameters t (n, d) and knots (m, d); |t − t_j| directly for d = 1."""
+    if knots.shape[1] == 1:
+        return np.abs(t[:, :1] - knots[:, 0][None, :])
+    diff = t[:, None, :] - knots[None, :, :]
+    return np.sqrt(np.einsum("nmi,nmi->nm", diff, diff))
+
+
 @dataclass
 class _TPS:
     """A fitted thin-plate spline f(t) = Σ s_j η(‖t − t_j‖) + P(t) a."""
@@ -84,20 +92,21 @@ class _TPS:
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
         t = np.atleast_2d(t)
-        r = np.linalg.norm(t[:, None, :] - self.knots[None, :, :], axis=2)
-        return _eta(r, self.knots.shape[1]) @ self.s + _poly(t) @ self.a
+        return _eta(_dist(t, self.knots), self.knots.shape[1]) @ self.s + self.a[0] + t @ self.a[1:]
 
     def jacobian(self, t: np.ndarray) -> np.ndarray:
         """df/dt (n, D, d): ∂η/∂t = 3 r (t − t_j) for d = 1, (2 log r + 1)(t − t_j) for d = 2."""
         t = np.atleast_2d(t)
+        d = self.knots.shape[1]
         diff = t[:, None, :] - self.knots[None, :, :]            # (n, m, d)
-        r = np.linalg.norm(diff, axis=2)
-        if self.knots.shape[1] == 1:
+        r = _dist(t, self.knots)
+        if d == 1:
             g = 3.0 * r
         else:
             with np.errstate(divide="ignore", invalid="ignore"):
                 g = np.where(r > 0, 2.0 * np.log(r) + 1.0, 0.0)
-        return np.einsum("nm,nmi,mk->nki", g, diff, self.s) + self.a[1:].T[None]
+        # Σ_m g_nm (t_n − t_m)_i s_mk per parameter axis i: d small matrix products instead of one einsum
+        return np.stack([(g * diff[:, :, i]) @ self.s for i in range(d)], axis=2) + self.a[1:].T[None]
 
 
 def _tps_system(t: np.ndarray, w: np.ndarray, lam: float) -> np.ndarray:
@@ -200,9 +209,10 @@ def _project(f: _TPS, X: np.ndarray, lo: np.ndarray, hi: np.ndarray, n_grid: int
     for _ in range(4):   # Gauss-Newton on ‖x − f(t)‖², steps kept in the box
         Jc = f.jacobian(t)                                       # (n, D, d)
         r = X - f0
-        JtJ = np.einsum("nki,nkj->nij", Jc, Jc) + 1e-12 * np.eye(d)
-        Jtr = np.einsum("nki,nk->ni", Jc, r)
-        dt = np.linalg.solve(JtJ, Jtr[..., None])[..., 0]
+        JT = np.swapaxes(Jc, 1, 2)                               # (n, d, D)
+        JtJ = JT @ Jc + 1e-12 * np.eye(d)
+        Jtr = JT @ r[..., None]                                  # (n, d, 1)
+        dt = (Jtr[:, :, 0] / JtJ[:, :, 0]) if d == 1 else np.linalg.solve(JtJ, Jtr)[..., 0]
         dt = np.clip(dt, -step, step)
         t_new = np.clip(t + dt, lo, hi)
         f_new = f(t_new)
