@@ -135,3 +135,18 @@ def test_http_scene_round_trip_and_a_snapshot_without_depth_is_a_4xx(stack, tmp_
     for o in sc["objects"]:
         pose = np.asarray(o["pose"]).reshape(4, 4)
         assert np.linalg.norm(pose[:2, 3] - truth[o["name"]][:2]) < 0.06, o["name"]   # centroid vs base point
+
+
+def test_operator_cli_refuses_a_snapshot_without_depth_before_the_bus(tmp_path):
+    import typer
+    from typer.testing import CliRunner
+
+    from bikvil_controller.cli import register
+
+    app = typer.Typer()
+    register(app)
+    bad = write_snapshot(render_snapshot(generate_one(TASK, 1000, 0)), tmp_path, "nodepth", with_depth=False)
+    r = CliRunner().invoke(app, ["control", "scene", "--snapshot", str(bad), "--task", TASK])
+    assert r.exit_code != 0 and "depth" in r.output, r.output
+    r = CliRunner().invoke(app, ["control", "scene", "--snapshot", str(bad)])
+    assert r.exit_code != 0 and "--task" in r.output, r.output
