@@ -1,7 +1,8 @@
 """Perception without ground truth, judged by ground truth: rendered demos tracked WITHOUT their masks.
 
 Run: .venv/bin/python bench/bench_perception.py [--tasks T1,T2] [--seeds 0,1,2,3,4] [--demos 6] [--size 320x240]
-                                               [--cache DIR] [--with-masks] [--no-hands] [--no-graph]
+                                               [--cache DIR] [--mask-source propagate|cluster|bundle] [--no-hands]
+                                               [--no-graph]
 
 Per task and seed it renders ``--demos`` demos (``bikvil_synth``; cached under ``--cache``, default
 /tmp/bikvil-bench-perception), removes the bundle's masks (the renderer's ground truth) and tracks every demo with
@@ -16,8 +17,8 @@ the tracking core's defaults (:func:`bikvil_tracking.pipeline.track_demo`), then
   detected hands) against the model learned from the ground truth of the same demos
   (``bikvil_cli.truthcheck``) — goal equal in ≥ 4 of 5 seeds per task.
 
-Prints ``name: value`` lines and a summary per task. ``--with-masks`` tracks with the bundle's masks
-(``mask_source=bundle``) for comparison. Start small (the defaults: 320×240, 2 seeds); the full figures need
+Prints ``name: value`` lines and a summary per task. ``--mask-source`` picks the masks for comparison: ``cluster``
+(depth re-clustered every frame, the path before mask propagation) or ``bundle`` (the bundle's own masks). Start small (the defaults: 320×240, 2 seeds); the full figures need
 ``--seeds 0,1,2,3,4`` and take hours on 2 cores.
 """
 from __future__ import annotations
@@ -129,7 +130,7 @@ def main() -> int:
     ap.add_argument("--demos", type=int, default=6)
     ap.add_argument("--size", default="320x240")
     ap.add_argument("--cache", default="/tmp/bikvil-bench-perception")
-    ap.add_argument("--with-masks", action="store_true")
+    ap.add_argument("--mask-source", default="propagate", choices=["propagate", "cluster", "bundle"])
     ap.add_argument("--no-hands", action="store_true")
     ap.add_argument("--no-graph", action="store_true")
     a = ap.parse_args()
@@ -143,7 +144,7 @@ def main() -> int:
     from bikvil_tracking.settings import TrackingSettings
 
     s = TrackingSettings()
-    s.masks.mask_source = "bundle" if a.with_masks else "propagate"
+    s.masks.mask_source = a.mask_source
     cache = Path(a.cache)
     summary = {}
     for task in a.tasks.split(","):
@@ -155,7 +156,7 @@ def main() -> int:
                 sd = generate_one(task, i, seed)
                 truth = dict(np.load(p.with_name(p.name + ".truth.npz")))
                 f = frames_from_bundle(p)
-                if not a.with_masks:
+                if a.mask_source != "bundle":
                     f.masks = None                       # what a real recording has
                 idx = np.arange(int(truth["segment"][0]), int(truth["segment"][0]) + f.T)
                 try:
@@ -194,7 +195,7 @@ def main() -> int:
                 print(f"{task} seed {seed} graph: {describe(cmp)}")
             print(f"{task} seed {seed}: " + json.dumps(row), flush=True)
             summary.setdefault(task, []).append(row)
-    print(f"== summary ({'bundle masks' if a.with_masks else 'no masks'}, {W}x{H}, {a.demos} demos per seed)")
+    print(f"== summary (masks: {a.mask_source}, {W}x{H}, {a.demos} demos per seed)")
     for task, rows in summary.items():
         med = np.nanmedian([r["median_mm"] for r in rows])
         held = np.nanmedian([r["held_median_mm"] for r in rows])

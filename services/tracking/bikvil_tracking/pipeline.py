@@ -73,7 +73,7 @@ def object_masks(f: DemoFrames, s: TrackingSettings, flows: PairFlows | None = N
     if src == "cluster":
         return segment_demo(f.depth, f.K, f.objects, s.masks, f.rgb), None
     flows = flows or PairFlows(f.rgb, make_backend(s.flow))
-    return propagate_demo(f.rgb, f.depth, f.K, f.objects, s.masks, s.lift, flows, progress)
+    return propagate_demo(f.rgb, f.depth, f.K, f.objects, s.masks, s.lift, flows, progress, f.fps)
 
 
 def frame0_up(f: DemoFrames, ids0: np.ndarray, s: TrackingSettings) -> np.ndarray | None:

@@ -12,7 +12,8 @@ cluster, or the object breaks into pieces under the fingers). Instead:
    the inliers, :func:`.lift.robust_rigid`). With fewer than ``prop_min_matches`` inliers (the hand hides the
    held object) the correspondences come from the skin pixels within ``prop_hand_ring_px`` of the object's last
    mask: a held object moves with the hand that holds it. Motions moving no model point by ``prop_still_m``
-   are flow noise and dropped (a still object does not drift). ``T_t = ΔT · T_{t-1}``.
+   are flow noise and dropped (a still object does not drift), motions faster than ``prop_max_speed_m_s``
+   are impossible. ``T_t = ΔT · T_{t-1}``.
 3. The mask at t: the model moved by ``T_t`` and projected (z-buffer, grown by ``prop_dilate_px``) predicts a
    silhouette and a depth ``ẑ``; a pixel belongs to the object where it is not skin and its depth ``z`` is
    within ``prop_depth_tol_m`` of ``ẑ`` (a finger lying on the object is nearer than that, the table behind a
@@ -101,9 +102,9 @@ class MaskPropagator:
     """Per object: model points, pose and mask, moved frame by frame (call :meth:`step` for t = 1, 2, ...)."""
 
     def __init__(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, objects: list[str], flows: PairFlows,
-                 s: MaskSettings, lift: LiftSettings):
+                 s: MaskSettings, lift: LiftSettings, fps: float = 15.0):
         self.rgb, self.depth, self.K, self.objects, self.flows, self.s, self.lift = rgb, depth, K, objects, flows, s, lift
-        self.W = depth.shape[2]
+        self.W, self.fps = depth.shape[2], fps
         self.rng = np.random.default_rng(0)
         self.skin = [skin_mask(rgb[0], s)]
         self.skin_core = [skin_mask(rgb[0], s, grow=False)]
@@ -200,10 +201,12 @@ class MaskPropagator:
         hyps = [h for h in (own, hand, self.last[i]) if h is not None]
         return hyps + [(np.eye(3), np.zeros(3))]
 
-    def _score(self, t: int, points: np.ndarray) -> int:
+    def _score(self, t: int, points: np.ndarray, skin: np.ndarray) -> int:  # skin: pixels that never agree
         """Depth agreement of an object's moved model ``points`` with frame t: pixels where the observed depth
-        matches the predicted one, minus pixels where the observed surface lies behind it (the object cannot be
-        there: we would see it). Nearer observations (an occluding hand) count for neither."""
+        matches the predicted one (not on ``skin`` — the hand's pixels, where an object put onto the hand fits
+        the hand's depth — nor on the other objects' last masks),
+        minus pixels where the observed surface lies behind it (the object cannot be there: we would see it).
+        Nearer observations (an occluding hand) count for neither."""
         sub = points[np.linspace(0, len(points) - 1, min(len(points), 3000)).astype(int)]
         zp = predicted_depth(sub, self.K, self.depth.shape[1:], 0)
         hit = np.isfinite(zp)
@@ -211,7 +214,7 @@ class MaskPropagator:
         zp = zp[hit]
         tol = self.s.prop_depth_tol_m
         seen = z > self.lift.min_depth_m
-        return int((seen & (np.abs(z - zp) <= tol)).sum() - (seen & (z > zp + tol)).sum())
+        return int((seen & ~skin[hit] & (np.abs(z - zp) <= tol)).sum() - (seen & (z > zp + tol)).sum())
 
     def _mask(self, t: int, poses: list[Pose], skin_t: np.ndarray) -> np.ndarray:
         s = self.s
@@ -238,17 +241,21 @@ class MaskPropagator:
         skin_t = skin_mask(self.rgb[t], s)
         self.skin.append(skin_t)
         self.skin_core.append(skin_mask(self.rgb[t], s, grow=False))
-        poses = []
+        poses, no_skin = [], np.zeros_like(skin_t)
         for i, (m, pose) in enumerate(zip(self.models, self.poses)):
             cur = m @ pose[0].T + pose[1]
             best = None
             for d in self._hypotheses(t, i, fwd, bwd, skin_t):
                 if np.linalg.norm(cur @ d[0].T + d[1] - cur, axis=1).max() < s.prop_still_m:
                     d = (np.eye(3), np.zeros(3))
-                sc = self._score(t, cur @ d[0].T + d[1])
+                step = np.linalg.norm(cur @ d[0].T + d[1] - cur, axis=1).max()
+                if step > s.prop_max_speed_m_s / self.fps:
+                    continue                                  # faster than a hand moves an object
+                others = (self.ids[t - 1] > 0) & (self.ids[t - 1] != i + 1)
+                sc = self._score(t, cur @ d[0].T + d[1], (no_skin if self.skin_like[i] else skin_t) | others)
                 if best is None or sc > best[0]:
                     best = (sc, d)
-            poses.append(compose(best[1], pose))
+            poses.append(compose(best[1], pose) if best is not None else pose)
         ids = self._mask(t, poses, skin_t)
         if s.prop_refine_icp:
             moved = False
@@ -277,12 +284,12 @@ def inverse(p: Pose) -> Pose:
 
 
 def propagate_demo(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, objects: list[str], s: MaskSettings,
-                   lift: LiftSettings, flows: PairFlows, progress: Callable[[int, int], None] | None = None
-                   ) -> tuple[np.ndarray, dict[str, list[Pose]]]:
+                   lift: LiftSettings, flows: PairFlows, progress: Callable[[int, int], None] | None = None,
+                   fps: float = 15.0) -> tuple[np.ndarray, dict[str, list[Pose]]]:
     """(T, H, W) uint8 object ids of a whole demo by rigid propagation from frame 0, and per object its poses
     (frame-0 camera coordinates → frame t). MaskError when frame 0 does not show the bundle's objects."""
     try:
-        p = MaskPropagator(rgb, depth, K, objects, flows, s, lift)
+        p = MaskPropagator(rgb, depth, K, objects, flows, s, lift, fps)
     except MaskError as e:
         raise MaskError(f"{e} (frame 0)") from None
     out = np.zeros(depth.shape, np.uint8)

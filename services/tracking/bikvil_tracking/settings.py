@@ -47,6 +47,8 @@ class MaskSettings:
     prop_hand_reach_px: int = 30         #: ... and move like the hand's depth within this of the object (px at 320
                                          #: width; about a hand's length at 0.6 m): ICP of that skin's depth
     prop_fb_px: float = 1.5              #: a flow correspondence must come back within this (px, forward-backward)
+    prop_max_speed_m_s: float = 1.5      #: no object point moves faster than this between frames (m/s; hands in
+                                         #: tabletop demos stay below 1 m/s)
     prop_still_m: float = 0.0015         #: a frame motion moving no object point farther than this is flow noise (m)
     prop_refine_icp: bool = True         #: refine each frame's pose by trimmed ICP of the mask's depth to the object
     prop_icp_iterations: int = 10        #: ... iterations
