@@ -34,7 +34,7 @@ class RecordingLimits:
     max_pixels: int = 4096 * 3072       #: most pixels of one image (the Azure Kinect's largest colour mode)
     max_decoded_bytes: int = 64 * 1024**3  #: most decoded image bytes over the whole recording (64 GiB)
     max_messages: int = 2_000_000       #: most container packets/messages read
-    pair_tolerance_s: float = 0.020     #: colour and depth further apart than this never pair (20 ms: < 1 frame at 30 fps)
+    pair_tolerance_s: float = 0.020     #: colour/depth further apart never pair (20 ms: < 1 frame at 30 fps)
     max_width: int = 0                  #: colour (and registered depth) scaled down to at most this width; 0 = keep
 
     @classmethod

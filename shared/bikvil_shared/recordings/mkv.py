@@ -88,11 +88,13 @@ def parse_calibration(cal: dict, color_size: tuple[int, int], depth_size: tuple[
         cams = {c["Purpose"]: c for c in cal["CalibrationInformation"]["Cameras"]}
         d = cams["CALIBRATION_CameraPurposeDepth"]
         c = cams["CALIBRATION_CameraPurposePhotoVideo"]
-        dp, cp = [float(x) for x in d["Intrinsics"]["ModelParameters"]], [float(x) for x in c["Intrinsics"]["ModelParameters"]]
+        dp = [float(x) for x in d["Intrinsics"]["ModelParameters"]]
+        cp = [float(x) for x in c["Intrinsics"]["ModelParameters"]]
         Rd, td = np.array(d["Rt"]["Rotation"], float).reshape(3, 3), np.array(d["Rt"]["Translation"], float)
         Rc, tc = np.array(c["Rt"]["Rotation"], float).reshape(3, 3), np.array(c["Rt"]["Translation"], float)
     except (KeyError, TypeError, ValueError) as e:
-        raise RecordingError(f"{where}: calibration.json: not an Azure Kinect calibration (missing or bad {e})") from None
+        raise RecordingError(f"{where}: calibration.json: not an Azure Kinect calibration (missing or bad "
+                             f"{e})") from None
     if depth_size not in DEPTH_MODES:
         raise RecordingError(f"{where}: DEPTH track: {depth_size[0]}×{depth_size[1]} is no Azure Kinect depth mode "
                              f"(known: {', '.join(f'{w}×{h}' for w, h in DEPTH_MODES)})")

@@ -9,7 +9,7 @@ Topics used (N, M = sensor indices):
 | ``/device_0/sensor_M/Color_0/image/data`` | sensor_msgs/Image (rgb8, bgr8, rgba8, bgra8) | colour |
 | ``.../Depth_0/info/camera_info``, ``.../Color_0/info/camera_info`` | sensor_msgs/CameraInfo | intrinsics (K, D) |
 | ``/device_0/sensor_N/option/Depth Units/value`` | std_msgs/Float32 | depth scale (metres per unit) |
-| ``.../Depth_0/tf/0``, ``.../Color_0/tf/0`` | geometry_msgs/Transform | stream → reference stream: p_ref = R(q) p + t (m) |
+| ``.../Depth_0/tf/0``, ``.../Color_0/tf/0`` | geometry_msgs/Transform | stream → reference: p_ref = R(q) p + t (m) |
 
 Depth is registered into the colour camera with x_colour = R_cᵀ (R_d x_depth + t_d − t_c) (both streams' poses
 relative to the same reference stream); a stream without a ``tf`` topic is the reference (identity).

@@ -16,7 +16,8 @@ import numpy as np
 @dataclass
 class SegmentSettings:
     """Motion segmentation (defaults: a hand at 0.5–1.5 m moves well over 1 cm per frame at 15–30 fps; the
-    Azure Kinect's and D400's depth noise at 1 m is a few millimetres). Variables ``BIKVIL_RECORDING_SEGMENT_<FIELD>``."""
+    Azure Kinect's and D400's depth noise at 1 m is a few millimetres).
+    Variables ``BIKVIL_RECORDING_SEGMENT_<FIELD>``."""
 
     width: int = 80                 #: depth reduced to this many pixels across before differencing
     depth_change_m: float = 0.015   #: a pixel moves when its depth changes more than this between frames (m)
