@@ -120,8 +120,8 @@ class Hub:
         hist = self.revisions(task)
         if hist and hist[-1]["revision"] >= msg.revision:
             return
+        self._save(task, [*hist, entry][-self.s.revisions_kept:])   # on disk before it is visible
         hist.append(entry)
-        self._save(task)
         self.emit({"kind": "model", "task": task, **entry})
 
     def _on_scene(self, key: str, msg: Scene) -> None:
@@ -151,10 +151,10 @@ class Hub:
             self._revisions[task] = d
         return self._revisions[task]
 
-    def _save(self, task: str) -> None:
+    def _save(self, task: str, entries: list[dict]) -> None:
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
-            atomic_write(self.dir / f"revisions_{task}.json", json.dumps(list(self._revisions[task])).encode())
+            atomic_write(self.dir / f"revisions_{task}.json", json.dumps(entries).encode())
         except OSError as e:
             log.warning("could not keep the revision history of %s: %s", task, e)
 
