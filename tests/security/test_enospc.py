@@ -2,6 +2,7 @@
 nothing half-written, the index unchanged, and the same upload accepted as new once there is room."""
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 
@@ -37,6 +38,12 @@ def small_disk(tmp_path):
     subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
+def _demo_ids(store):
+    """The demos the index holds (their records' stage and attempt fields change as the state machine retries
+    the first demo's hand-over, with no learner here)."""
+    return sorted(json.loads((store / "index.json").read_text())["demos"])
+
+
 def _listing(root):
     return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
 
@@ -52,7 +59,7 @@ def test_full_disk_is_507_nothing_kept_and_retry_is_new(small_disk, procs, tmp_p
     store = data / "ingest"
     ok = _upload(url, _traj(1, 5), "small.npz")
     assert ok.status_code == 201, ok.text
-    index = (store / "index.json").read_bytes()
+    index = _demo_ids(store)
     before = _listing(store)
 
     # 1. the blob does not fit
@@ -62,7 +69,7 @@ def test_full_disk_is_507_nothing_kept_and_retry_is_new(small_disk, procs, tmp_p
     body = r.json()
     assert body["error"] == "insufficient_storage" and "nothing was stored" in body["message"]
     assert str(small_disk) not in r.text and "/ingest" not in r.text
-    assert (store / "index.json").read_bytes() == index and _listing(store) == before   # no temp file left
+    assert _demo_ids(store) == index and _listing(store) == before   # no temp file left
     assert len(httpx.get(f"{url}/v1/tasks", headers=AUTH).json()[0]["demos"]) == 1
     assert "refused (507 insufficient_storage)" in proc.text()
 
@@ -74,7 +81,7 @@ def test_full_disk_is_507_nothing_kept_and_retry_is_new(small_disk, procs, tmp_p
     filler.write_bytes(b"\0" * max(0, free - need))
     r = _upload(url, mid, "mid.npz")
     assert r.status_code == 507, r.text
-    assert (store / "index.json").read_bytes() == index and _listing(store) == before
+    assert _demo_ids(store) == index and _listing(store) == before
     filler.unlink()
 
     # 3. room again: the same uploads are new demos (not "duplicate" of something never queued)
