@@ -40,7 +40,8 @@ def depth_points(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 
 def fit_plane(pts: np.ndarray, s: MaskSettings, rng: np.random.Generator) -> tuple[np.ndarray, float]:
-    """RANSAC plane (n, d), n unit and pointing to the camera (n·(0,0,-1) > 0), on points (N, 3)."""
+    """RANSAC plane (n, d), n unit and pointing to the camera (the camera centre, the origin, on the plane's
+    positive side: n·(0 − centroid) > 0, for a camera looking down at the table or level with it), on points (N, 3)."""
     if len(pts) < 3:
         raise MaskError("fewer than 3 depth points: cannot fit the table plane")
     best, best_n = None, -1
@@ -60,7 +61,7 @@ def fit_plane(pts: np.ndarray, s: MaskSettings, rng: np.random.Generator) -> tup
     inl = pts[np.abs(pts @ n + d) < s.plane_inlier_m]
     cen = inl.mean(axis=0)
     n = np.linalg.svd(inl - cen, full_matrices=False)[2][-1]
-    if n[2] > 0:
+    if n @ cen > 0:
         n = -n
     return n, float(-n @ cen)
 
