@@ -4,13 +4,13 @@ of the controller.
 Commands go to ``bikvil/controller/<robot>/cmd/<operator>`` and heartbeats to ``…/heartbeat/<operator>``: the
 operator name is part of the key, and on a secured bus the router lets a certificate use only its own common
 name there. ``start`` and ``resume`` keep a heartbeat going while they watch the state stream (the controller
-halts the arms when it stops); Ctrl-C pauses the controller. ``reset`` releases a latched emergency stop.
+halts the arms when it stops); Ctrl-C pauses the controller. All of it through
+:class:`bikvil_shared.controller_client.ControllerClient`, which the main job uses too. ``reset`` releases a latched emergency stop.
 """
 from __future__ import annotations
 
+import contextlib
 import json
-import threading
-import time
 from pathlib import Path
 from typing import Any, Optional
 
@@ -19,7 +19,7 @@ import numpy as np
 import typer
 
 from bikvil_proto import Ack, ErrorReply, NDArray
-from bikvil_proto.controller import Command, ControllerState, Heartbeat, Scene, SceneObject
+from bikvil_proto.controller import ControllerState, Scene, SceneObject
 from bikvil_proto.model import TaskModel
 
 #: JSON fields of a task model holding arrays (nested lists in the learner's JSON form)
@@ -98,12 +98,28 @@ def register(app: typer.Typer) -> None:
         from bikvil_shared.bus import Bus
         return Bus("operator", announce=False)
 
-    def send(op: str, robot: str, **kw) -> Ack:
+    @contextlib.contextmanager
+    def client(robot: str):
+        """A ControllerClient as this operator; a refusal or no answer ends the command with its reason."""
         from bikvil_shared import topics
-        topics.check_name("robot", robot)
+        from bikvil_shared.controller_client import ControllerClient, ControllerRefused
+        try:
+            topics.check_name("robot", robot)
+        except ValueError as e:
+            raise typer.BadParameter(str(e)) from None
         with bus() as b:
-            return _reply(_request(b, topics.CONTROLLER_CMD.key(robot=robot, operator=who["operator"]),
-                                   Command(op=op, **kw)))
+            try:
+                yield ControllerClient(b, robot, who["operator"])
+            except ControllerRefused as e:
+                typer.echo(f"refused ({e.code}): {e.message}", err=True)
+                raise typer.Exit(1) from None
+            except TimeoutError as e:
+                typer.echo(f"error: {e}", err=True)
+                raise typer.Exit(2) from None
+
+    def send(op: str, robot: str, **kw) -> Ack:
+        with client(robot) as c:
+            return c.command(op, timeout=30.0 if op in ("load", "set_scene") else 10.0, **kw)
 
     @ctl.command("load")
     def load(task: Optional[str] = typer.Option(None, help="fetch this task's model from the bus"),
@@ -156,50 +172,23 @@ def register(app: typer.Typer) -> None:
     def watch(op: str, robot: str, timeout: float) -> None:
         from rich.progress import Progress
 
-        from bikvil_shared import topics
-        with bus() as b:
-            last: list[ControllerState] = []
-            b.subscribe(topics.CONTROLLER_STATE.key(robot=robot), lambda k, m: last.append(m))
-            hb = b.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot, operator=who["operator"]), block=False)
-            cmd_key = topics.CONTROLLER_CMD.key(robot=robot, operator=who["operator"])
-            stop = threading.Event()
-
-            def beat():
-                while not stop.is_set():
-                    hb.put(Heartbeat())
-                    time.sleep(0.02)
-
-            t = threading.Thread(target=beat, daemon=True)
-            t.start()
-            time.sleep(0.15)
+        with client(robot) as c:
             try:
-                r = _reply(_request(b, cmd_key, Command(op=op)))
-                typer.echo(r.message)
-                t_ack = time.time()
-                end = t_ack + timeout
-                seen_running = False
                 with Progress() as bar:
                     job = bar.add_task("reproduction", total=1.0)
-                    while time.time() < end:
-                        time.sleep(0.1)
-                        if not last:
-                            continue
-                        st = last[-1]
-                        seen_running |= st.state == "running"
+
+                    def show(st: ControllerState) -> None:
                         bar.update(job, completed=st.progress,
                                    description=f"{st.state} {' '.join(f'{k}:{v}' for k, v in st.phase.items())}")
-                        # a state from before the command may still arrive: trust "not running" once the
-                        # controller was seen running, or after a second
-                        if st.state != "running" and (seen_running or time.time() - t_ack > 1.0):
-                            break
-                if last:
-                    typer.echo(f"{last[-1].state}: {last[-1].message}")
+                    try:
+                        c.run(op, timeout, on_ack=lambda r: typer.echo(r.message), on_state=show)
+                    except TimeoutError:
+                        pass            # watched long enough: the run goes on with the controller's watchdog
+                if c.last is not None:
+                    typer.echo(f"{c.last.state}: {c.last.message}")
             except KeyboardInterrupt:
-                b.request(cmd_key, Command(op="pause"), timeout=5)
+                c.pause()
                 typer.echo("paused")
-            finally:
-                stop.set()
-                t.join(1)
 
     @ctl.command("start")
     def start(robot: str = typer.Option("armar6"), timeout: float = typer.Option(120.0, help="watch at most (s)")):
@@ -225,25 +214,3 @@ def register(app: typer.Typer) -> None:
         r = send("status", robot)
         typer.echo(json.dumps(r.detail, indent=2))
 
-
-def _request(b, key: str, cmd: Command, timeout: float = 10.0):
-    """Send a command; a fresh session may not know the route to the controller yet, so an immediate
-    "no reply" (nobody reached, nothing executed) is retried until ``timeout``."""
-    end = time.time() + timeout
-    while True:
-        t0 = time.time()
-        try:
-            return b.request(key, cmd, timeout=max(0.5, end - t0))
-        except (TimeoutError, RuntimeError) as e:
-            if time.time() - t0 < 0.5 and time.time() < end:
-                time.sleep(0.1)
-                continue
-            typer.echo(f"error: {e}", err=True)
-            raise typer.Exit(2) from None
-
-
-def _reply(r) -> Ack:
-    if isinstance(r, ErrorReply):
-        typer.echo(f"refused ({r.code}): {r.message}", err=True)
-        raise typer.Exit(1)
-    return r
