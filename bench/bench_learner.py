@@ -6,6 +6,13 @@ installed, else from a scripted place task of the same size (tests/learner/h4_de
 one CPU and BLAS to one thread. Prints ``name: value unit`` lines: the median wall time, then where the time goes
 (wall time per learner stage from its progress reports; cProfile own time per module — numpy's C calls show as
 builtins — and the learner functions with the largest cumulative time).
+
+Scale case (issue 16, goal ≤ 5 s per revision and ≤ 500 MB): ``--scale-demos 50`` demos of ``--scale-task``
+(place_spoon_banana: 4 objects × 300 points), one learn each in a fresh child process, which reports its wall time,
+the traced peak of the learn (tracemalloc, numpy's buffers included, a second learn) and the process's peak
+resident set (``resource.getrusage``). With ``--baseline REV`` (default ff7dc1c, the code before the speed-up) the
+same child runs on ``git archive REV`` of proto/, shared/ and services/ in a temporary directory and the ratio is
+printed; ``--baseline ''`` skips it. ``--scale-demos 0`` skips the scale case.
 """
 from __future__ import annotations
 
@@ -17,8 +24,11 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import cProfile  # noqa: E402
 import pstats  # noqa: E402
+import json  # noqa: E402
 import statistics  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections import defaultdict  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -81,14 +91,81 @@ def micro(ds) -> None:
     print(f"vmp_adapt_rollout_100: {(time.perf_counter() - t0) / 20 * 1000:.2f} ms")
 
 
+def scale_child(task: str, n: int) -> None:
+    """Child process: one timed learn of n demos, then a traced one; prints one JSON line."""
+    import resource
+    import tracemalloc
+
+    from bikvil_learner import learn
+
+    _, ds = demos(task, n)
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    t0 = time.perf_counter()
+    model = learn(ds)
+    wall = time.perf_counter() - t0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    tracemalloc.start()
+    learn(ds)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    d0 = ds[0]
+    print(json.dumps({"wall_s": wall, "traced_peak_mb": peak / 2 ** 20, "maxrss_mb": rss, "maxrss_before_mb": rss0,
+                      "objects": len(d0.points), "points": [int(v.shape[1]) for v in d0.points.values()],
+                      "constraints": sum(len(e.constraints) for e in model.edges),
+                      "load": os.getloadavg()[0] if hasattr(os, "getloadavg") else -1.0}))
+
+
+def run_scale(task: str, n: int, tree: Path | None) -> dict:
+    """Run :func:`scale_child` in a fresh process on this checkout (tree None) or on an extracted older tree."""
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = os.pathsep.join(str(tree / p) for p in ("proto", "shared", "services/learner",
+                                                                       "services/synth"))
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--scale-child", "--scale-task", task,
+                          "--scale-demos", str(n)], env=env, cwd=tree or ROOT, capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def scale(task: str, n: int, baseline: str) -> None:
+    """The scale case of issue 16, with the baseline revision measured in the same run when given."""
+    new = run_scale(task, n, None)
+    print(f"scale_demos: {n} count  # {task}: {new['objects']} objects, points {new['points']}")
+    print(f"scale_learn_wall: {new['wall_s']:.3f} s  # load {new['load']:.1f}; goal <= 5 s")
+    print(f"scale_learn_traced_peak: {new['traced_peak_mb']:.1f} MB  # tracemalloc peak of one learn; goal <= 500 MB")
+    print(f"scale_process_maxrss: {new['maxrss_mb']:.1f} MB  # whole process (demos and imports included); "
+          f"{new['maxrss_before_mb']:.1f} MB before the learn")
+    print(f"scale_goal_met: {int(new['wall_s'] <= 5.0 and new['traced_peak_mb'] <= 500)} bool")
+    if not baseline:
+        return
+    with tempfile.TemporaryDirectory(prefix="bikvil-base-") as tmp:
+        arch = subprocess.run(["git", "archive", baseline, "proto", "shared", "services/learner", "services/synth"],
+                              cwd=ROOT, capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=arch, check=True)
+        old = run_scale(task, n, Path(tmp))
+    print(f"scale_baseline_wall: {old['wall_s']:.3f} s  # {baseline}, load {old['load']:.1f}")
+    print(f"scale_baseline_traced_peak: {old['traced_peak_mb']:.1f} MB  # {baseline}")
+    print(f"scale_speedup: {old['wall_s'] / new['wall_s']:.2f} ratio  # baseline / new wall time")
+    print(f"scale_memory_ratio: {old['traced_peak_mb'] / new['traced_peak_mb']:.2f} ratio  # baseline / new peak")
+    print(f"scale_same_constraints: {int(old['constraints'] == new['constraints'])} bool  "
+          f"# {new['constraints']} constraints")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--demos", type=int, default=6)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--task", default="place_spoon_1")
+    ap.add_argument("--scale-demos", type=int, default=50)
+    ap.add_argument("--scale-task", default="place_spoon_banana")
+    ap.add_argument("--baseline", default="ff7dc1c", help="git revision measured beside (empty: none)")
+    ap.add_argument("--scale-child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    if a.scale_child:
+        scale_child(a.scale_task, a.scale_demos)
+        return
     from bikvil_learner import learn
 
     source, ds = demos(a.task, a.demos)
@@ -146,6 +223,26 @@ def main() -> None:
             cum[f"{module_of(filename)}.{name}"] = max(cum.get(f"{module_of(filename)}.{name}", 0.0), ct)
     for fn, ct in sorted(cum.items(), key=lambda kv: -kv[1])[1:9]:
         print(f"cumulative {fn}: {ct * 1000:.1f} ms")
+    add_one(a.scale_task, a.demos)
+    if a.scale_demos > 0:
+        scale(a.scale_task, a.scale_demos, a.baseline)
+
+
+def add_one(task: str, n: int) -> None:
+    """One new demo added to n (issue 16: ≤ 0.2 s for six): the revision's wall time after the n-demo one
+    (median of 3). The learner has no per-demo cache yet, so this is a full re-learn of n + 1 demos."""
+    from bikvil_learner import learn
+
+    _, ds = demos(task, n + 1)
+    times = []
+    for _ in range(3):
+        learn(ds[:n])
+        t0 = time.perf_counter()
+        learn(ds)
+        times.append(time.perf_counter() - t0)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else -1.0
+    print(f"add_one_demo_to_{n}: {statistics.median(times):.3f} s  # {task}, load {load:.1f}; goal <= 0.2 s; "
+          "full re-learn (no per-demo cache yet)")
 
 
 if __name__ == "__main__":

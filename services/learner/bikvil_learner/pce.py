@@ -59,7 +59,10 @@ def eigvals3(A: np.ndarray) -> np.ndarray:
     p = np.sqrt(p2 / 6.0)
     safe = np.where(p > 1e-30, p, 1.0)
     B = (A - q[..., None, None] * np.eye(3)) / safe[..., None, None]
-    r = np.clip(np.linalg.det(B) / 2.0, -1.0, 1.0)
+    det = (B[..., 0, 0] * (B[..., 1, 1] * B[..., 2, 2] - B[..., 1, 2] * B[..., 2, 1])
+           - B[..., 0, 1] * (B[..., 1, 0] * B[..., 2, 2] - B[..., 1, 2] * B[..., 2, 0])
+           + B[..., 0, 2] * (B[..., 1, 0] * B[..., 2, 1] - B[..., 1, 1] * B[..., 2, 0]))   # cofactors: no LU per matrix
+    r = np.clip(det / 2.0, -1.0, 1.0)
     phi = np.arccos(r) / 3.0
     e1 = q + 2.0 * p * np.cos(phi)
     e3 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
