@@ -19,7 +19,7 @@ import bikvil_synth.render  # noqa: F401
 
 @pytest.fixture(scope="module")
 def synth_bundle(tmp_path_factory):
-    from bikvil_synth.render import write_bundle
+    from bikvil_synth.bundle_writer import write_bundle
     from bikvil_synth.world import generate_one
 
     out = tmp_path_factory.mktemp("synth")

@@ -17,7 +17,7 @@ def synth_demo(tmp_path_factory):
     import json
 
     from bikvil_shared.bundle import open_bundle
-    from bikvil_synth.render import write_bundle
+    from bikvil_synth.bundle_writer import write_bundle
     from bikvil_synth.world import generate_one
 
     out = tmp_path_factory.mktemp("synth")

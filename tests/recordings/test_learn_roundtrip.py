@@ -25,7 +25,7 @@ W, H, N = 320, 240, 2
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     """[(bundle of the task segment, MCAP recording of it, meta)] for N rendered demos."""
-    from bikvil_synth.render import write_bundle
+    from bikvil_synth.bundle_writer import write_bundle
     from bikvil_synth.world import generate_one
     root = tmp_path_factory.mktemp("rt")
     out = []

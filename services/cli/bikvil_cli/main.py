@@ -16,7 +16,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
 #: packages whose ``cli.register(app)`` adds commands, in help order
 PLUGINS = ["bikvil_cli.certs", "bikvil_cli.local", "bikvil_recorder.cli", "bikvil_synth.cli", "bikvil_cli.recordings",
            "bikvil_ingest.cli", "bikvil_tracking.cli", "bikvil_handpose.cli", "bikvil_learner.cli",
-           "bikvil_controller.cli", "bikvil_cli.pipeline"]
+           "bikvil_controller.cli", "bikvil_cli.mainjob"]
 
 
 def _register() -> None:

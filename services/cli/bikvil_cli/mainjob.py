@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import threading
 import time
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import numpy as np
 import typer
 
 from bikvil_shared import topics
+from bikvil_shared.controller_client import ControllerClient, ControllerRefused
 
 from .local import LocalStack
 from .pipeline import JobResult, make_bundles, upload, wait_http
@@ -112,53 +112,6 @@ def judge(task: str, poses: dict[str, list[float]], insts: dict) -> tuple[bool |
 
 #: the main job's operator name (in the command and heartbeat keys; a certificate's CN on a secured bus)
 OPERATOR = "operator"
-
-
-class Operator:
-    """Remote operation of the controller over the bus, with a heartbeat thread while it runs."""
-
-    def __init__(self, bus, robot: str = "armar6"):
-        self.bus, self.robot = bus, robot
-        self.states: list = []
-        self._beat = threading.Event()
-        from bikvil_proto.controller import ControllerState
-
-        bus.subscribe(topics.CONTROLLER_STATE.key(robot=robot), lambda k, m: self.states.append(m))
-        self._hb = bus.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=robot, operator=OPERATOR), block=False)
-        threading.Thread(target=self._beats, daemon=True).start()
-
-    def _beats(self) -> None:
-        from bikvil_proto.controller import Heartbeat
-
-        while True:
-            self._beat.wait()
-            self._hb.put(Heartbeat())
-            time.sleep(0.02)
-
-    def cmd(self, op: str, **kw):
-        from bikvil_proto import ErrorReply
-        from bikvil_proto.controller import Command
-
-        rep = self.bus.request(topics.CONTROLLER_CMD.key(robot=self.robot, operator=OPERATOR), Command(op=op, **kw),
-                               timeout=30)
-        if isinstance(rep, ErrorReply):
-            raise RuntimeError(f"controller refused {op}: {rep.message}")
-        return rep
-
-    def run(self, timeout: float) -> object:
-        self._beat.set()
-        time.sleep(0.2)
-        try:
-            self.cmd("start")
-            end = time.time() + timeout
-            while time.time() < end:
-                time.sleep(0.2)
-                st = self.states[-1] if self.states else None
-                if st is not None and st.state in ("done", "failed", "stopped", "estopped"):
-                    return st
-            raise TimeoutError(f"the controller did not finish within {timeout:.0f} s")
-        finally:
-            self._beat.clear()
 
 
 def render_video(task: str, model, seed: int, path: Path, keypoints: dict | None = None, scene=None,
@@ -304,10 +257,10 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         res.notes.append(f"new scene: perceived {', '.join(o.name for o in scene.objects)} from the head camera "
                          f"({snap_path})")
         t2 = time.time()
-        op = Operator(bus)
-        op.cmd("load", task=task)
-        op.cmd("set_scene", scene=scene)
-        final = op.run(timeout=180)
+        op = ControllerClient(bus, operator=OPERATOR)
+        op.load(task=task)
+        op.set_scene(scene)
+        final = op.run("start", timeout=180)
         res.timings["reproduction_s"] = time.time() - t2
         if task == "pour_water":
             res.success, detail = pour_judgement(scene, op.states, sd_new)
@@ -355,7 +308,7 @@ def main_job(task: str = typer.Option("place_spoon_1", help="synthetic task styl
         res = run_job(task, demos, seed, out.resolve(), width, height, video, timeout)
         masked = run_job(task, demos, seed, out.resolve() / "with-masks", width, height, False, timeout,
                          masks=True) if with_masks else None
-    except (RuntimeError, TimeoutError, ValueError) as e:
+    except (RuntimeError, TimeoutError, ValueError, ControllerRefused) as e:
         typer.echo(f"main job failed: {e}", err=True)
         raise typer.Exit(1)
     except KeyboardInterrupt:
@@ -379,3 +332,7 @@ def main_job(task: str = typer.Option("place_spoon_1", help="synthetic task styl
     typer.echo(f"success:      {res.success}"
                + ("  (the pipeline ran; the reproduction missed its criterion, see reproduction.json)"
                   if res.success is False else ""))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("main-job")(main_job)

@@ -1,4 +1,4 @@
-"""``bikvil main-job``: the whole pipeline on the embedded default, end to end.
+"""The main job's steps (``bikvil main-job``, :mod:`.mainjob`): the whole pipeline on the embedded default, end to end.
 
 synthetic demos (rendered RGB-D bundles) → HTTP upload to ingest → tracking + handpose → learner →
 task model on ``bikvil/task/<task>/model`` (received by a separate Zenoh client) → controller reproduces
@@ -37,13 +37,14 @@ def _say(msg: str) -> None:
 
 
 def make_bundles(task: str, demos: int, seed: int, out: Path, width: int, height: int) -> list[Path]:
-    from bikvil_synth import render, world
+    from bikvil_synth import world
+    from bikvil_synth.bundle_writer import write_bundle
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     with typer.progressbar(world.generate(task, demos, seed), length=demos, label="rendering demos") as bar:
         for sd in bar:
-            paths.append(Path(render.write_bundle(sd, out, fmt="zip", width=width, height=height)))
+            paths.append(Path(write_bundle(sd, out, fmt="zip", width=width, height=height)))
     return paths
 
 
@@ -71,9 +72,3 @@ def wait_http(url: str, timeout: float) -> None:
             pass
         time.sleep(0.5)
     raise TimeoutError(f"ingest did not answer on {url} within {timeout:.0f} s")
-
-
-def register(app: typer.Typer) -> None:
-    from .mainjob import main_job
-
-    app.command("main-job")(main_job)

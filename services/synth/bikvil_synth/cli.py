@@ -2,7 +2,7 @@
 
 Writes ``DIR/<demo>.npz`` (ground-truth trajectories in the trajectory format, what ``bikvil learn DIR``
 reads), ``DIR/<demo>.truth.json`` (the style's geometry facts) and, unless ``--trajectories-only``, the
-rendered demo bundles under ``DIR/bundles/`` (by :func:`bikvil_synth.render.write_bundle`). Bad input ends
+rendered demo bundles under ``DIR/bundles/`` (by :func:`bikvil_synth.bundle_writer.write_bundle`). Bad input ends
 with one ``error: ...`` line and exit code 2.
 """
 from __future__ import annotations
@@ -43,7 +43,7 @@ def write_demos(task: str, n_demos: int, out: Path, seed: int = 0, render: bool 
     render_fn = None
     if render:
         try:
-            from .render import write_bundle as render_fn
+            from .bundle_writer import write_bundle as render_fn
         except ImportError as e:
             raise RuntimeError(f"cannot render bundles: bikvil_synth.render is not available ({e}); "
                                "use --trajectories-only to write trajectories alone") from None

@@ -318,9 +318,3 @@ def render_demo(sd: SynthDemo, width: int = 640, height: int = 480, settings: Re
         yield out
         meshes = nxt
 
-
-def write_bundle(sd: SynthDemo, out_dir, fmt: str = "dir", width: int = 640, height: int = 480,
-                 video: bool = True, **kw):
-    """Render ``sd`` into a demo bundle plus ``<demo>.truth.npz`` (see :mod:`bikvil_synth.bundle_writer`)."""
-    from .bundle_writer import write_bundle as _write
-    return _write(sd, out_dir, fmt=fmt, width=width, height=height, video=video, **kw)
