@@ -115,7 +115,7 @@ def reproduce(task: str, k: int, robot, plant=None, settings=None, on_step=None)
     world = make_world(scene, insts)
     plant = plant or KinematicPlant(robot.lower, robot.upper)
     judge = Judge(task)
-    st = settings or BiKACSettings(release=task != "pour_water")
+    st = settings or BiKACSettings()   # pour_water holds the kettle: BiKACSettings.hold_tasks
     limits = {"ok": True}
     tol = 1e-9 if plant.name == "kinematic" else 5e-3  # physics: position actuators settle ~1 mm past a limit
 

@@ -61,61 +61,11 @@ def demo_problem(url: str, demo_id: str, token: str = "") -> str:
         return f"{demo_id}: {e}"
 
 
-def new_scene(task: str, seed: int, index: int = 1000, keypoints: dict[str, np.ndarray] | None = None):
-    """An unseen synthetic scene of ``task`` (other instances and poses): (Scene, {name: ObjectInstance}).
-    Each object's points are its instance's synthetic points, or, for objects in ``keypoints`` (object frame,
-    see :mod:`.keypoints`), those points moved onto the new instance."""
-    from bikvil_proto import NDArray
-    from bikvil_proto.controller import Scene, SceneObject
-    from bikvil_synth.world import generate_one
-
-    from .keypoints import on_instance
-
-    sd = generate_one(task, index, seed)
-    kp = keypoints or {}
-    objs = [SceneObject(name=o.name, category=o.category, pose=sd.poses[o.name][0].ravel().tolist(),
-                        points=NDArray.from_numpy(on_instance(kp[o.name], o.vertices) if o.name in kp
-                                                  else o.points.astype(np.float64))) for o in sd.objects]
-    return Scene(objects=objs), {o.name: o for o in sd.objects}
-
-
-def judge(task: str, poses: dict[str, list[float]], insts: dict) -> tuple[bool | None, dict]:
-    """Success of a reproduction from the final object poses (world frame); None when no criterion is known.
-
-    place_spoon*: spoon head within 2 cm of the plate centre (horizontally); place_serving_tray: tray within 3 cm of
-    the mat centre; place_spoon_banana additionally: banana within 5 cm of the mat centre.
-    """
-    def anchor(name: str, a: str) -> np.ndarray:
-        T = np.asarray(poses[name], dtype=float).reshape(4, 4)
-        return T[:3, :3] @ np.asarray(insts[name].anchors[a]) + T[:3, 3]
-
-    d: dict = {}
-    try:
-        if task.startswith("place_spoon"):
-            d["spoon_head_to_plate_centre_m"] = float(np.linalg.norm((anchor("spoon", "head_centre") -
-                                                                      anchor("plate", "centre"))[:2]))
-            ok = d["spoon_head_to_plate_centre_m"] < 0.02
-            if task == "place_spoon_banana":
-                d["banana_to_mat_centre_m"] = float(np.linalg.norm((anchor("banana", "centre") -
-                                                                    anchor("tablemat", "centre"))[:2]))
-                ok = ok and d["banana_to_mat_centre_m"] < 0.05
-            return ok, d
-        if task == "place_serving_tray":
-            d["tray_to_mat_centre_m"] = float(np.linalg.norm((anchor("serving_tray", "centre") -
-                                                              anchor("tablemat", "centre"))[:2]))
-            return d["tray_to_mat_centre_m"] < 0.03, d
-    except KeyError as e:
-        d["error"] = f"cannot judge: no {e} in the scene"
-        return False, d
-    return None, d
-
-
 #: the main job's operator name (in the command and heartbeat keys; a certificate's CN on a secured bus)
 OPERATOR = "operator"
 
 
-def render_video(task: str, model, seed: int, path: Path, keypoints: dict | None = None, scene=None,
-                 sd=None) -> Path | None:
+def render_video(model, path: Path, scene, sd) -> Path | None:
     """A MuJoCo reproduction of ``model`` in the same new scene, rendered to mp4 (None if rendering is unavailable);
     ``scene``/``sd``: the perceived Scene and its synthetic demo (the true meshes shown in the perceived frames)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -124,18 +74,11 @@ def render_video(task: str, model, seed: int, path: Path, keypoints: dict | None
     from bikvil_controller.render import RenderUnavailable, VideoRecorder
     from bikvil_controller.robot import Robot
     from bikvil_controller.runner import run_offline
-    from bikvil_controller.scene import build_world
+
+    from .newscene import world_for_video
 
     robot = Robot()
-    if scene is not None:
-        from .newscene import world_for_video
-        world = world_for_video(scene, sd)
-    else:
-        scene, insts = new_scene(task, seed, keypoints=keypoints)
-        world = build_world(scene)
-        for name, o in world.objects.items():
-            o.anchors = dict(insts[name].anchors)
-            o.mesh_vertices = insts[name].vertices
+    world = world_for_video(scene, sd)
     plant = MujocoPlant(robot)
     plant.set_world(world)
     try:
@@ -143,7 +86,7 @@ def render_video(task: str, model, seed: int, path: Path, keypoints: dict | None
     except RenderUnavailable as e:
         typer.echo(f"  video: unavailable here ({e})")
         return None
-    run_offline(robot, model, world, plant, BiKACSettings(release=task != "pour_water"),
+    run_offline(robot, model, world, plant, BiKACSettings(),
                 on_step=lambda c, r, p: rec.capture(), max_time=40.0)
     rec.close()
     return path
@@ -247,7 +190,9 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         (out / "graph_check.json").write_text(json.dumps(res.graph_check, indent=1))
         res.notes.append(f"graph: {describe(res.graph_check)} (learned from {len(learned)} of {demos} demos)")
 
-        from .newscene import perceive_http, pour_judgement, snapshot, true_final_poses
+        from bikvil_synth.judge import judge_run, settings as judge_settings
+
+        from .newscene import perceive_http, snapshot
 
         snap_path, _, sd_new = snapshot(task, seed, out / "new_scene", width, height)
         t2 = time.time()
@@ -262,19 +207,13 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         op.set_scene(scene)
         final = op.run("start", timeout=180)
         res.timings["reproduction_s"] = time.time() - t2
-        if task == "pour_water":
-            res.success, detail = pour_judgement(scene, op.states, sd_new)
-        else:
-            res.success, detail = judge(task, true_final_poses(scene, final.objects, sd_new),
-                                        {o.name: o for o in sd_new.objects})
-        detail["controller_state"] = final.state
-        if final.state != "done":
-            res.success = False
+        run = op.states[:next(i for i, st in enumerate(op.states) if st is final) + 1]
+        res.success, detail = judge_run(task, scene, run, sd_new, judge_settings())   # ground truth judges
         res.notes.append(f"reproduction: {json.dumps(detail)}")
         (out / "reproduction.json").write_text(json.dumps({"success": res.success, **detail}, indent=1))
         if video:
             t3 = time.time()
-            res.video = render_video(task, model, seed, out / "reproduction.mp4", scene=scene, sd=sd_new)
+            res.video = render_video(model, out / "reproduction.mp4", scene, sd_new)
             res.timings["video_s"] = time.time() - t3
     finally:
         if bus is not None:

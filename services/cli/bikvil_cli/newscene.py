@@ -3,10 +3,7 @@
 Nothing of the synthetic world's ground truth reaches the controller: the snapshot (RGB-D + the head camera's
 pose in the base frame) goes to ``POST /v1/scenes`` on ingest, which asks scene perception on the bus; the
 Scene it answers (poses in the robot base frame, the model's keypoints on the objects) is what the controller
-gets. Ground truth only judges: the controller reports each object's final pose in the frame of the perceived
-object; the object's true motion is that pose times the inverse of its perceived initial pose,
-Δ = T_final T_init⁻¹ (base frame, independent of how the object frame was chosen), and the true final pose
-is Δ · (base_from_world · T_true).
+gets. Ground truth only judges, in the synthetic world (:mod:`bikvil_synth.judge`).
 """
 from __future__ import annotations
 
@@ -58,21 +55,6 @@ def perceive_http(url: str, task: str, path: Path, token: str = "", timeout: flo
     return msgspec.convert(r.json(), Scene)
 
 
-def true_final_poses(scene, final: dict[str, list[float]], sd) -> dict[str, list[float]]:
-    """Each object's true final pose (base frame) from the controller's final poses of the perceived objects."""
-    from bikvil_synth.snapshot import base_from_world
-
-    Bw = base_from_world()
-    init = {o.name: np.asarray(o.pose, float).reshape(4, 4) for o in scene.objects}
-    out = {}
-    for o in sd.objects:
-        if o.name not in init or o.name not in final:
-            continue
-        delta = np.asarray(final[o.name], float).reshape(4, 4) @ np.linalg.inv(init[o.name])
-        out[o.name] = (delta @ Bw @ np.asarray(sd.poses[o.name][0], float)).ravel().tolist()
-    return out
-
-
 def world_for_video(scene, sd):
     """The controller's world of the perceived scene with each object's true mesh and anchors put into the
     perceived object frame (so MuJoCo's physics and pictures show the real objects)."""
@@ -91,30 +73,3 @@ def world_for_video(scene, sd):
         o.anchors = {k: T[:3, :3] @ np.asarray(v, float) + (0.0 if k in DIRECTIONS else T[:3, 3])
                      for k, v in insts[name].anchors.items()}
     return world
-
-
-#: the kettle pours when tilted more than this (degrees) with its spout tip over the cup's rim (as the
-#: controller tests judge it, tests/controller/reproduce.py)
-POUR_TILT_DEG = 30.0
-
-
-def pour_judgement(scene, states: list, sd) -> tuple[bool, dict]:
-    """pour_water's success over the controller's state stream: at some state the kettle's true spout tip lies
-    above the cup's rim, within its radius horizontally, with the kettle tilted more than ``POUR_TILT_DEG``."""
-    insts = {o.name: o for o in sd.objects}
-    if not {"kettle", "cup"} <= set(insts):
-        return False, {"error": "cannot judge: no kettle or cup in the scene"}
-    r = float(np.linalg.norm(insts["cup"].anchors["rim_radius"]))
-    best_tilt, over_any = 0.0, False
-    for st in states:
-        if not {"kettle", "cup"} <= set(st.objects):
-            continue
-        P = {n: np.asarray(v, float).reshape(4, 4) for n, v in true_final_poses(scene, st.objects, sd).items()}
-        tip = P["kettle"][:3, :3] @ insts["kettle"].anchors["spout_tip"] + P["kettle"][:3, 3]
-        rim = P["cup"][:3, :3] @ insts["cup"].anchors["rim_centre"] + P["cup"][:3, 3]
-        over = bool(np.linalg.norm((tip - rim)[:2]) < r and tip[2] > rim[2])
-        tilt = float(np.degrees(np.arccos(np.clip(P["kettle"][2, 2], -1, 1))))
-        over_any |= over
-        if over:
-            best_tilt = max(best_tilt, tilt)
-    return best_tilt > POUR_TILT_DEG, {"spout_over_cup": over_any, "max_tilt_over_cup_deg": round(best_tilt, 1)}

@@ -75,8 +75,11 @@ class BiKACSettings:
     #: after s reaches 0: keep controlling until all errors are below settle_tolerance (m) or settle_time (s)
     settle_tolerance: float = 0.005
     settle_time: float = 2.0
-    #: release the objects at the end (False: keep holding, e.g. pouring)
+    #: release the objects at the end (False: keep holding in every task)
     release: bool = True
+    #: tasks whose objects stay in the hands at the end although ``release`` (pouring: the kettle is held over
+    #: the cup); the release policy of a task is the controller's, not the operator's
+    hold_tasks: tuple[str, ...] = ("pour_water",)
     #: take objects where the demonstrating hand held them (grasp edge), else at the scene's grasp point
     use_learned_grasp: bool = True
     #: hand joints (MANO order) whose mean in a learned grasp is the TCP's grasp point (9: middle MCP)
@@ -122,6 +125,8 @@ class BiKAC:
         self.model = model
         self.world = world
         self.s = settings or BiKACSettings()
+        #: whether the hands open at the end of this task (BiKACSettings.release and hold_tasks)
+        self.release = self.s.release and model.task not in self.s.hold_tasks
         objs = {n: len(o.points) for n, o in world.objects.items()}
         cats = {n: o.category for n, o in world.objects.items()}
         self.plans: dict[str, HandPlan] = compile_plan(model, objs, cats, self.s.grasp_keypoints)
@@ -414,7 +419,7 @@ class BiKAC:
         settled = all(v < self.s.settle_tolerance for k, v in errors.items() if not k.endswith(":rot"))
         if settled or self.t - self.transport_t0 > self.duration + self.s.settle_time:
             for sd in active:
-                self._set_phase(sd, "release" if self.s.release else "done", events)
+                self._set_phase(sd, "release" if self.release else "done", events)
                 self.hold_pose[sd] = self.robot.tcp_pose(sd)
 
     def grasped(self) -> dict[str, str]:
