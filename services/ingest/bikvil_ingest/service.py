@@ -92,10 +92,12 @@ class IngestService:
             try:
                 now = time.time()
                 for did in stages.due_demos(list(self.store.demos.values()), now):
-                    if now - self._busy_at.get(did, -1e18) < self.settings.perception_deadline_s:
-                        continue   # perception is still working on it
+                    rec = self.store.get(did)
+                    busy = max(self._busy_at.get(did, -1e18), self._busy_at.get("", -1e18))
+                    if rec is None or (stages.STAGE_OF.get(rec.stage) == stages.PERCEPTION
+                                       and now - busy < self.settings.perception_deadline_s):
+                        continue   # perception is still working (on it, or on the demos before it)
                     if did not in self._queued:
-                        rec = self.store.get(did)
                         log.info("demo %s: deadline of stage %s passed, resuming", did, rec.stage if rec else "?")
                         if rec is not None:
                             rec.due = 0.0   # in memory: not due again until the resumed attempt sets its deadline
@@ -289,7 +291,9 @@ class IngestService:
 
     # -- work -------------------------------------------------------------------------------------
     def _on_perception_progress(self, key: str, msg: Progress) -> None:
-        self._busy_at[topics.PROGRESS.parse(key)["job"]] = time.time()
+        now = time.time()
+        self._busy_at[topics.PROGRESS.parse(key)["job"]] = now
+        self._busy_at[""] = now   # perception is working through its queue: demos queued behind wait too
 
     def _do(self, job: tuple[str, str]) -> None:
         kind, did = job
