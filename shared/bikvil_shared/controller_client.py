@@ -33,7 +33,8 @@ class ControllerRefused(RuntimeError):
 class ControllerClient:
     """Commands, heartbeat and state stream of one robot's controller, as operator ``operator``.
 
-    ``states`` holds every ControllerState received (in order); ``last`` the newest or None.
+    ``states`` holds every ControllerState received (in order); ``last`` the newest or None; ``run_states``
+    the states of the last :meth:`run`, from its command to the state it returned.
     """
 
     def __init__(self, bus, robot: str = "armar6", operator: str = "operator", heartbeat_period_s: float = 0.02):
@@ -42,6 +43,7 @@ class ControllerClient:
         self.operator = topics.check_name("operator", operator)
         self.heartbeat_period_s = float(heartbeat_period_s)
         self.states: list[ControllerState] = []
+        self.run_states: list[ControllerState] = []
         self._new = threading.Condition()
         self._cmd_key = topics.CONTROLLER_CMD.key(robot=self.robot, operator=self.operator)
         self._hb = bus.publisher(topics.CONTROLLER_HEARTBEAT.key(robot=self.robot, operator=self.operator),
@@ -157,10 +159,11 @@ class ControllerClient:
                         self._new.wait(min(left, 0.2))
                     batch = self.states[i:]
                     i = len(self.states)
-                for st in batch:
+                for k, st in enumerate(batch):
                     if on_state is not None:
                         on_state(st)
                     seen_running |= st.state == "running"
                     if st.state != "running" and (
                             seen_running or (st.state in until and time.monotonic() - t_ack > 1.0)):
+                        self.run_states = self.states[n0:i - len(batch) + k + 1]
                         return st

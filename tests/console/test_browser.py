@@ -29,9 +29,17 @@ def _trajectories(tmp_path):
 
 
 def _scene_json(tmp_path) -> str:
-    """A new scene of the task (the controller's input; synthetic instances at new poses)."""
-    from bikvil_cli.mainjob import new_scene
-    scene, _ = new_scene(TASK, seed=0)
+    """A new scene of the task (the controller's input): an unseen synthetic demo's objects at their first poses
+    (this test learns from trajectory files, not from videos, so the synthetic world is the scene)."""
+    import numpy as np
+
+    from bikvil_proto import NDArray
+    from bikvil_proto.controller import Scene, SceneObject
+    from bikvil_synth.world import generate_one
+
+    sd = generate_one(TASK, 1000, 0)
+    scene = Scene(objects=[SceneObject(name=o.name, category=o.category, pose=sd.poses[o.name][0].ravel().tolist(),
+                                       points=NDArray.from_numpy(o.points.astype(np.float64))) for o in sd.objects])
     return msgspec.json.encode(scene).decode()
 
 

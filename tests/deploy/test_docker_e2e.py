@@ -342,24 +342,22 @@ def test_place_spoon_end_to_end(stack, tmp_path):
 
         if not service_available("controller"):
             pytest.skip("model received; the controller adapter is not written yet")
-        from bikvil_cli.keypoints import perceived_keypoints
-        from bikvil_cli.mainjob import Operator, judge, new_scene
+        from bikvil_cli.newscene import perceive_http, snapshot
+        from bikvil_shared.controller_client import ControllerClient
+        from bikvil_synth.judge import judge_run
 
-        op = Operator(bus)
-        # the model learned from the videos names its keypoints by the candidate points tracking fixed on the
-        # first demo: take them out of the tracking container and put them on the new scene's objects
-        data = tmp_path / "data"
-        _copy_out(stack, "tracking", f"/data/tracking/canonical/{TASK}", data / "tracking" / "canonical")
-        keypoints = perceived_keypoints(data, TASK, ids, bundles)
-        assert set(keypoints) == {"spoon", "plate"}, keypoints.keys()
-        scene_v, insts = new_scene(TASK, seed=0, keypoints=keypoints)
-        op.cmd("load", task=TASK)
-        op.cmd("set_scene", scene=scene_v)
-        final = op.run(timeout=300)
-        ok, detail = judge(TASK, final.objects, insts)
+        op = ControllerClient(bus, operator="operator")
+        # the new scene from the robot's head camera, perceived on POST /v1/scenes with the videos' model (its
+        # keypoints on the perceived objects); the synthetic world's ground truth only judges
+        snap, _, sd_new = snapshot(TASK, 0, tmp_path / "new_scene", 640, 480)
+        scene_v = perceive_http(url, TASK, snap, TOKEN)
+        assert {o.name for o in scene_v.objects} >= {"spoon", "plate"}, scene_v.objects
+        op.load(task=TASK)
+        op.set_scene(scene_v)
+        final = op.run("start", timeout=300)
+        ok, detail = judge_run(TASK, scene_v, op.run_states, sd_new)
         _figure("e2e_perceived_model_success", int(bool(ok)), f"({detail})")
         assert final.state == "done" and ok, f"reproduction from the videos' model: {final.state} {detail}"
-        scene, insts = new_scene(TASK, seed=0)
 
         # pre-computed trajectories (the other upload kind) of the same task style → model → controller succeeds
         traj_task = TASK + "_traj"
@@ -383,12 +381,13 @@ def test_place_spoon_end_to_end(stack, tmp_path):
             assert rr.status_code == 201, rr.text
         assert wait_for(lambda: tmodels and tmodels[-1].model.n_demos >= 6, timeout=300, interval=1.0), \
             f"no 6-demo model of {traj_task}: {[(m.revision, m.model.n_demos) for m in tmodels]}"
-        op.cmd("load", task=traj_task)
-        op.cmd("set_scene", scene=scene)
-        final = op.run(timeout=300)
+        scene = perceive_http(url, traj_task, snap, TOKEN)    # the same snapshot, with this task's model
+        op.load(task=traj_task)
+        op.set_scene(scene)
+        final = op.run("start", timeout=300)
         _figure("e2e_controller_run", time.monotonic() - t0, "s")
         assert final.state == "done", f"controller ended {final.state}: {final.message}"
-        ok, detail = judge(TASK, final.objects, insts)
+        ok, detail = judge_run(TASK, scene, op.run_states, sd_new)
         assert ok, f"reproduction judged unsuccessful: {detail}"
     finally:
         bus.close()

@@ -205,10 +205,9 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         op = ControllerClient(bus, operator=OPERATOR)
         op.load(task=task)
         op.set_scene(scene)
-        final = op.run("start", timeout=180)
+        op.run("start", timeout=180)
         res.timings["reproduction_s"] = time.time() - t2
-        run = op.states[:next(i for i, st in enumerate(op.states) if st is final) + 1]
-        res.success, detail = judge_run(task, scene, run, sd_new, judge_settings())   # ground truth judges
+        res.success, detail = judge_run(task, scene, op.run_states, sd_new, judge_settings())   # ground truth judges
         res.notes.append(f"reproduction: {json.dumps(detail)}")
         (out / "reproduction.json").write_text(json.dumps({"success": res.success, **detail}, indent=1))
         if video:
