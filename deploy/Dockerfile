@@ -28,7 +28,8 @@ ENV LANG=C.UTF-8 PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 VIRTUAL_ENV=/opt/v
     BIKVIL_DATA_DIR=/data BIKVIL_ZENOH_MODE=client BIKVIL_ZENOH_CONNECT=tcp/router:7447
 RUN set -e; \
     if [ -n "$APT_LIBS" ] && ! dpkg -s $APT_LIBS >/dev/null 2>&1; then \
-        apt-get update && apt-get install -y --no-install-recommends $APT_LIBS && rm -rf /var/lib/apt/lists/*; \
+        apt-get update && apt-get install -y --no-install-recommends $APT_LIBS \
+        && apt-get clean && rm -rf /var/lib/apt/lists/* /var/cache/apt/*.bin; \
     fi; \
     groupadd --system --gid 10001 bikvil; \
     useradd --system --uid 10001 --gid 10001 --home-dir /data --no-create-home --shell /usr/sbin/nologin bikvil; \

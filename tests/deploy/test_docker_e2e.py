@@ -240,13 +240,17 @@ def test_recorder_file_is_readable_while_it_records(stack, tmp_path):
         pytest.skip("needs the recorder and the controller")
     from bikvil_recorder.mcapio import read
 
-    def active_records():
+    found: list[Path] = []
+
+    def active_records() -> bool:
         _copy_out(stack, "recorder", "/data/recordings", tmp_path / "copy")
         files = sorted((tmp_path / "copy" / "recordings").glob("*.mcap.active"))
-        return files and [r for r in read(files[-1]) if r.key.startswith("bikvil/controller/")] and files[-1]
+        if files and any(r.key.startswith("bikvil/controller/") for r in read(files[-1])):
+            found.append(files[-1])
+        return bool(found)
 
-    active = wait_for(lambda: active_records(), timeout=60, interval=1.0)
-    assert active, "no readable controller state in the recorder's active file"
+    assert wait_for(active_records, timeout=60, interval=1.0), "no readable controller state in the active file"
+    active = found[0]
     r = subprocess.run([sys.executable, "-m", "bikvil_cli", "export-foxglove", str(active), str(tmp_path / "f.mcap")],
                        cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0 and "wrote" in r.stdout, r.stderr[-2000:]
