@@ -201,12 +201,11 @@ class MaskPropagator:
         hyps = [h for h in (own, hand, self.last[i]) if h is not None]
         return hyps + [(np.eye(3), np.zeros(3))]
 
-    def _score(self, t: int, points: np.ndarray, skin: np.ndarray) -> int:  # skin: pixels that never agree
+    def _score(self, t: int, points: np.ndarray, exclude: np.ndarray) -> int:
         """Depth agreement of an object's moved model ``points`` with frame t: pixels where the observed depth
-        matches the predicted one (not on ``skin`` — the hand's pixels, where an object put onto the hand fits
-        the hand's depth — nor on the other objects' last masks),
-        minus pixels where the observed surface lies behind it (the object cannot be there: we would see it).
-        Nearer observations (an occluding hand) count for neither."""
+        matches the predicted one (not in ``exclude``, the other objects' last masks: a spoon put onto the plate
+        fits the plate's depth), minus pixels where the observed surface lies behind it (the object cannot be
+        there: we would see it). Nearer observations (an occluding hand) count for neither."""
         sub = points[np.linspace(0, len(points) - 1, min(len(points), 3000)).astype(int)]
         zp = predicted_depth(sub, self.K, self.depth.shape[1:], 0)
         hit = np.isfinite(zp)
@@ -214,7 +213,7 @@ class MaskPropagator:
         zp = zp[hit]
         tol = self.s.prop_depth_tol_m
         seen = z > self.lift.min_depth_m
-        return int((seen & ~skin[hit] & (np.abs(z - zp) <= tol)).sum() - (seen & (z > zp + tol)).sum())
+        return int((seen & ~exclude[hit] & (np.abs(z - zp) <= tol)).sum() - (seen & (z > zp + tol)).sum())
 
     def _mask(self, t: int, poses: list[Pose], skin_t: np.ndarray) -> np.ndarray:
         s = self.s
@@ -241,7 +240,7 @@ class MaskPropagator:
         skin_t = skin_mask(self.rgb[t], s)
         self.skin.append(skin_t)
         self.skin_core.append(skin_mask(self.rgb[t], s, grow=False))
-        poses, no_skin = [], np.zeros_like(skin_t)
+        poses = []
         for i, (m, pose) in enumerate(zip(self.models, self.poses)):
             cur = m @ pose[0].T + pose[1]
             best = None
@@ -252,7 +251,7 @@ class MaskPropagator:
                 if step > s.prop_max_speed_m_s / self.fps:
                     continue                                  # faster than a hand moves an object
                 others = (self.ids[t - 1] > 0) & (self.ids[t - 1] != i + 1)
-                sc = self._score(t, cur @ d[0].T + d[1], (no_skin if self.skin_like[i] else skin_t) | others)
+                sc = self._score(t, cur @ d[0].T + d[1], others)
                 if best is None or sc > best[0]:
                     best = (sc, d)
             poses.append(compose(best[1], pose) if best is not None else pose)
