@@ -6,7 +6,8 @@
 4. a separate Zenoh client receives the task model on ``bikvil/task/<task>/model``;
 5. the model is saved as JSON and drawn (HMSR graph, constraints);
 6. the controller is remote-operated (load, set_scene, start, heartbeat) to reproduce the task in a new
-   scene (other object instances), and the result is judged; optionally a MuJoCo video is rendered;
+   scene (other object instances), and the synthetic world judges the result; optionally that run (the
+   controller's state stream) is replayed in MuJoCo to a video;
 7. the paths of the model, pictures, video and MCAP recording are printed.
 """
 from __future__ import annotations
@@ -65,31 +66,18 @@ def demo_problem(url: str, demo_id: str, token: str = "") -> str:
 OPERATOR = "operator"
 
 
-def render_video(model, path: Path, scene, sd) -> Path | None:
-    """A MuJoCo reproduction of ``model`` in the same new scene, rendered to mp4 (None if rendering is unavailable);
-    ``scene``/``sd``: the perceived Scene and its synthetic demo (the true meshes shown in the perceived frames)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    from bikvil_controller.bikac import BiKACSettings
-    from bikvil_controller.mujoco_plant import MujocoPlant
-    from bikvil_controller.render import RenderUnavailable, VideoRecorder
-    from bikvil_controller.robot import Robot
-    from bikvil_controller.runner import run_offline
+def render_video(states: list, scene, sd, path: Path) -> Path | None:
+    """The judged run (the controller's ``states``) replayed in MuJoCo to an mp4 (:mod:`.replay`); None if
+    rendering is unavailable here."""
+    from bikvil_controller.render import RenderUnavailable
 
-    from .newscene import world_for_video
+    from .replay import ReplayError, replay_video
 
-    robot = Robot()
-    world = world_for_video(scene, sd)
-    plant = MujocoPlant(robot)
-    plant.set_world(world)
     try:
-        rec = VideoRecorder(plant, str(path))
-    except RenderUnavailable as e:
-        typer.echo(f"  video: unavailable here ({e})")
+        return replay_video(states, scene, sd, path)
+    except (RenderUnavailable, ReplayError) as e:
+        typer.echo(f"  video: not rendered ({e})")
         return None
-    run_offline(robot, model, world, plant, BiKACSettings(),
-                on_step=lambda c, r, p: rec.capture(), max_time=40.0)
-    rec.close()
-    return path
 
 
 def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int, video: bool,
@@ -212,7 +200,7 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         (out / "reproduction.json").write_text(json.dumps({"success": res.success, **detail}, indent=1))
         if video:
             t3 = time.time()
-            res.video = render_video(model, out / "reproduction.mp4", scene, sd_new)
+            res.video = render_video(op.run_states, scene, sd_new, out / "reproduction.mp4")
             res.timings["video_s"] = time.time() - t3
     finally:
         if bus is not None:
@@ -228,7 +216,7 @@ def main_job(task: str = typer.Option("place_spoon_1", help="synthetic task styl
              out: Path = typer.Option(Path("out/main-job"), help="output directory"),
              width: int = typer.Option(640, help="render width (px)"),
              height: int = typer.Option(480, help="render height (px)"),
-             video: bool = typer.Option(True, help="render the reproduction to an mp4 (MuJoCo, EGL)"),
+             video: bool = typer.Option(True, help="replay the judged reproduction to an mp4 (MuJoCo, EGL)"),
              timeout: float = typer.Option(1800, help="seconds to wait for the model"),
              with_masks: bool = typer.Option(False, "--with-masks", help="also run the job with the bundles' "
                                              "synthetic masks uploaded (into OUT/with-masks) and print both")):
