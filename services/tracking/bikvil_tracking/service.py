@@ -43,6 +43,7 @@ class TrackingService:
         self.processed: list[str] = []
         self.skipped: list[str] = []
         self._members: set[str] = set()  # tracking replicas seen alive by the liveliness subscriber
+        self._queued: set[tuple[str, str]] = set()  # demos queued or being tracked (a re-send is not queued twice)
 
     # -- bus side ---------------------------------------------------------------------------------
     def start(self) -> "TrackingService":
@@ -98,15 +99,25 @@ class TrackingService:
             self.frames.dropped.remove(old)
             log.warning("demo %s/%s: frames stopped arriving; dropped", *old)
         if buf.complete:
+            job = (b.task, b.demo)
+            with self._lock:
+                if job in self._queued:   # ingest re-sent the frames after its deadline while we work on them
+                    log.info("demo %s/%s: frames again while it is queued or tracked; not queued twice", *job)
+                    return
+                self._queued.add(job)
             self.worker.put(buf)
 
     # -- worker side ------------------------------------------------------------------------------
     def _track(self, buf: DemoFrameBuffer) -> None:
         h = buf.head
-        if not self.owns(h.task, h.demo):
-            self.skipped.append(f"{h.task}/{h.demo}")
-            return
-        self.run(demo_frames(buf))
+        try:
+            if not self.owns(h.task, h.demo):
+                self.skipped.append(f"{h.task}/{h.demo}")
+                return
+            self.run(demo_frames(buf))
+        finally:
+            with self._lock:
+                self._queued.discard((h.task, h.demo))
 
     def _on_error(self, buf: DemoFrameBuffer, e: BaseException) -> None:
         h = buf.head
