@@ -1,11 +1,10 @@
 """Bus: typed pub/sub through a real router, bad payloads rejected, queries, liveliness."""
-import time
 
 import msgspec
 import numpy as np
 
 from bikvil_proto import Ack, ErrorReply, NDArray, Progress, encode
-from helpers import wait_for
+from helpers import wait_for, wait_queryable, wait_subscribed
 
 
 
@@ -14,7 +13,7 @@ def test_pubsub_and_rejection(make_bus):
     a, b = make_bus("a"), make_bus("b")
     got = []
     b.subscribe("bikvil/test/progress", lambda k, m: got.append(m), Progress)
-    time.sleep(0.3)
+    assert wait_subscribed(a, "bikvil/test/progress")
     pub = a.publisher("bikvil/test/progress")
     pub.put(b"\xc1 not msgpack")                       # malformed
     pub.put(encode(Ack(message="wrong type")))         # wrong-typed
@@ -36,7 +35,7 @@ def test_query_reply_and_error(make_bus):
         return Ack(message=f"got {req.job}")
 
     a.queryable("bikvil/test/q", handler, Progress)
-    time.sleep(0.3)
+    assert wait_queryable(b, "bikvil/test/q")
     rep = b.request("bikvil/test/q", Progress(job="x", stage="s", done=1, total=1))
     assert isinstance(rep, Ack) and rep.message == "got x"
     rep = b.request("bikvil/test/q", Progress(job="x", stage="s", done=-1, total=1))
@@ -49,7 +48,7 @@ def test_large_payload_byte_equal(make_bus):
     a, b = make_bus("a"), make_bus("b")
     got = []
     b.subscribe("bikvil/test/big", lambda k, m: got.append(m), NDArray)
-    time.sleep(0.3)
+    assert wait_subscribed(a, "bikvil/test/big")
     arr = np.random.default_rng(0).integers(0, 255, 20_000_000, dtype=np.uint8)
     a.publisher("bikvil/test/big", block=True).put(NDArray.from_numpy(arr))
     assert wait_for(lambda: got, timeout=20)

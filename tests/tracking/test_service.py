@@ -15,6 +15,7 @@ from bikvil_tracking.frames import encode_frames
 from bikvil_tracking.service import TrackingService
 from bikvil_tracking.settings import TrackingSettings
 from bikvil_tracking.sharing import owner, share_key
+from helpers import wait_subscribed
 from scene import two_box_demo
 
 
@@ -56,7 +57,9 @@ def test_frames_in_object_tracks_out_and_bad_frames_refused(make_bus, tmp_path):
     svc_bus, client = make_bus("tracking"), make_bus("client")
     svc = TrackingService(svc_bus, TrackingSettings(), root=tmp_path).start()
     got = Collector(client)
-    time.sleep(0.5)
+    for key in (topics.DEMO_OBJECTS.key(task="t", demo="d0"), topics.DEMO_STATUS.key(task="t", demo="d0")):
+        assert wait_subscribed(svc_bus, str(key))          # the client hears what the service says
+    assert wait_subscribed(client, str(topics.DEMO_FRAMES.key(task="t", demo="d0")))   # and the service hears it
     try:
         bad = encode_frames(two_box_demo(T=3, W=64, H=48, demo="bad")[0], 0, 3)
         bad.depth[1] = b"garbage"
@@ -107,7 +110,7 @@ def test_two_replicas_share_demos_without_doing_one_twice(bus_env, make_bus):
             time.sleep(0.5)
             live = {i for _, i in client.alive("tracking")}
         assert set(names) <= live, live
-        time.sleep(1.0)  # subscriptions propagate
+        assert wait_subscribed(client, str(topics.DEMO_FRAMES.key(task=demos[0][0], demo="d0")), 30)
         for task, _ in demos:
             f, _ = two_box_demo(T=4, W=96, H=72, task=task, demo="d0")  # objects big enough for depth masks
             publish(client, f, batch=2)
