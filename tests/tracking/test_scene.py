@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from helpers import free_port
 
-pytest.importorskip("bikvil_synth.render")
+import bikvil_synth.render  # noqa: E402,F401
 
 from bikvil_synth.snapshot import base_from_world, render_snapshot, write_snapshot  # noqa: E402
 from bikvil_synth.world import generate_one  # noqa: E402
