@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 import msgspec
-import numpy as np
 import typer
 
 from bikvil_shared import topics

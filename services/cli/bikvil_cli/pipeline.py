@@ -6,9 +6,6 @@ the task in simulation by remote command. Everything on the bus is recorded to M
 """
 from __future__ import annotations
 
-import json
-import os
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path

@@ -4,8 +4,8 @@ of the controller.
 Commands go to ``bikvil/controller/<robot>/cmd/<operator>`` and heartbeats to ``…/heartbeat/<operator>``: the
 operator name is part of the key, and on a secured bus the router lets a certificate use only its own common
 name there. ``start`` and ``resume`` keep a heartbeat going while they watch the state stream (the controller
-halts the arms when it stops); Ctrl-C pauses the controller. All of it through
-:class:`bikvil_shared.controller_client.ControllerClient`, which the main job uses too. ``reset`` releases a latched emergency stop.
+halts the arms when it stops); Ctrl-C pauses the controller. ``reset`` releases a latched emergency stop. All
+of it through :class:`bikvil_shared.controller_client.ControllerClient`, which the main job uses too.
 """
 from __future__ import annotations
 
