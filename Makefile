@@ -6,7 +6,7 @@ PIP = $(VENV)/bin/pip
 PACKAGES = -e proto -e shared -e services/router -e services/recorder -e services/ingest -e services/tracking \
            -e services/learner -e services/controller -e services/synth -e services/cli
 
-.PHONY: setup apt run test test-slow test-all bench schemas wheelhouse images clean
+.PHONY: setup apt run test test-slow test-all test-long bench schemas wheelhouse images clean
 
 $(VENV)/.done: proto/pyproject.toml shared/pyproject.toml $(wildcard services/*/pyproject.toml) requirements-dev.txt | apt
 	$(PY) -m venv $(VENV)
@@ -33,14 +33,18 @@ run: setup
 # fast tier (unit, service, one e2e; <= 10 min on 2 cores): everything not marked slow or docker
 PYTEST = $(VENV)/bin/python -m pytest -q -p no:cacheprovider
 test: setup
-	$(PYTEST) tests -m "not slow and not docker" --timeout=900
+	$(PYTEST) tests -m "not slow and not docker and not long" --timeout=900
 	$(HANDPOSE_VENV)/bin/python -m pytest tests/handpose -q --timeout=600 -p no:cacheprovider
 
-# slow tier: full-pipeline e2e, Docker (tier 2), fault matrix, long randomised runs, the browser
+# slow tier: Docker (tier 2), the fault matrix on trajectories, long randomised runs, the browser, recordings
 test-slow: setup
-	$(PYTEST) tests -m "slow or docker" --timeout=1800
+	$(PYTEST) tests -m "(slow or docker) and not long" --timeout=1800
 
 test-all: test test-slow
+
+# long tier (not in CI: hours on 2 cores): the fault matrix through perception, the ten-demo pour-water e2e
+test-long: setup
+	$(PYTEST) tests -m long --timeout=7200
 
 bench: setup
 	$(VENV)/bin/python bench/run.py

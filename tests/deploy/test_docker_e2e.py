@@ -289,6 +289,7 @@ def _missing_for_pipeline() -> list[str]:
     return need
 
 
+@pytest.mark.long   # six 640×480 demos through mask-free perception in containers: most of an hour on 2 cores
 def test_place_spoon_end_to_end(stack, tmp_path):
     """6 rendered place-spoon bundles (640×480) over HTTP → perception → model on bikvil/task/<task>/model
     (separate client) → controller by remote command succeeds; then 6 trajectory uploads of the same style →

@@ -262,7 +262,8 @@ def test_kill9_learner_mid_job_loses_no_demo(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)
+@pytest.mark.long
+@pytest.mark.timeout(1800)
 def test_kill9_tracking_mid_job_loses_no_demo(tmp_path):
     """Rendered bundles through perception; tracking dies while tracking a demo and is restarted."""
     files = synth(tmp_path / "synth", FAULT_DEMOS)
@@ -457,6 +458,7 @@ def test_fault_one_kill_trajectories(tmp_path, victim):
 #: Known failure (open): tracking SIGKILLed while tracking a demo, restarted, sent the frames again three times;
 #: the restarted tracker never tracked that demo (the other demos are learned), see docs/reliability.md.
 @pytest.mark.slow
+@pytest.mark.long
 @pytest.mark.timeout(1800)
 @pytest.mark.parametrize("victim", [pytest.param("tracking", marks=pytest.mark.xfail(
     reason="a demo re-sent to a restarted tracker is not tracked (open, docs/reliability.md)", strict=False)),
@@ -474,6 +476,7 @@ def test_fault_matrix_trajectories(tmp_path, victim):
 
 
 @pytest.mark.slow
+@pytest.mark.long
 @pytest.mark.timeout(3600)
 @pytest.mark.parametrize("victim", ["tracking", "handpose"])
 def test_fault_matrix_bundles(tmp_path, victim):
