@@ -100,3 +100,19 @@ def test_service_on_the_bus(bus_env, make_bus, fixture_demo):
     finally:
         proc.terminate()
         assert proc.wait(20) == 0
+
+
+def test_frames_sent_again_while_queued_are_queued_once(make_bus, fixture_demo):
+    """Ingest re-sends a demo's frames after its stage deadline; while the demo waits or is processed the copy is
+    not queued again (a restarted service busy with one demo would otherwise redo it over and over)."""
+    from bikvil_handpose.__main__ import HandposeService
+    from bikvil_handpose.settings import HandposeSettings
+
+    fb, _ = fixture_demo
+    svc = HandposeService(make_bus("handpose"), HandposeSettings())   # worker not started: jobs wait
+    for _ in range(3):
+        svc.on_frames("k", fb)
+    assert svc.worker.pending() == 1
+    import msgspec
+    svc.on_frames("k", msgspec.structs.replace(fb, demo="other"))
+    assert svc.worker.pending() == 2
