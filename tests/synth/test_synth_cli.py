@@ -73,6 +73,7 @@ def test_out_must_be_a_folder(app, tmp_path):
 
 def test_missing_renderer_is_reported_clearly(app, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "bikvil_synth.render", None)  # makes the import fail
+    monkeypatch.setitem(sys.modules, "bikvil_synth.bundle_writer", None)   # (which imports the renderer)
     r = run(app, "synth", "pour_water", "--demos", "1", "--out", str(tmp_path))
     assert r.exit_code == cli.BAD_INPUT
     assert "bikvil_synth.render is not available" in r.output and "--trajectories-only" in r.output
