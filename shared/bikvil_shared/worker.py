@@ -9,6 +9,9 @@ are dropped (they are re-sent: nothing on the bus is lost by a restart).
     w.put(frames)          # from a bus callback
     w.stop()
 
+``key``: jobs with the same key as one queued or in hand are not queued again (``put`` returns False): a demo's
+frames re-sent after a deadline while the demo waits or is processed are not processed twice.
+
 ``batch=True``: ``handle`` gets a list: the job and every job that arrives within ``batch_wait`` seconds after it
 (the learner learns a burst of demos once).
 """
@@ -18,7 +21,7 @@ import logging
 import queue
 import threading
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Hashable
 
 log = logging.getLogger("bikvil.worker")
 
@@ -28,8 +31,11 @@ _STOP = object()
 class Worker:
     def __init__(self, name: str, handle: Callable[[Any], None],
                  on_error: Callable[[Any, BaseException], None] | None = None, batch: bool = False,
-                 batch_wait: float = 0.0):
+                 batch_wait: float = 0.0, key: Callable[[Any], Hashable] | None = None):
         self.name = name
+        self.key = key
+        self._keys: set = set()            # keys of the jobs queued or in hand
+        self._keys_lock = threading.Lock()
         self.handle = handle
         self.on_error = on_error
         self.batch, self.batch_wait = batch, float(batch_wait)
@@ -42,9 +48,17 @@ class Worker:
         self._thread.start()
         return self
 
-    def put(self, job: Any) -> None:
-        """Queue ``job`` (never blocks)."""
+    def put(self, job: Any) -> bool:
+        """Queue ``job`` (never blocks); False, and nothing queued, when a job of the same ``key`` is queued or in
+        hand."""
+        if self.key is not None:
+            k = self.key(job)
+            with self._keys_lock:
+                if k in self._keys:
+                    return False
+                self._keys.add(k)
         self._q.put(job)
+        return True
 
     def pending(self) -> int:
         """Jobs queued or in hand, not finished yet."""
@@ -97,5 +111,9 @@ class Worker:
                         log.exception("%s: error handler failed", self.name)
             finally:
                 self.done += 1
+                if self.key is not None:
+                    with self._keys_lock:
+                        for j in (work if self.batch else [work]):
+                            self._keys.discard(self.key(j))
                 for _ in range(n):
                     self._q.task_done()

@@ -112,3 +112,24 @@ def test_worker_batches_a_burst():
     assert wait_for(lambda: w.pending() == 0, 10)
     assert sum(got, []) == [1, 2]
     w.stop()
+
+
+def test_worker_with_a_key_queues_a_job_once_while_it_waits_or_runs():
+    started, gate, done = threading.Event(), threading.Event(), []
+
+    def handle(job):
+        started.set()
+        gate.wait(10)
+        done.append(job)
+
+    w = Worker("keyed", handle, key=lambda job: job[0]).start()
+    assert w.put(("d0", 1))
+    assert started.wait(10)                       # d0 is in hand
+    assert not w.put(("d0", 2))                   # the same demo again: not queued
+    assert w.put(("d1", 1)) and not w.put(("d1", 2))   # another demo once, then it waits: not queued again
+    gate.set()
+    assert wait_for(lambda: w.pending() == 0, 10)
+    assert done == [("d0", 1), ("d1", 1)]
+    assert w.put(("d0", 3))                       # finished: the same key is new work again
+    assert wait_for(lambda: w.pending() == 0, 10) and done[-1] == ("d0", 3)
+    w.stop()

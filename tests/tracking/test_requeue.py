@@ -17,7 +17,3 @@ def test_a_demo_sent_again_while_queued_is_queued_once(make_bus, tmp_path):
     for first in range(0, other.T, 2):
         svc.on_batch("k", encode_frames(other, first, 2))
     assert svc.worker.pending() == 2                          # another demo is queued as usual
-    svc._queued.clear()                                       # once tracked (or failed), a later send is new work
-    for first in range(0, f.T, 2):
-        svc.on_batch("k", encode_frames(f, first, 2))
-    assert svc.worker.pending() == 3

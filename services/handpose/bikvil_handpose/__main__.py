@@ -9,7 +9,6 @@ Demos whose hand keypoints came with the bundle (``hands_given``) are left to in
 from __future__ import annotations
 
 import logging
-import threading
 import sys
 
 import numpy as np
@@ -37,9 +36,8 @@ class HandposeService:
     def __init__(self, bus: Bus, settings: HandposeSettings):
         self.bus, self.settings = bus, settings
         self.frames = FrameAssembler(max_pending=settings.max_pending_demos)
-        self.worker = Worker("handpose", self._process_once, on_error=self._on_error)
-        self._queued: set[tuple[str, str]] = set()   # demos queued or being processed (a re-send waits for them)
-        self._lock = threading.Lock()
+        self.worker = Worker("handpose", self.process, on_error=self._on_error,
+                             key=lambda buf: (buf.head.task, buf.head.demo))   # a re-send is not queued twice
 
     def start(self) -> None:
         self.worker.start()
@@ -69,21 +67,8 @@ class HandposeService:
             self._fail(fb.task, fb.demo, str(e))
             return
         self._progress(fb.task, fb.demo, "receiving", len(buf.rgb), buf.head.total)
-        if buf.complete:
-            job = (fb.task, fb.demo)
-            with self._lock:
-                if job in self._queued:   # ingest re-sent the frames after its deadline while we work on them
-                    log.info("demo %s/%s: frames again while it is queued or processed; not queued twice", *job)
-                    return
-                self._queued.add(job)
-            self.worker.put(buf)
-
-    def _process_once(self, buf: DemoFrameBuffer) -> None:
-        try:
-            self.process(buf)
-        finally:
-            with self._lock:
-                self._queued.discard((buf.head.task, buf.head.demo))
+        if buf.complete and not self.worker.put(buf):   # ingest re-sent the frames while we work on them
+            log.info("demo %s/%s: frames again while it is queued or processed; not queued twice", fb.task, fb.demo)
 
     def _on_error(self, buf: DemoFrameBuffer, e: BaseException) -> None:
         h = buf.head

@@ -38,12 +38,12 @@ class TrackingService:
         self.models = ModelCache(self.s.don.checkpoint_dir or root / "don")
         self.store = CanonicalStore(root / "tracking" / "canonical")
         self.frames = FrameAssembler(self.s.max_frames, max_pending=1000, timeout_s=self.s.assembly_timeout_s)
-        self.worker = Worker("tracking", self._track, on_error=self._on_error)
+        self.worker = Worker("tracking", self._track, on_error=self._on_error,
+                             key=lambda buf: (buf.head.task, buf.head.demo))   # a re-send is not queued twice
         self._lock = threading.Lock()
         self.processed: list[str] = []
         self.skipped: list[str] = []
         self._members: set[str] = set()  # tracking replicas seen alive by the liveliness subscriber
-        self._queued: set[tuple[str, str]] = set()  # demos queued or being tracked (a re-send is not queued twice)
 
     # -- bus side ---------------------------------------------------------------------------------
     def start(self) -> "TrackingService":
@@ -98,26 +98,16 @@ class TrackingService:
         for old in self.frames.dropped[:]:
             self.frames.dropped.remove(old)
             log.warning("demo %s/%s: frames stopped arriving; dropped", *old)
-        if buf.complete:
-            job = (b.task, b.demo)
-            with self._lock:
-                if job in self._queued:   # ingest re-sent the frames after its deadline while we work on them
-                    log.info("demo %s/%s: frames again while it is queued or tracked; not queued twice", *job)
-                    return
-                self._queued.add(job)
-            self.worker.put(buf)
+        if buf.complete and not self.worker.put(buf):   # ingest re-sent the frames while we work on them
+            log.info("demo %s/%s: frames again while it is queued or tracked; not queued twice", b.task, b.demo)
 
     # -- worker side ------------------------------------------------------------------------------
     def _track(self, buf: DemoFrameBuffer) -> None:
         h = buf.head
-        try:
-            if not self.owns(h.task, h.demo):
-                self.skipped.append(f"{h.task}/{h.demo}")
-                return
-            self.run(demo_frames(buf))
-        finally:
-            with self._lock:
-                self._queued.discard((h.task, h.demo))
+        if not self.owns(h.task, h.demo):
+            self.skipped.append(f"{h.task}/{h.demo}")
+            return
+        self.run(demo_frames(buf))
 
     def _on_error(self, buf: DemoFrameBuffer, e: BaseException) -> None:
         h = buf.head
