@@ -56,3 +56,16 @@ def transform(R: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
 def to_local(R: np.ndarray, o: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Express world points in a frame (R, o): x_local = Rᵀ (x − o)."""
     return (np.asarray(x) - np.asarray(o)) @ np.asarray(R)
+
+
+def align_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking direction ``a`` to direction ``b`` (3×3; Rodrigues about a × b)."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    v, cos = np.cross(a, b), float(a @ b)
+    sin = float(np.linalg.norm(v))
+    if sin < 1e-12:
+        return np.eye(3) if cos > 0 else rotation_about(np.cross(a, [1.0, 0, 0]) if abs(a[0]) < 0.9
+                                                        else np.cross(a, [0, 1.0, 0]), np.pi)
+    k = v / sin
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + sin * Kx + (1 - cos) * Kx @ Kx

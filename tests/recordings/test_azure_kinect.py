@@ -131,3 +131,38 @@ def test_cli_imports_the_real_file_scaled(tmp_path):
         (_i, rgb, depth, _m), = list(b.frames())
         assert rgb.shape == (360, 640, 3) and 0.5 < np.isfinite(depth).mean()
         assert b.meta.objects == [("mug", "cup")]
+
+
+def test_the_mug_perceived_as_a_cup_stands_upright_on_the_table(kinect_bundle):
+    """Scene perception on the real snapshot with a task whose model has one `cup` (the reference: pour_water's
+    first synthetic demo): the mug is found and its pose stands upright on the table (its z axis, the
+    reference's table normal, along the snapshot's table normal within 5°). The camera's pose in the base frame
+    comes from the table (a robot has it from its kinematics): base z = the table normal, x = the camera's view
+    along the table."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tracking"))
+    from scene_truth import refs_and_points
+
+    from bikvil_tracking.scene import perceive
+    from bikvil_tracking.settings import TrackingSettings
+    _res, K, rgb, depth = kinect_bundle
+    s = TrackingSettings()
+    s.masks.max_depth_m, s.masks.plane_inlier_m = 0.8, 0.005   # the table, not the wall 1-3 m behind the mug
+    n, d = _table_plane(depth, K, s.masks)
+    x = np.array([0.0, 0.0, 1.0]) - n[2] * n                      # the view direction along the table
+    x /= np.linalg.norm(x)
+    B = np.eye(4)
+    B[:3, :3] = np.stack([x, np.cross(n, x), n])                  # rows: base axes in the camera frame
+    B[:3, 3] = [0.0, 0.0, 0.9]
+    _sd0, refs, _carry = refs_and_points("pour_water")
+    p = perceive(rgb, depth, K, B, [("cup", "cup")], {"cup": refs["cup"]}, s=s)
+    assert set(p.found) == {"cup"}
+    pose = np.asarray(p.scene().objects[0].pose).reshape(4, 4)
+    tilt = np.degrees(np.arccos(np.clip(pose[2, 2], -1, 1)))      # object z against base z = the table normal
+    assert tilt < 5.0, f"the cup is tilted by {tilt:.1f}° against the table"
+    mug = p.masks[p.found["cup"].cluster]
+    ys, xs = np.nonzero(mug)
+    inside = (xs >= 255) & (xs <= 592) & (ys >= 366) & (ys <= 668)   # the mug of the colour image
+    assert inside.mean() > 0.9

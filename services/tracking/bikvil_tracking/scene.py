@@ -41,6 +41,8 @@ from scipy.spatial import cKDTree
 from bikvil_proto.common import NDArray
 from bikvil_proto.controller import Scene, SceneObject
 
+from bikvil_shared.geometry import align_rotation
+
 from .lift import masked_cloud
 from .masks import DepthSegmenter, MaskError, depth_points
 from .pipeline import CanonicalRef
@@ -80,6 +82,10 @@ class SceneSettings:
     free_tol_m: float = 0.01         #: a point violates free space when the camera sees this far behind it (m)
     table_tol_m: float = 0.001       #: ... or this far behind it where the pixel is bare table (m)
     refine_flip: bool = False        #: ... also tries the object turned by 180° (an axis registered the wrong way)
+    upright: bool = True             #: objects of a new scene stand on the table as they stood in the first
+                                     #: demo's frame 0: the registration is turned so that the reference's table
+                                     #: normal is the snapshot's (no tilt; a round object's free ICP tilts a
+                                     #: partial view, 38° on the real Azure Kinect mug); False = free rotation
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> "SceneSettings":
@@ -167,12 +173,18 @@ def segment_snapshot(depth: np.ndarray, K: np.ndarray, s: TrackingSettings, ss: 
 
 
 def _register(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, up: np.ndarray, scale: np.ndarray,
-              s: TrackingSettings) -> tuple[np.ndarray, np.ndarray]:
+              s: TrackingSettings, upright: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """(M, t) with x_snapshot ≈ M x_ref + t, M = R·S, S = ``scale`` (3×3, about the reference centroid):
-    tracking's registration of the scaled reference onto the cluster's cloud."""
+    tracking's registration of the scaled reference onto the cluster's cloud. ``upright``: M is then turned by
+    the smallest rotation Q taking R·n_ref to n_snap (both table normals), about the moved centroid:
+    M' = Q M, t' = t + (M − M') c."""
     c = src.mean(axis=0)
     R0, t0 = register(c + (src - c) @ scale.T, ref.up, cloud, up, s.lift, s.don)
-    return R0 @ scale, t0 + R0 @ (c - scale @ c)
+    M, t = R0 @ scale, t0 + R0 @ (c - scale @ c)
+    if not upright or ref.up is None:
+        return M, t
+    Q = align_rotation(R0 @ np.asarray(ref.up, float), np.asarray(up, float))
+    return Q @ M, t + (M - Q @ M) @ c
 
 
 def _scale(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, plane: tuple[np.ndarray, float],
@@ -302,7 +314,7 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, base_from_camera
             if size > ss.max_cost:     # far too big or too small: not worth registering
                 continue
             scale = _scale(src, ref, clouds[k], plane, feats[k], rf, ss)
-            R, t = _register(src, ref, cloud, up, scale, s)
+            R, t = _register(src, ref, cloud, up, scale, s, ss.upright)
             R, t = free_space_refine(src, R, t, d, K, up, ss, table_px)
             reg[(n, k)] = (R, t)
             costs[n][k] = _fit_cost(src, rf, src @ R.T + t, cloud, s, ss, feats[k])
