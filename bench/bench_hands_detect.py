@@ -4,15 +4,20 @@ Run with the HANDPOSE environment's python (mediapipe, numpy<2; started from the
 ``make bench``, it re-runs itself there); it renders the demos with the MAIN environment (open3d) in a
 subprocess first:
 
-    .venv-handpose/bin/python bench/bench_hands_detect.py [--tasks T1,T2] [--demos N] [--sizes 640x480,320x240]
-                                                        [--cache DIR] [--plain]
+    .venv-handpose/bin/python bench/bench_hands_detect.py [--tasks T1,T2] [--demos N] [--seeds 0,1]
+                            [--sizes 640x480,320x240] [--cache DIR] [--plain] [--no-masks] [--set NAME=VALUE ...]
 
 Per task and image size it prints the share of held-hand frames (frames inside a ground-truth grasp interval)
 where the hand was found (after handedness assignment, lifting and short-gap filling; ``held_detected`` counts
 only frames the detector itself found), per hand and overall, and the median 2-D
 (pixels, projected joints) and 3-D (mm) keypoint errors over the held frames found, and the 3-D error of
 joint 9 (middle MCP, the joint the learner's grasp detection uses). ``--cache DIR`` keeps the
-renders (re-used when present); ``--plain`` turns the detector's crop re-detection off for comparison.
+renders (re-used when present); ``--plain`` turns the detector's crop re-detection off for comparison;
+``--no-masks`` lifts without the renderer's object masks (as on the mask-free path); ``--set`` overrides a
+handpose setting (as ``BIKVIL_HANDPOSE_<NAME>`` would). It also prints ``visible_found``: the share of frames
+where the renderer shows a hand (more than 50 hand-mask pixels) in which it was found, and the 3-D error
+split by where a row came from: ``detected`` (the detector), ``tracked`` (optical flow through detector
+misses) and ``filled`` (gap interpolation, score 0).
 Smaller sizes are the 640×480 render downscaled (INTER_AREA), as a camera at that resolution would see it.
 """
 from __future__ import annotations
@@ -33,23 +38,30 @@ HANDPOSE_PY = ROOT / ".venv-handpose" / "bin" / "python"
 DEFAULT_TASKS = "pour_water,place_spoon_1,clean_table,place_serving_tray"
 
 
-def render(out: Path, tasks: list[str], demos: int) -> None:
-    """(MAIN environment) Render demos 0..demos-1 of each task at 640×480 into ``out/<task>_<i>.npz``."""
+VISIBLE_PX = 50   # a hand is visible in a frame with more hand-mask pixels than this (as bench_perception)
+
+
+def cache_name(task: str, seed: int, i: int) -> str:
+    return f"{task}_{i}.npz" if seed == 0 else f"{task}_s{seed}_{i}.npz"
+
+
+def render(out: Path, tasks: list[str], demos: int, seeds: list[int]) -> None:
+    """(MAIN environment) Render demos 0..demos-1 of each task and seed at 640×480 into ``out``."""
     from bikvil_synth.bundle_writer import truth_arrays
     from bikvil_synth.render import render_demo
     from bikvil_synth.world import generate_one
 
-    for task in tasks:
-        for i in range(demos):
-            path = out / f"{task}_{i}.npz"
+    for task, seed, i in ((t, sd, i) for t in tasks for sd in seeds for i in range(demos)):
+            path = out / cache_name(task, seed, i)
             if path.exists():
                 continue
-            sd = generate_one(task, i, seed=0)
-            rgb, depth, mask = [], [], []
+            sd = generate_one(task, i, seed=seed)
+            rgb, depth, mask, hmask = [], [], [], []
             for fr in render_demo(sd, 640, 480, with_flow=False):
                 rgb.append(fr.rgb)
                 depth.append(np.clip(np.rint(np.nan_to_num(fr.depth, nan=0.0) * 1000), 0, 65535).astype(np.uint16))
                 mask.append(fr.mask)
+                hmask.append(fr.hand_mask)
             tr = truth_arrays(sd, 640, 480)
             held = {}
             for h in sd.hands:
@@ -58,6 +70,7 @@ def render(out: Path, tasks: list[str], demos: int) -> None:
                     b[t0:min(t1, sd.T)] = True
                 held[f"held/{h}"] = b
             np.savez_compressed(path, rgb=np.stack(rgb), depth=np.stack(depth), mask=np.stack(mask), K=tr["K"],
+                                hand_mask=np.stack(hmask),
                                 fps=np.array(sd.fps), **held,
                                 **{k: v for k, v in tr.items() if k.startswith("hands_cam/")})
             print(f"rendered {path.name} ({sd.T} frames)", file=sys.stderr)
@@ -67,8 +80,8 @@ def project(X: np.ndarray, K: np.ndarray) -> np.ndarray:
     return np.stack([K[0, 0] * X[..., 0] / X[..., 2] + K[0, 2], K[1, 1] * X[..., 1] / X[..., 2] + K[1, 2]], -1)
 
 
-def evaluate(path: Path, size: tuple[int, int], settings) -> dict:
-    """Run the handpose core on one rendered demo at ``size``; per-hand held frames found and errors."""
+def evaluate(path: Path, size: tuple[int, int], settings, use_masks: bool = True) -> dict:
+    """Run the handpose core on one rendered demo at ``size``; per-hand held/visible frames found and errors."""
     import cv2
     from bikvil_handpose.core import Intrinsics, estimate_demo
 
@@ -86,18 +99,30 @@ def evaluate(path: Path, size: tuple[int, int], settings) -> dict:
     depth_m = [np.where(d > 0, d.astype(np.float64) / 1000.0, np.nan) for d in depth]
     hands = sorted(k.split("/", 1)[1] for k in z.files if k.startswith("held/"))
     cam = Intrinsics(W, H, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
-    res = estimate_demo(list(rgb), depth_m, cam, settings, masks=list(mask), hands=hands, where=path.stem)
+    res = estimate_demo(list(rgb), depth_m, cam, settings, masks=list(mask) if use_masks else None, hands=hands,
+                        where=path.stem)
+    ids = {"left_hand": 1, "right_hand": 2}
+    hm = z["hand_mask"] if "hand_mask" in z.files else None
     out = {}
     for h in hands:
         held = z[f"held/{h}"]
         gt = z[f"hands_cam/{h}"].astype(np.float64)
         J = res.hands.get(h, np.full_like(gt, np.nan)).astype(np.float64)
-        ok = np.isfinite(J).all(axis=(1, 2)) & held
-        seen = (res.score.get(h, np.zeros(len(held))) > 0) & ok   # found by the detector, not gap-filled
+        sc = res.score.get(h, np.zeros(len(held)))
+        fin = np.isfinite(J).all(axis=(1, 2))
+        ok = fin & held
+        tr = res.tracked.get(h, np.zeros(len(held), bool))
+        seen = (sc > 0) & ok & ~tr   # found by the detector, not tracked or gap-filled
         e3 = np.linalg.norm(J[ok] - gt[ok], axis=2).ravel() * 1000
         e2 = np.linalg.norm(project(J[ok], K) - project(gt[ok], K), axis=2).ravel()
         e9 = np.linalg.norm(J[ok, 9] - gt[ok, 9], axis=1) * 1000   # the middle MCP: the learner's grasp joint
-        out[h] = dict(held=int(held.sum()), found=int(ok.sum()), detected=int(seen.sum()), e3=e3.tolist(), e2=e2.tolist(), e9=e9.tolist())
+        vis = ((hm == ids[h]).reshape(len(hm), -1).sum(axis=1) > VISIBLE_PX) if hm is not None else held
+        per_row = np.full(len(held), np.nan)
+        per_row[fin] = np.median(np.linalg.norm(J[fin] - gt[fin], axis=2), axis=1) * 1000
+        src = {"detected": fin & (sc > 0) & ~tr, "tracked": fin & tr, "filled": fin & (sc == 0)}
+        out[h] = dict(held=int(held.sum()), found=int(ok.sum()), detected=int(seen.sum()), e3=e3.tolist(),
+                      e2=e2.tolist(), e9=e9.tolist(), visible=int(vis.sum()), vis_found=int((vis & fin).sum()),
+                      **{f"rows_{k}": per_row[m & vis].tolist() for k, m in src.items()})
     return out
 
 
@@ -107,12 +132,16 @@ def main() -> int:
     ap.add_argument("--demos", type=int, default=1)
     ap.add_argument("--sizes", default="640x480,320x240")
     ap.add_argument("--cache", default=None, help="directory for the renders (kept; re-used when present)")
+    ap.add_argument("--seeds", default="0", help="world seeds (demos 0..N-1 of each)")
     ap.add_argument("--plain", action="store_true", help="detector without crop re-detection")
+    ap.add_argument("--no-masks", action="store_true", help="lift without the renderer's object masks")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a handpose setting")
     ap.add_argument("--render-only", default=None, help=argparse.SUPPRESS)  # (MAIN env) render into this dir
     a = ap.parse_args()
     tasks = [t for t in a.tasks.split(",") if t]
+    seeds = [int(x) for x in a.seeds.split(",") if x]
     if a.render_only:
-        render(Path(a.render_only), tasks, a.demos)
+        render(Path(a.render_only), tasks, a.demos, seeds)
         return 0
     try:
         import mediapipe  # noqa: F401
@@ -133,20 +162,25 @@ def main() -> int:
         cache = Path(tmp.name)
     t0 = time.perf_counter()
     subprocess.run([str(MAIN_PY), __file__, "--render-only", str(cache), "--tasks", a.tasks, "--demos",
-                    str(a.demos)], check=True)
+                    str(a.demos), "--seeds", a.seeds], check=True)
     print(f"render_time: {time.perf_counter() - t0:.1f} s")
-    s = HandposeSettings(roi_redetect=not a.plain)
+    env = {f"BIKVIL_HANDPOSE_{kv.split('=', 1)[0].upper()}": kv.split("=", 1)[1] for kv in a.set}
+    if a.plain:
+        env["BIKVIL_HANDPOSE_ROI_REDETECT"] = "false"
+    s = HandposeSettings.from_env(env)
     for size in a.sizes.split(","):
         W, H = (int(v) for v in size.split("x"))
-        all_held = all_found = 0
-        worst = 1.0
+        all_held = all_found = all_vis = all_vis_found = 0
+        worst = worst_vis = 1.0
         for task in tasks:
             agg: dict[str, dict] = {}
-            for i in range(a.demos):
-                for h, r in evaluate(cache / f"{task}_{i}.npz", (W, H), s).items():
-                    g = agg.setdefault(h, dict(held=0, found=0, detected=0, e3=[], e2=[], e9=[]))
+            for seed, i in ((sd, i) for sd in seeds for i in range(a.demos)):
+                for h, r in evaluate(cache / cache_name(task, seed, i), (W, H), s, not a.no_masks).items():
+                    g = agg.setdefault(h, {k: 0 if isinstance(v, int) else [] for k, v in r.items()})
                     for k in g:
                         g[k] += r[k]
+                    print(f"  {task} seed {seed} demo {i} {h}: visible found {r['vis_found']}/{r['visible']}, "
+                          f"held found {r['found']}/{r['held']}", flush=True)
             held = sum(g["held"] for g in agg.values())
             found = sum(g["found"] for g in agg.values())
             detected = sum(g["detected"] for g in agg.values())
@@ -164,8 +198,20 @@ def main() -> int:
             print(f"held_err2d_{task}_{W}x{H}: {np.median(e2) if e2.size else float('nan'):.1f} px")
             print(f"held_err3d_{task}_{W}x{H}: {np.median(e3) if e3.size else float('nan'):.1f} mm")
             print(f"held_err3d_joint9_{task}_{W}x{H}: {np.median(e9) if e9.size else float('nan'):.1f} mm")
+            vis = sum(g["visible"] for g in agg.values())
+            vf = sum(g["vis_found"] for g in agg.values())
+            worst_vis = min(worst_vis, vf / max(vis, 1))
+            all_vis, all_vis_found = all_vis + vis, all_vis_found + vf
+            print(f"visible_found_{task}_{W}x{H}: {100 * vf / max(vis, 1):.1f} % ({vf}/{vis})")
+            for k in ("detected", "tracked", "filled"):
+                r = np.concatenate([g[f"rows_{k}"] for g in agg.values()] + [[]])
+                print(f"visible_err3d_{k}_{task}_{W}x{H}: {np.median(r) if r.size else float('nan'):.1f} mm "
+                      f"(median over {r.size} rows of each row's median joint error; "
+                      f"p90 {np.percentile(r, 90) if r.size else float('nan'):.1f} mm)")
         print(f"held_found_all_{W}x{H}: {100 * all_found / max(all_held, 1):.1f} %")
         print(f"held_found_worst_task_{W}x{H}: {100 * worst:.1f} %")
+        print(f"visible_found_all_{W}x{H}: {100 * all_vis_found / max(all_vis, 1):.1f} %")
+        print(f"visible_found_worst_task_{W}x{H}: {100 * worst_vis:.1f} %")
     if tmp is not None:
         tmp.cleanup()
     return 0

@@ -15,19 +15,23 @@ from bikvil_shared.camera import PinholeCamera as Intrinsics  # noqa: F401 - the
 
 from .assign import HANDS, consistent_hands
 from .detect import Detection, HandDetector, HandposeError
+from .flow import grey, track_misses
 from .lift import lift_hand
 from .settings import HandposeSettings
 
 
 @dataclass
 class HandResult:
-    """Per hand: ``hands`` (T, 21, 3) float32 metres (NaN rows where not detected; short gaps between
-    detections interpolated, see ``fill_gap_frames``), ``score`` (T,) detector confidence (0 where not
-    detected, also in filled rows), ``visible`` (T, 21) joints lifted from their own depth reading."""
+    """Per hand: ``hands`` (T, 21, 3) float32 metres (NaN rows where not found; detector misses followed by
+    optical flow, see ``flow_max_frames``, and short gaps interpolated, see ``fill_gap_frames``), ``score``
+    (T,) detector confidence (``flow_score`` × the source detection's in tracked rows, 0 where not found and
+    in filled rows), ``visible`` (T, 21) joints lifted from their own depth reading, ``tracked`` (T,) rows
+    that came from optical flow."""
 
     hands: dict[str, np.ndarray] = field(default_factory=dict)
     score: dict[str, np.ndarray] = field(default_factory=dict)
     visible: dict[str, np.ndarray] = field(default_factory=dict)
+    tracked: dict[str, np.ndarray] = field(default_factory=dict)
     detections: int = 0
 
 
@@ -90,21 +94,34 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
                                 s.track_label_penalty)
     per_hand = _select_expected(per_hand, hands)
     out = HandResult(detections=sum(len(d) for d in per_frame))
+    grey_frames = [grey(f) for f in rgb] if s.flow_max_frames > 0 and any(per_hand.values()) else []
+
+    def lift(t: int, uv: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m = masks[t] if masks is not None else None
+        return lift_hand(uv, world, np.asarray(depth[t], np.float64), cam.fx, cam.fy, cam.cx, cam.cy, s, m)
+
     for name, seen in per_hand.items():
         if not seen:
             continue
         J = np.full((T, 21, 3), np.nan, np.float32)
         score = np.zeros(T, np.float32)
         vis = np.zeros((T, 21), bool)
+        tracked = np.zeros(T, bool)
         for t, d in seen.items():
-            m = masks[t] if masks is not None else None
-            X, v = lift_hand(d.uv, d.world, np.asarray(depth[t], np.float64), cam.fx, cam.fy, cam.cx, cam.cy, s, m)
+            X, v = lift(t, d.uv, d.world)
             if np.isfinite(X).all():
                 J[t], score[t], vis[t] = X, d.score, v
+        if grey_frames:
+            found = {t: d.uv for t, d in seen.items() if np.isfinite(J[t]).all()}
+            for t, (uv, src, k) in track_misses(grey_frames, found, s, f"{where} {name}").items():
+                X, v = lift(t, uv, seen[src].world)
+                palm_move = float(np.linalg.norm(X.mean(axis=0) - J[src].mean(axis=0)))
+                if np.isfinite(X).all() and palm_move <= s.flow_max_step_m * k:
+                    J[t], score[t], vis[t], tracked[t] = X, s.flow_score * seen[src].score, v, True
         if np.isfinite(J).any():
             fill_gaps(J, s.fill_gap_frames)
             fill_gaps(J, s.fill_still_gap_frames, s.fill_still_max_m)
-            out.hands[name], out.score[name], out.visible[name] = J, score, vis
+            out.hands[name], out.score[name], out.visible[name], out.tracked[name] = J, score, vis, tracked
     return out
 
 

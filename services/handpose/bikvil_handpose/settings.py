@@ -92,6 +92,27 @@ class HandposeSettings:
     at most ``fill_still_max_m``): a hand holding an object in place is often missed for a while. 0: off."""
     fill_still_max_m: float = 0.03
     """Wrist displacement across a gap (m) below which the hand counts as still for ``fill_still_gap_frames``."""
+    flow_max_frames: int = 30
+    """Frames a hand's keypoints are followed by optical flow (``flow.py``) from the nearest frame where it was
+    found, forward and backward, through detector misses (0: off). Chosen by bench/bench_hands_detect.py
+    (place_spoon_1 + pour_water, 320×240, no masks: visible hands found 85.7 % off, 94.6 % at 15, 96.9 % at 30,
+    97.4 % at 60 frames; tracked rows' median 3-D error 24 / 22 / 22 mm)."""
+    flow_window_px: int = 15
+    """Lucas-Kanade window side (pixels, at the frame's resolution): about a finger's width at 320×240."""
+    flow_levels: int = 2
+    """Pyramid levels above the frame for the flow (a held hand moves a few pixels per frame)."""
+    flow_fb_max_px: float = 1.0
+    """Forward-backward check: a keypoint whose round trip of flow ends farther than this (pixels) from where
+    it started is dropped; also the RANSAC inlier threshold of the similarity fit."""
+    flow_min_points: int = 6
+    """Fewest of the 21 keypoints passing the check (and RANSAC inliers) to continue a track."""
+    flow_max_scale_step: float = 1.2
+    """Largest change of the hand's image size between two frames (factor) before a track is given up."""
+    flow_max_step_m: float = 0.05
+    """Largest move of a tracked hand's palm centre (metres per frame of flow from its source detection): a
+    lifted tracked row farther from the detection it came from is dropped (e.g. the flow slid onto the table)."""
+    flow_score: float = 0.5
+    """A tracked row's score is this times its source detection's (lower than a detection; see ``tracked``)."""
     min_visible_joints: int = 1
     """Fewest visible joints needed to lift a detection to 3-D (otherwise the frame's row is NaN)."""
 
