@@ -40,7 +40,7 @@ VISIBLE_PX = 50                                  # a hand is visible in a frame 
 
 def render(task: str, seed: int, demos: int, W: int, H: int, cache: Path) -> list[Path]:
     """Bundle directories of demos 0..demos-1 (rendered once, then taken from the cache)."""
-    from bikvil_synth import render as rnd
+    from bikvil_synth.bundle_writer import write_bundle
     from bikvil_synth.world import demo_name, generate_one
 
     out = cache / f"{task}_s{seed}_{W}x{H}"
@@ -48,8 +48,8 @@ def render(task: str, seed: int, demos: int, W: int, H: int, cache: Path) -> lis
     for i in range(demos):
         p = out / demo_name(i)
         if not (out / f"{demo_name(i)}.truth.npz").exists():
-            rnd.write_bundle(generate_one(task, i, seed), out, fmt="dir", width=W, height=H, video=False,
-                             with_flow=False)
+            write_bundle(generate_one(task, i, seed), out, fmt="dir", width=W, height=H, video=False,
+                         with_flow=False)
         paths.append(p)
     return paths
 

@@ -167,7 +167,7 @@ class MaskPropagator:
         R, tr, inl = robust_rigid(X, Y, self.lift, self.rng)
         return (R, tr) if inl.sum() >= n else None
 
-    def _hand_motion(self, t: int, touch: np.ndarray) -> Pose | None:
+    def _hand_motion(self, t: int, touch: np.ndarray, guess: Pose | None = None) -> Pose | None:
         """Rigid motion from t-1 to t of the hand touching an object (``touch``: its skin pixels next to the
         object at t-1): trimmed ICP of the hand's depth near the object (within ``prop_hand_reach_px``) at t-1
         onto the skin's depth at t. Skin has little texture for optical flow, but its 3-D shape moves rigidly
@@ -185,7 +185,7 @@ class MaskPropagator:
         b = masked_cloud(self.depth[t], wide & self.skin_core[t], self.K, self.lift, max_points=1500)
         if a is None or b is None:
             return None
-        return icp_step(a, b, self.lift)
+        return icp_step(a, b, self.lift, [guess] if guess is not None else [])
 
     def _hypotheses(self, t: int, i: int, fwd: np.ndarray, bwd: np.ndarray, skin_t: np.ndarray) -> list[Pose]:
         """Candidate frame motions ΔT of object i from t-1 to t: its own pixels' flow, the touching hand's flow
@@ -196,16 +196,20 @@ class MaskPropagator:
         own = self._flow_motion(t, prev if self.skin_like[i] else prev & ~self.skin[t - 1], fwd, bwd,
                                 no_skin if self.skin_like[i] else skin_t)
         r = scaled_px(s.prop_hand_ring_px, self.W)
-        ring = cv2.dilate(prev.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
-        hand = self._hand_motion(t, ring.astype(bool) & self.skin[t - 1] & ~prev)
+        # around the object's last mask and where its model lies now (a hand may hide all of it)
+        m, (R, tr) = self.models[i], self.poses[i]
+        where = prev | np.isfinite(predicted_depth(m @ R.T + tr, self.K, prev.shape, 0))
+        ring = cv2.dilate(where.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
+        hand = self._hand_motion(t, ring.astype(bool) & self.skin[t - 1] & ~prev, self.last[i])
         hyps = [h for h in (own, hand, self.last[i]) if h is not None]
         return hyps + [(np.eye(3), np.zeros(3))]
 
     def _score(self, t: int, points: np.ndarray, exclude: np.ndarray) -> int:
         """Depth agreement of an object's moved model ``points`` with frame t: pixels where the observed depth
-        matches the predicted one (not in ``exclude``, the other objects' last masks: a spoon put onto the plate
-        fits the plate's depth), minus pixels where the observed surface lies behind it (the object cannot be
-        there: we would see it). Nearer observations (an occluding hand) count for neither."""
+        matches the predicted one (not in ``exclude``: the table, the other objects' last masks, a spoon put
+        onto the plate fits the plate's depth, and the skin for an object not skin-coloured, a spoon moved into the fingers fits
+        their depth), minus pixels where the observed surface lies behind it (the object cannot be there: we
+        would see it). Nearer observations (an occluding hand) count for neither."""
         sub = points[np.linspace(0, len(points) - 1, min(len(points), 3000)).astype(int)]
         zp = predicted_depth(sub, self.K, self.depth.shape[1:], 0)
         hit = np.isfinite(zp)
@@ -214,6 +218,18 @@ class MaskPropagator:
         tol = self.s.prop_depth_tol_m
         seen = z > self.lift.min_depth_m
         return int((seen & ~exclude[hit] & (np.abs(z - zp) <= tol)).sum() - (seen & (z > zp + tol)).sum())
+
+    def _not_evidence(self, i: int, ids: np.ndarray, table: np.ndarray, skin: np.ndarray) -> np.ndarray:
+        """(H, W) bool: pixels whose depth does not tell where object i is (:meth:`_score`'s ``exclude``): the
+        other objects in ``ids``, the ``table`` (a spoon slid over it fits its depth) and, unless the object
+        looks like skin, the ``skin`` (a spoon moved into the fingers fits their depth)."""
+        out = (ids > 0) & (ids != i + 1) | table
+        return out if self.skin_like[i] else out | skin
+
+    def table_pixels(self, t: int) -> np.ndarray:
+        """(H, W) bool: pixels of frame t on the table plane (not ``min_height_m`` above it)."""
+        n, off = self.plane
+        return self.X(t) @ n + off <= self.s.min_height_m
 
     def _mask(self, t: int, poses: list[Pose], skin_t: np.ndarray) -> np.ndarray:
         s = self.s
@@ -240,6 +256,7 @@ class MaskPropagator:
         skin_t = skin_mask(self.rgb[t], s)
         self.skin.append(skin_t)
         self.skin_core.append(skin_mask(self.rgb[t], s, grow=False))
+        table = self.table_pixels(t)
         poses = []
         for i, (m, pose) in enumerate(zip(self.models, self.poses)):
             cur = m @ pose[0].T + pose[1]
@@ -250,7 +267,7 @@ class MaskPropagator:
                 step = np.linalg.norm(cur @ d[0].T + d[1] - cur, axis=1).max()
                 if step > s.prop_max_speed_m_s / self.fps:
                     continue                                  # faster than a hand moves an object
-                others = (self.ids[t - 1] > 0) & (self.ids[t - 1] != i + 1)
+                others = self._not_evidence(i, self.ids[t - 1], table, skin_t)
                 sc = self._score(t, cur @ d[0].T + d[1], others)
                 if best is None or sc > best[0]:
                     best = (sc, d)
@@ -265,7 +282,11 @@ class MaskPropagator:
                 cur = m @ poses[i][0].T + poses[i][1]
                 sub = cur[np.linspace(0, len(cur) - 1, min(len(cur), 4000)).astype(int)]
                 c = refine_icp(sub, view, s.prop_icp_iterations, self.lift.icp_trim)
-                if np.linalg.norm(cur @ c[0].T + c[1] - cur, axis=1).max() >= s.prop_still_m:
+                moved_pts = cur @ c[0].T + c[1]
+                if np.linalg.norm(moved_pts - cur, axis=1).max() < s.prop_still_m:
+                    continue
+                excl = self._not_evidence(i, ids, table, skin_t)
+                if self._score(t, moved_pts, excl) > self._score(t, cur, excl):   # ICP must fit the depth better
                     poses[i] = compose(c, poses[i])
                     moved = True
             if moved:
