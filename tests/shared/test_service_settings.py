@@ -28,6 +28,19 @@ def test_tracking_short_and_group_names():
         TrackingSettings.from_env({"BIKVIL_TRACKING_REACQUIRE": "perhaps"})
 
 
+
+def test_tracking_scene_settings_through_the_loader(tmp_path):
+    from bikvil_tracking.scene import SceneSettings
+
+    f = tmp_path / "scene.toml"
+    f.write_text("max_cost = 6.5\n")
+    s = SceneSettings.from_env({"BIKVIL_SCENE_SETTINGS": str(f), "BIKVIL_SCENE_UPRIGHT": "0",
+                                "BIKVIL_SCENE_MIN_CLUSTER_PIXELS": "120"})
+    assert (s.max_cost, s.upright, s.min_cluster_pixels) == (6.5, False, 120)   # "0" is off, not a true string
+    with pytest.raises(ValueError, match="BIKVIL_SCENE_MAX_COST='lots' is not a number"):
+        SceneSettings.from_env({"BIKVIL_SCENE_MAX_COST": "lots"})
+
+
 def test_ingest_controller_recorder_bus():
     s = IngestSettings.from_env({"BIKVIL_INGEST_MAX_UPLOAD_MB": "3", "BIKVIL_INGEST_REPUBLISH_ON_START": "no"})
     assert s.max_upload_bytes == 3 << 20 and s.republish_on_start is False

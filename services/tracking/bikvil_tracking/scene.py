@@ -32,8 +32,7 @@ poses are object → robot base. The Scene's ``base_from_world`` is the identity
 from __future__ import annotations
 
 import itertools
-import os
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -41,6 +40,7 @@ from scipy.spatial import cKDTree
 from bikvil_proto.common import NDArray
 from bikvil_proto.controller import Scene, SceneObject
 
+from bikvil_shared import settings
 from bikvil_shared.geometry import align_rotation
 
 from .lift import masked_cloud
@@ -59,7 +59,7 @@ class SceneError(ValueError):
 @dataclass
 class SceneSettings:
     """Scene perception thresholds (tuned on the synthetic head-camera snapshots, bench/bench_scene.py).
-    Override with ``BIKVIL_SCENE_<FIELD>``."""
+    Override with ``BIKVIL_SCENE_<FIELD>`` (:meth:`from_env`)."""
 
     min_height_m: float = 0.002      #: object pixels lie this far above the table (a table mat is 3 mm thick)
     stack_height_m: float = 0.005    #: objects standing up rise above this (m): they are split off a flat one
@@ -89,17 +89,9 @@ class SceneSettings:
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> "SceneSettings":
-        e = os.environ if env is None else env
-        s = cls()
-        for f in fields(s):
-            v = e.get(f"BIKVIL_SCENE_{f.name.upper()}")
-            if v is not None:
-                try:
-                    setattr(s, f.name, type(getattr(s, f.name))(v))
-                except ValueError:
-                    raise ValueError(f"BIKVIL_SCENE_{f.name.upper()}={v!r} is not a "
-                                     f"{type(getattr(s, f.name)).__name__}") from None
-        return s
+        """Defaults overridden by ``BIKVIL_SCENE_<FIELD>`` or a settings file ``BIKVIL_SCENE_SETTINGS`` (the shared
+        loader, :func:`bikvil_shared.settings.load`); a bad value raises a SettingsError naming the variable."""
+        return settings.load(cls, "scene", env)
 
 
 @dataclass
