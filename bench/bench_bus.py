@@ -3,6 +3,8 @@
 Run: .venv/bin/python bench/bench_bus.py   (or `make bench`)
 Latency: ping-pong between two sessions (both joined to the router), one-way = round trip / 2.
 Throughput: one publisher (congestion control BLOCK) → one subscriber, messages/s and MB/s.
+Liveliness: a recorder process killed with SIGKILL; seconds until its token is gone for a watcher
+(tests/test_local_stack.py checks that it goes, not how soon).
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import socket
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -63,6 +66,35 @@ def throughput(a: Bus, b: Bus, size: int, n: int, key: str) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def liveliness_gone_after_kill9(bus: Bus, port: int, runs: int = 3) -> list[float]:
+    """Seconds from SIGKILL of a recorder process to its token's absence in ``bus.alive()``, ``runs`` times."""
+    env = dict(os.environ, BIKVIL_LOG_LEVEL="WARNING", BIKVIL_ZENOH_MODE="client",
+               BIKVIL_ZENOH_CONNECT=f"tcp/127.0.0.1:{port}")
+    out = []
+    for k in range(runs):
+        name = f"bench-kill-{k}"
+        with tempfile.TemporaryDirectory() as d:
+            p = subprocess.Popen([sys.executable, "-m", "bikvil_recorder", "--key", "bikvil/bench/none", "--out", d],
+                                 env=dict(env, BIKVIL_INSTANCE=name))
+            out.append(_killed(bus, p, name))
+    return out
+
+
+def _killed(bus: Bus, p: subprocess.Popen, name: str) -> float:
+    """Seconds from SIGKILL of ``p`` (once its token ``recorder/<name>`` is seen) until the token is gone."""
+    end = time.monotonic() + 60
+    while ("recorder", name) not in bus.alive("recorder", timeout=0.5):
+        if time.monotonic() > end:
+            raise RuntimeError("the recorder did not come up")
+    p.kill()
+    t0 = time.monotonic()
+    p.wait()
+    while ("recorder", name) in bus.alive("recorder", timeout=0.5):
+        if time.monotonic() - t0 > 60:
+            raise RuntimeError("the token stayed for 60 s")
+    return time.monotonic() - t0
+
+
 def main() -> None:
     port = free_port()
     router = subprocess.Popen([sys.executable, "-m", "bikvil_router", "--listen", f"tcp/127.0.0.1:{port}"],
@@ -81,6 +113,9 @@ def main() -> None:
             print(f"bus_latency_{label}_p99: {p99:.0f} us")
             print(f"bus_throughput_{label}: {rate:.0f} msg/s")
             print(f"bus_throughput_{label}_bytes: {rate * size / 1e6:.1f} MB/s")
+        gone = liveliness_gone_after_kill9(a, port)
+        print(f"liveliness_gone_after_kill9_median: {statistics.median(gone):.2f} s")
+        print(f"liveliness_gone_after_kill9_max: {max(gone):.2f} s")
     finally:
         a.close()
         b.close()

@@ -18,6 +18,9 @@ the kinematic plant and with the MuJoCo plant stepping beside it (1 ms physics s
 deadlines (a cycle finishing after its period ended), missed while driving the arms (running or braking), and the
 cycle's median / p99 / max. ``--rt-priority N`` runs the loop under SCHED_FIFO priority N (root).
 Safety (``--safety-runs 1000``): the randomised runs of tests/controller/safety.py and their counts.
+Service (``--service-seconds 5``, ``--watchdog-runs 5``): the controller service as a process on a router (what
+tests/controller/test_service.py drives): its state rate (Hz) over that many seconds, and how long after the last
+heartbeat it heard the watchdog (default 0.08 s timeout) halted a run (service clock; ≈ timeout + one period).
 Prints ``name: value unit`` lines.
 """
 from __future__ import annotations
@@ -168,6 +171,65 @@ def realtime(robot: Robot, plant_kind: str, seconds: float, rate: float, rt_prio
             "reproductions_done": runs.get("done", 0), "reproductions_failed": runs.get("failed", 0)}
 
 
+def service_figures(seconds: float, runs: int) -> dict[str, float]:
+    """State rate of the controller service and its watchdog's halt after the last heartbeat (see module doc)."""
+    import socket
+
+    import handmade as hm
+    from bikvil_shared.bus import Bus
+    from bikvil_shared.config import BusConfig
+    from bikvil_shared.controller_client import ControllerClient
+
+    def until(cond, timeout: float, what: str) -> None:
+        end = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > end:
+                raise RuntimeError(f"timed out waiting for {what}")
+            time.sleep(0.01)
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ep = f"tcp/127.0.0.1:{port}"
+    env = dict(os.environ, BIKVIL_ZENOH_CONNECT=ep, BIKVIL_ZENOH_MODE="peer", BIKVIL_LOG_LEVEL="WARNING")
+    procs = [subprocess.Popen([sys.executable, "-m", "bikvil_router", "--listen", ep], env=env)]
+    bus = None
+    try:
+        def listening() -> bool:
+            with socket.socket() as s:
+                return s.connect_ex(("127.0.0.1", port)) == 0
+        until(listening, 30, "the router")
+        procs.append(subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", "armar6bench"], env=env))
+        bus = Bus("bench-operator", BusConfig(mode="peer", connect=[ep]), announce=False)
+        c = ControllerClient(bus, "armar6bench", "bench")
+        until(lambda: c.states, 60, "the controller's state stream")
+        n0, t0 = len(c.states), time.monotonic()
+        time.sleep(seconds)   # the measurement window
+        out = {"service_state_rate": (len(c.states) - n0) / (time.monotonic() - t0)}
+        model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
+        c.load(model=model)
+        halts = []
+        for _ in range(runs):
+            c.set_scene(hm.scene_of(world))
+            with c.heartbeat():
+                n = len(c.states)
+                c._command_beating("start")
+                until(lambda: any(st.state == "running" for st in c.states[n:]), 30, "the run")
+            until(lambda: c.last.halted_at > 0, 10, "the watchdog")
+            halts.append(1e3 * (c.last.halted_at - c.last.last_heartbeat))
+            c.stop()
+            until(lambda: c.last.state == "stopped", 10, "stopped")
+        out["service_watchdog_halt_median_ms"] = statistics.median(halts)
+        out["service_watchdog_halt_max_ms"] = max(halts)
+        return out
+    finally:
+        if bus is not None:
+            bus.close()
+        for p in reversed(procs):
+            p.terminate()
+            p.wait(10)
+
+
 def video(robot: Robot, task: str, path: str) -> None:
     from bikvil_controller.mujoco_plant import MujocoPlant
     from bikvil_controller.render import RenderUnavailable, VideoRecorder
@@ -202,6 +264,8 @@ def main() -> int:
     ap.add_argument("--plants", default="kinematic,mujoco", help="plants of the real-time run")
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the real-time loop (0: off)")
     ap.add_argument("--safety-runs", type=int, default=1000, help="randomised safety runs (0: none)")
+    ap.add_argument("--service-seconds", type=float, default=5.0, help="state-rate window of the service (0: none)")
+    ap.add_argument("--watchdog-runs", type=int, default=5, help="watchdog halts measured on the service")
     a = ap.parse_args()
     solvers = [x for x in a.solvers.split(",") if x]
     if a.video:
@@ -229,6 +293,9 @@ def main() -> int:
         for k in sorted(counts):
             print(f"safety_{k}: {counts[k]}")
         print(f"safety_wall: {time.perf_counter() - t0:.1f} s")
+    if a.service_seconds > 0:
+        for k, v in service_figures(a.service_seconds, a.watchdog_runs).items():
+            print(f"{k}: {v:.1f} Hz" if k.endswith("rate") else f"{k}: {v:.1f} ms")
     for kind in [p for p in a.plants.split(",") if p] if a.realtime > 0 else []:
         print(f"realtime_load_{kind}: {os.getloadavg()[0]:.2f} (1-min load average, {os.cpu_count()} cores)")
         r = realtime(robot, kind, a.realtime, a.rate, a.rt_priority)

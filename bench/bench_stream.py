@@ -10,6 +10,9 @@ crosses it. Reported: frames sent, received and recorded (lost = sent − receiv
 back from its MCAP file), the publish-to-receive latency (median, p99, max, in ms; ``header.stamp`` is the
 sender's ``time.time()`` at put, the same clock as the receiver's), and the same run without the recorder, so
 the recorder's added latency is the difference. Goal (performance issue): no frame lost, p99 ≤ 5 ms.
+Replay: the recording put back through ``bikvil_recorder.replay`` into a callback: at the recorded rate, how late
+each message is against its schedule (median, p99, max in ms; tests/test_recorder.py checks only that none is
+early), and as fast as possible (messages/s).
 """
 from __future__ import annotations
 
@@ -133,6 +136,26 @@ def run(port: int, seconds: float, fps: float, w: int, h: int, record_dir: Path 
             "max_ms": ms[-1]}
 
 
+def replay_figures(record_dir: Path) -> dict:
+    """Lateness (ms) of each replayed message at speed 1 against the recorded schedule; messages/s at speed 0."""
+    from bikvil_recorder.mcapio import read, recordings
+    from bikvil_recorder.replay import replay, schedule
+
+    late, n, t_fast = [], 0, 0.0
+    for f in recordings(record_dir):
+        due = [d for d, _ in schedule(read(f), 1.0)]
+        stamps: list[float] = []
+        t0 = time.monotonic()
+        replay(f, lambda k, d: stamps.append(time.monotonic() - t0), speed=1.0)
+        late += [1e3 * (s - d) for s, d in zip(stamps, due)]
+        t0 = time.monotonic()
+        n += replay(f, lambda k, d: None, speed=0)
+        t_fast += time.monotonic() - t0
+    late.sort()
+    return {"median_ms": statistics.median(late), "p99_ms": late[min(len(late) - 1, int(0.99 * len(late)))],
+            "max_ms": late[-1], "fast_msgs_per_s": n / t_fast}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0)
@@ -155,6 +178,7 @@ def main() -> None:
         results = {}
         with tempfile.TemporaryDirectory() as d:
             results["with_recorder"] = run(port, a.seconds, a.fps, w, h, Path(d))
+            rp = replay_figures(Path(d))
         results["without_recorder"] = run(port, a.seconds, a.fps, w, h, None)
         for label, r in results.items():
             print(f"stream_{label}: {a.size} @ {a.fps:g} fps for {a.seconds:g} s, "
@@ -165,6 +189,9 @@ def main() -> None:
         print(f"stream_frames_lost_with_recorder: {w_['sent'] - w_['received']} (recorder missed "
               f"{w_['sent'] - (w_['recorded'] or 0)})")
         print(f"stream_added_latency_p99_by_recorder_ms: {w_['p99_ms'] - wo['p99_ms']:.2f}")
+        print(f"replay_lateness_at_recorded_rate: median {rp['median_ms']:.2f} ms, p99 {rp['p99_ms']:.2f} ms, "
+              f"max {rp['max_ms']:.2f} ms")
+        print(f"replay_as_fast_as_possible: {rp['fast_msgs_per_s']:.0f} msg/s")
     finally:
         router.terminate()
         router.wait(30)
