@@ -7,12 +7,13 @@ import time
 
 
 def wait_for(cond, timeout=5.0, interval=0.02):
-    """Poll ``cond()`` until it is truthy; return whether it became so within ``timeout`` seconds (monotonic)."""
+    """Poll ``cond()`` until it is truthy; return whether it became so within ``timeout`` seconds (monotonic).
+    The one poll loop of the tests: every wait on a condition goes through it."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if cond():
             return True
-        time.sleep(interval)
+        time.sleep(interval)   # the poll interval (the condition is what is waited for)
     return bool(cond())
 
 
@@ -42,13 +43,28 @@ def free_port() -> int:
 
 
 def wait_port(port: int, timeout: float = 10.0) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
+    """Until something accepts connections on 127.0.0.1:``port``; TimeoutError after ``timeout`` s."""
+    def listening() -> bool:
         with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout} s")
+            return s.connect_ex(("127.0.0.1", port)) == 0
+    if not wait_for(listening, timeout, interval=0.05):
+        raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout} s")
+
+
+def wait_http(url: str, proc: subprocess.Popen | None = None, timeout: float = 60.0, log=lambda: "") -> None:
+    """Until ``GET <url>/healthz`` answers 200. RuntimeError as soon as ``proc`` (the server's process) exited,
+    TimeoutError after ``timeout`` s; ``log()`` (e.g. the process's log tail) is added to either message."""
+    import httpx
+
+    def up() -> bool:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"{url}: the process exited ({proc.returncode})\n{log()}")
+        try:
+            return httpx.get(f"{url}/healthz", timeout=1).status_code == 200
+        except httpx.HTTPError:
+            return False
+    if not wait_for(up, timeout, interval=0.1):
+        raise TimeoutError(f"{url} did not come up within {timeout} s\n{log()}")
 
 
 def start_router(port: int, peers: str = "") -> subprocess.Popen:

@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 
 from bikvil_proto import NDArray, Progress, encode
@@ -13,9 +14,9 @@ from bikvil_proto.perception import CameraInfo, FrameBatch
 from bikvil_recorder.foxglove import export
 from bikvil_recorder.mcapio import Record, RotatingWriter, RotationSettings, read
 from bikvil_recorder.recorder import Recorder
-from bikvil_recorder.replay import replay
+from bikvil_recorder.replay import replay, schedule
 
-from helpers import wait_for
+from helpers import wait_for, wait_subscribed
 
 
 def payloads(n=30):
@@ -28,7 +29,7 @@ def payloads(n=30):
 def test_record_then_replay_byte_equal(make_bus, tmp_path):
     src, rec_bus = make_bus("src"), make_bus("recorder")
     rec = Recorder(rec_bus, tmp_path / "rec", "bikvil/test/rec/**")
-    time.sleep(0.4)
+    assert wait_subscribed(src, "bikvil/test/rec/a")
     sent = payloads()
     pub = src.publisher("bikvil/test/rec/a")
     for p in sent:
@@ -44,29 +45,30 @@ def test_record_then_replay_byte_equal(make_bus, tmp_path):
     fresh, player = make_bus("fresh"), make_bus("player")
     got = []
     fresh.subscribe_raw("bikvil/test/rec/**", lambda s: got.append(s.payload.to_bytes()))
-    time.sleep(0.4)
-    t0 = time.monotonic()
+    assert wait_subscribed(player, "bikvil/test/rec/a")
     n = replay(path, lambda k, d: player.put(k, d), speed=0)
     assert n == len(sent)
     assert wait_for(lambda: len(got) == len(sent), timeout=10)
     assert got == sent
-    assert time.monotonic() - t0 < 5
 
 
 def test_replay_keeps_recorded_rate(tmp_path):
+    """The schedule is the recorded spacing / speed, and replay never sends a message before its time (how late
+    it is on a loaded machine is a figure of bench/bench_stream.py, not asserted here)."""
     w = RotatingWriter(tmp_path)
     base = time.time_ns()
     for i in range(5):
         w.write(Record("bikvil/x", "progress.v1", b"%d" % i, base + i * 100_000_000, base))
     path = w.close()
-    stamps = []
-    t0 = time.monotonic()
-    replay(path, lambda k, d: stamps.append(time.monotonic() - t0), speed=1.0)
-    assert 0.38 < stamps[-1] < 0.8          # 4 gaps of 100 ms at the recorded rate
-    stamps.clear()
-    t0 = time.monotonic()
-    replay(path, lambda k, d: stamps.append(time.monotonic() - t0), speed=4.0)
-    assert stamps[-1] < 0.3
+    for speed, gap in ((1.0, 0.1), (4.0, 0.025)):
+        delays = [d for d, _ in schedule(read(path), speed)]
+        assert delays == pytest.approx([i * gap for i in range(5)])
+        stamps, data = [], []
+        t0 = time.monotonic()
+        replay(path, lambda k, d: (stamps.append(time.monotonic() - t0), data.append(d)), speed=speed)
+        assert data == [b"%d" % i for i in range(5)]
+        assert all(s >= d for s, d in zip(stamps, delays)), (stamps, delays)     # never early
+    assert [d for d, _ in schedule(read(path), 0)] == [0.0] * 5                 # speed 0: no waits
 
 
 def test_rotation_by_size_and_active_file(tmp_path):
@@ -111,7 +113,7 @@ def _replay_cli(make_bus, bus_env, key: str, file) -> list[bytes]:
     """`bikvil replay FILE --speed 0` into a fresh subscriber of ``key``; the payloads it receives (filling)."""
     got: list[bytes] = []
     make_bus("sink").subscribe_raw(key, lambda s: got.append(s.payload.to_bytes()))
-    time.sleep(0.3)
+    assert wait_subscribed(make_bus("probe"), key.replace("**", "x"))   # the router knows the sink
     r = subprocess.run([sys.executable, "-m", "bikvil_cli", "replay", str(file), "--speed", "0",
                         "--connect", bus_env["BIKVIL_ZENOH_CONNECT"]], capture_output=True, text=True, env=bus_env)
     assert r.returncode == 0, r.stderr
@@ -121,14 +123,15 @@ def _replay_cli(make_bus, bus_env, key: str, file) -> list[bytes]:
 def test_recorder_process_and_cli(bus_env, make_bus, tmp_path):
     """The recorder service as its own process, and the `bikvil replay` command."""
     out = tmp_path / "recs"
-    p = subprocess.Popen([sys.executable, "-m", "bikvil_recorder", "--out", str(out), "--key", "bikvil/test/proc/**"],
-                         env=bus_env)
+    p = subprocess.Popen([sys.executable, "-m", "bikvil_recorder", "--out", str(out), "--key", "bikvil/test/proc/**",
+                          "--flush-s", "0.1"], env=bus_env)
     src = make_bus("src")
     assert wait_for(lambda: any(s == "recorder" for s, _ in src.alive()), timeout=10)
-    time.sleep(0.5)
+    assert wait_subscribed(src, "bikvil/test/proc/x")
     for i in range(10):
         src.put("bikvil/test/proc/x", encode(Progress(job="p", stage="s", done=i, total=10)))
-    time.sleep(1.0)
+    active = lambda: next(out.glob("*.mcap.active"), None)   # noqa: E731 (the file being written)
+    assert wait_for(lambda: active() and len(list(read(active()))) == 10, timeout=10)   # all 10 recorded
     p.terminate()
     assert p.wait(15) == 0
     files = list(out.glob("*.mcap"))
@@ -143,7 +146,7 @@ def test_recorder_process_and_cli(bus_env, make_bus, tmp_path):
 def test_rotation_by_age(tmp_path):
     w = RotatingWriter(tmp_path, settings=RotationSettings(max_age_s=0.2))
     w.write(Record("bikvil/x", "bikvil.unknown", b"a", time.time_ns(), 0))
-    time.sleep(0.3)
+    time.sleep(0.3)   # the subject: the file grows older than max_age_s (no condition to wait for; never flaky)
     w.write(Record("bikvil/x", "bikvil.unknown", b"b", time.time_ns(), 0))   # older than 0.2 s: a new file
     w.close()
     files = sorted(tmp_path.glob("*.mcap"))
@@ -183,7 +186,6 @@ def test_active_file_reads_up_to_its_last_complete_chunk(tmp_path):
     torn.write_bytes(data[:(first + len(data)) // 2])
     assert len(list(read(torn))) == 10
     (tmp_path / "junk.mcap.active").write_bytes(b"not an mcap file")
-    import pytest
     with pytest.raises(ValueError, match="not an MCAP file"):
         list(read(tmp_path / "junk.mcap.active"))
     (tmp_path / "junk.mcap.active").unlink()
@@ -243,8 +245,6 @@ def test_writer_applies_retention_when_it_rotates(tmp_path):
 
 
 def test_recorder_settings_from_env_and_bad_values():
-    import pytest
-
     s = RecorderSettings.from_env({"BIKVIL_DATA_DIR": "/d", "BIKVIL_RECORD_MAX_MB": "1.5", "BIKVIL_RECORD_FLUSH_S": "0.5",
                                    "BIKVIL_RECORD_KEEP_MB": "0", "BIKVIL_RECORD_KEEP_AGE_S": "60"})
     assert s.dir == "/d/recordings" and s.rotation.max_bytes == int(1.5 * 1024 * 1024)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 
 import msgspec
 import pytest
@@ -115,7 +114,8 @@ def test_console_upload_learn_graph_run_estop(stack, browser, shot, tmp_path):
     until(lambda: "moving" in seen("arms"), "the arms moving")
     until(lambda: drv.find_elements(By.CSS_SELECTOR, "#ctl-errors tr"), "constraint errors")
     until(lambda: drv.find_elements(By.CSS_SELECTOR, "#view3d canvas"), "the 3-D view (WebGL)")
-    time.sleep(0.5)     # let the 3-D view draw a few states for the screenshot (nothing is asserted on it)
+    n = drv.execute_script("return window.__seen.n")     # the 3-D view draws a few more states for the screenshot
+    until(lambda: drv.execute_script("return window.__seen.n") >= n + 10, "ten more controller states shown")
     shot(drv, "03_running")
 
     # E-STOP: the controller halts the arms
@@ -132,8 +132,8 @@ def test_console_upload_learn_graph_run_estop(stack, browser, shot, tmp_path):
 
 
 SEEN_JS = """
-window.__seen = {state: new Set(), phase: new Set(), arms: new Set()};
-const note = () => { window.__seen.state.add(document.getElementById('ctl-state').textContent);
+window.__seen = {state: new Set(), phase: new Set(), arms: new Set(), n: 0};
+const note = () => { window.__seen.n += 1; window.__seen.state.add(document.getElementById('ctl-state').textContent);
   window.__seen.phase.add(document.getElementById('ctl-phase').textContent);
   window.__seen.arms.add(document.getElementById('ctl-arms').textContent); };
 new MutationObserver(note).observe(document.getElementById('ctl-table'), {subtree: true, childList: true,

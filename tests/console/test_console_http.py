@@ -106,7 +106,7 @@ def test_heartbeat_lease_starts_stops_and_runs_out(app, make_bus):
 
     def stopped():
         n = len(beats)
-        time.sleep(0.2)          # no new beat over 10 periods: the heartbeat stopped (a condition, polled)
+        time.sleep(0.2)          # the subject: no new beat over 10 periods means the heartbeat stopped (polled)
         return len(beats) == n
 
     assert app.post(f"/v1/console/controller/{ROBOT}/heartbeat", headers=auth()).json()["lease_s"] == 0.3

@@ -2,7 +2,6 @@
 import json
 import subprocess
 import sys
-import time
 
 import msgspec
 import pytest
@@ -11,6 +10,8 @@ from typer.testing import CliRunner
 
 import handmade as hm
 from bikvil_controller.cli import register
+from bikvil_shared import topics
+from helpers import wait_queryable
 
 ROBOT = "armar6c"
 
@@ -28,7 +29,7 @@ def app():
 
 @pytest.fixture
 def service(bus_env):
-    # a lenient watchdog: this test is about the CLI (test_service checks the 100 ms halt)
+    # a lenient watchdog: this test is about the CLI (test_service checks the default 0.08 s watchdog)
     p = subprocess.Popen([sys.executable, "-m", "bikvil_controller", "--robot", ROBOT, "--heartbeat-timeout", "0.5"],
                          env=bus_env)
     yield p
@@ -36,7 +37,7 @@ def service(bus_env):
     p.wait(10)
 
 
-def test_control_commands(app, service, bus_env, tmp_path):
+def test_control_commands(app, service, bus_env, make_bus, tmp_path):
     run = CliRunner()
     env = {k: bus_env[k] for k in ("BIKVIL_ZENOH_CONNECT", "BIKVIL_ZENOH_MODE")}
     model, world = hm.unimanual("p2p", {"target": [0, 0, 0.1]})
@@ -48,13 +49,10 @@ def test_control_commands(app, service, bus_env, tmp_path):
     def call(*args, operator="alice"):
         return run.invoke(app, ["control", "--operator", operator, *args, "--robot", ROBOT], env=env)
 
+    # the service is up once its command queryable is known on the bus
+    assert wait_queryable(make_bus("probe"), str(topics.CONTROLLER_CMD.key(robot=ROBOT, operator="alice")), 60)
     r = call("status")
-    for _ in range(40):  # the service may still be starting
-        if r.exit_code == 0:
-            break
-        time.sleep(0.5)
-        r = call("status")
-    assert r.exit_code == 0 and json.loads(r.stdout)["state"] == "idle"
+    assert r.exit_code == 0 and json.loads(r.stdout)["state"] == "idle", r.output
     r = call("start")
     assert r.exit_code == 1 and "refused (no_model)" in r.output
     r = call("status", operator="no/slash")

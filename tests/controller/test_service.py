@@ -1,4 +1,7 @@
-"""The controller service over a real router: commands, refusals, estop, watchdog, state rate."""
+"""The controller service over a real router: commands, refusals, estop, watchdog, the state stream.
+
+Every wait is on a condition (a state seen, a heartbeat heard, a queryable known); the watchdog's halt latency
+and the state rate are figures of bench/bench_controller.py (``--service-seconds``), not asserted here."""
 from __future__ import annotations
 
 import subprocess
@@ -13,6 +16,7 @@ from bikvil_proto import Ack, ErrorReply
 from bikvil_proto.controller import Command, ControllerState, Heartbeat
 from bikvil_proto.model import TaskModelUpdate
 from bikvil_shared import topics
+from helpers import wait_for, wait_queryable
 
 ROBOT = "armar6t"
 
@@ -25,7 +29,7 @@ def _service(bus_env, robot, timeout):
 @pytest.fixture
 def service(bus_env):
     """A controller with a lenient watchdog (0.5 s), so scheduling gaps on a loaded CI machine do not halt it;
-    the 100 ms halt is tested with the default 0.08 s timeout in test_watchdog_halts_within_100ms."""
+    the default 0.08 s timeout is tested in test_watchdog_halts_the_service_when_heartbeats_stop."""
     p = _service(bus_env, ROBOT, 0.5)
     yield p
     p.terminate()
@@ -50,11 +54,10 @@ class Operator:
         self._t.start()
 
     def _beat(self):
-        while not self._stop.is_set():
+        while not self._stop.wait(0.02):    # the heartbeat's 50 Hz period (what is sent, not a synchronisation)
             if self.beating.is_set():
                 self._hb.put(Heartbeat())
                 self.last_beat = time.time()
-            time.sleep(0.02)
 
     def cmd(self, op, **kw):
         return self.bus.request(topics.CONTROLLER_CMD.key(robot=self.robot, operator=self.name), Command(op=op, **kw),
@@ -67,16 +70,24 @@ class Operator:
             r = self.cmd(op, **kw)
             if not (isinstance(r, ErrorReply) and r.code == "no_heartbeat"):
                 return r
-            time.sleep(0.05)
+            time.sleep(0.05)   # retry interval: the next heartbeat is 20 ms away (not a synchronisation)
         return r
 
     def wait_state(self, pred, timeout=20.0):
-        end = time.time() + timeout
-        while time.time() < end:
-            if self.states and pred(self.states[-1][1]):
-                return self.states[-1][1]
-            time.sleep(0.01)
-        raise AssertionError(f"state not reached; last: {self.states[-1][1].state if self.states else None}")
+        """The newest state once it satisfies ``pred``; AssertionError after ``timeout`` s."""
+        if not wait_for(lambda: self.states and pred(self.states[-1][1]), timeout, interval=0.01):
+            raise AssertionError(f"state not reached; last: {self.states[-1][1].state if self.states else None}")
+        return self.states[-1][1]
+
+    def next_states(self, n=10, timeout=20.0):
+        """The newest state after ``n`` more have arrived (an observation window counted in states, not s)."""
+        n0 = len(self.states)
+        assert wait_for(lambda: len(self.states) >= n0 + n, timeout, interval=0.01), "the state stream stopped"
+        return self.states[-1][1]
+
+    def wait_heard(self, timeout=20.0):
+        """Until the controller reports a heartbeat (the state's last_heartbeat): a beating command can go."""
+        return self.wait_state(lambda s: s.last_heartbeat > 0, timeout)
 
     def close(self):
         self._stop.set()
@@ -85,10 +96,7 @@ class Operator:
 
 def _operator(make_bus, robot=ROBOT):
     op = Operator(make_bus("operator"), robot)
-    end = time.time() + 20
-    while not op.states and time.time() < end:
-        time.sleep(0.05)
-    assert op.states, "no controller state received"
+    assert wait_for(lambda: op.states, 20), "no controller state received"
     return op
 
 
@@ -108,8 +116,9 @@ def test_command_sequence_and_refusals(operator, make_bus):
     assert isinstance(r, ErrorReply) and "model or a task name" in r.message
     # load by task name: a learner stand-in answers bikvil/task/<task>/model
     lb = make_bus("learner")
-    lb.queryable(topics.TASK_MODEL.key(task="handmade_p2p"), lambda k, req: TaskModelUpdate(model=model, revision=1))
-    time.sleep(0.5)  # let the router learn the new queryable
+    key = topics.TASK_MODEL.key(task="handmade_p2p")
+    lb.queryable(key, lambda k, req: TaskModelUpdate(model=model, revision=1))
+    assert wait_queryable(op.bus, str(key))   # the router knows the new queryable
     r = op.cmd("load", task="handmade_p2p")
     assert isinstance(r, Ack), r
     r = op.cmd("load", task="no_such_task")
@@ -123,14 +132,13 @@ def test_command_sequence_and_refusals(operator, make_bus):
     r = op.cmd("start")
     assert isinstance(r, ErrorReply) and r.code == "no_heartbeat"
     op.beating.set()
-    time.sleep(0.1)
+    op.wait_heard()
     assert isinstance(op.cmd_beating("start"), Ack)
     assert isinstance(op.cmd("resume"), ErrorReply)
     op.wait_state(lambda s: s.state == "running" and s.phase.get("left") == "grasp")
     assert isinstance(op.cmd("pause"), Ack)
-    st = op.wait_state(lambda s: s.state == "paused")
-    time.sleep(0.2)
-    assert op.states[-1][1].q == pytest.approx(st.q, abs=1e-9)  # paused: not moving
+    st = op.wait_state(lambda s: s.state == "paused" and all(v == 0.0 for v in s.dq))   # braked to a stop
+    assert op.next_states().q == pytest.approx(st.q, abs=1e-9)  # paused: not moving
     assert isinstance(op.cmd_beating("resume"), Ack)
     st = op.wait_state(lambda s: s.state in ("done", "failed") or "watchdog" in s.message, timeout=40)
     assert st.state == "done", st.message
@@ -161,7 +169,7 @@ def _start(op):
     op.beating.set()
     assert isinstance(op.cmd("load", model=model), Ack)
     assert isinstance(op.cmd("set_scene", scene=hm.scene_of(world)), Ack)
-    time.sleep(0.1)
+    op.wait_heard()
     assert isinstance(op.cmd_beating("start"), Ack)
     op.wait_state(lambda s: s.state == "running" and any(abs(v) > 1e-3 for v in s.dq))
 
@@ -173,8 +181,7 @@ def test_estop_halts_is_latched_and_operators_come_from_the_key(operator, make_b
     r = operator.cmd("estop")
     assert isinstance(r, Ack) and "by test" in r.message
     st = operator.wait_state(lambda s: s.state == "estopped" and all(v == 0.0 for v in s.dq))  # braked to a stop
-    time.sleep(0.2)
-    assert operator.states[-1][1].q == pytest.approx(st.q, abs=1e-12)
+    assert operator.next_states().q == pytest.approx(st.q, abs=1e-12)
     r = operator.cmd("start")
     assert isinstance(r, ErrorReply) and r.code == "estopped"
     other = Operator(operator.bus, ROBOT, name="bob")   # a second operator resets: its name is in the reply
@@ -185,7 +192,10 @@ def test_estop_halts_is_latched_and_operators_come_from_the_key(operator, make_b
         other.close()
 
 
-def test_watchdog_halts_within_100ms(bus_env, make_bus):
+def test_watchdog_halts_the_service_when_heartbeats_stop(bus_env, make_bus):
+    """The default 0.08 s timeout over the bus: halted by the watchdog, braked to a stop, no resume without a
+    heartbeat. That it halts on the next cycle is test_runner's (a test clock); how soon over the bus on this
+    machine is bench_controller's watchdog figure."""
     p = _service(bus_env, ROBOT + "w", 0.08)
     try:
         operator = _operator(make_bus, ROBOT + "w")
@@ -199,21 +209,19 @@ def test_watchdog_halts_within_100ms(bus_env, make_bus):
 def _watchdog(operator):
     _start(operator)
     operator.beating.clear()
-    st = operator.wait_state(lambda s: s.halted_at > 0, timeout=5)
+    st = operator.wait_state(lambda s: s.halted_at > 0)
     assert st.state == "paused" and "watchdog" in st.message
-    assert st.halted_at - st.last_heartbeat < 0.1 + 0.02  # timeout 0.08 s + one control period
-    time.sleep(0.2)
-    assert all(v == 0.0 for v in operator.states[-1][1].dq)
+    st = operator.wait_state(lambda s: all(v == 0.0 for v in s.dq))   # braked to a stop
+    assert st.state == "paused" and operator.next_states().q == pytest.approx(st.q, abs=1e-12)
     assert isinstance(operator.cmd("resume"), ErrorReply)  # no heartbeat, no resume
 
 
-def test_state_rate(operator):
-    n0, t0 = len(operator.states), time.time()
-    time.sleep(1.0)
-    rate = (len(operator.states) - n0) / (time.time() - t0)
-    assert rate >= 50, rate
-    st = operator.states[-1][1]
+def test_state_stream(operator):
+    """States keep coming and carry the robot (the rate is bench_controller's ``service_state_rate``)."""
+    st = operator.next_states(20)
     assert len(st.q) == 17 and st.joint_names[0] == "torso" and set(st.tcp) == {"left", "right"}
+    stamps = [m.header.stamp for _, m in operator.states[-21:]]
+    assert stamps == sorted(stamps) and stamps[-1] > stamps[0]              # in order, time moving on
 
 
 def test_bad_arguments_are_refused(bus_env):

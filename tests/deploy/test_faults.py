@@ -20,7 +20,7 @@ from helpers import free_port, start_router
 from bikvil_proto import Progress
 from bikvil_shared.bus import Bus
 from bikvil_shared.config import BusConfig
-from helpers import wait_for
+from helpers import wait_for, wait_subscribed
 
 #: the deployment promise: services work again this long after the router is back
 RECONNECT_LIMIT_S = 5.0
@@ -45,7 +45,7 @@ def _pubsub_recovers(pub: Bus, sub_got: list, key: str, limit: float) -> float:
         pub.put(key, Progress(job="after", stage="restart", done=n, total=0))
         if any(m.job == "after" for m in sub_got):
             return time.monotonic() - t0
-        time.sleep(0.05)
+        time.sleep(0.05)   # the 50 ms publish interval of this measurement (not a synchronisation)
     return float("inf")
 
 
@@ -62,13 +62,13 @@ def test_router_restart_services_reconnect(mode):
         got: list[Progress] = []
         key = "bikvil/test/faults/restart"
         b.subscribe(key, lambda k, m: got.append(m), Progress)
-        time.sleep(0.5)
+        assert wait_subscribed(a, key)
         a.put(key, Progress(job="before", stage="s", done=1, total=1))
         assert wait_for(lambda: got, timeout=5), "pub/sub does not work before the restart"
 
         router.send_signal(signal.SIGKILL)             # the harshest router failure
         router.wait(10)
-        time.sleep(1.0)                                # the sessions notice the loss
+        time.sleep(1.0)   # the subject: the router stays down for a second (the sessions notice the loss)
         router = start_router(port)                    # returns once the port listens again
         t_back = time.monotonic()
         took = _pubsub_recovers(a, got, key, RECONNECT_LIMIT_S)

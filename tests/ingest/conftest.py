@@ -4,10 +4,8 @@ from __future__ import annotations
 import io
 import json
 import os
-import socket
 import subprocess
 import sys
-import time
 import zipfile
 
 import cv2
@@ -16,6 +14,7 @@ import numpy as np
 import pytest
 
 from bikvil_shared import trajectory
+from helpers import free_port, wait_http
 
 
 def _png(img: np.ndarray) -> bytes:
@@ -98,17 +97,11 @@ def traj_obj():
     return traj_demo
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class IngestProcess:
     """``python -m bikvil_ingest`` as a child process on a free port."""
 
     def __init__(self, env: dict[str, str], **settings: str):
-        self.port = _free_port()
+        self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.env = dict(env, BIKVIL_INGEST_HOST="127.0.0.1", BIKVIL_INGEST_PORT=str(self.port),
                         BIKVIL_LOG_LEVEL="WARNING", **settings)
@@ -116,17 +109,8 @@ class IngestProcess:
 
     def start(self) -> "IngestProcess":
         self.proc = subprocess.Popen([sys.executable, "-m", "bikvil_ingest"], env=self.env)
-        end = time.time() + 30
-        while time.time() < end:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"ingest exited with {self.proc.returncode}")
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        raise TimeoutError("ingest did not come up")
+        wait_http(self.url, self.proc, 30)
+        return self
 
     def env_path(self):
         from pathlib import Path

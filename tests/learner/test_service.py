@@ -2,12 +2,12 @@
 queries for the latest, a bad demo reported, kill -9 and restart reloading the stored demos."""
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import subprocess
 import sys
 import threading
-import time
 
 import pytest
 
@@ -60,21 +60,27 @@ def test_core_reports_learner_errors(tmp_path):
     assert core.latest(TASK) is None
 
 
+_starts = itertools.count()
+
+
 def _start(env):
-    return subprocess.Popen([sys.executable, "-m", "bikvil_learner"], env=dict(env, BIKVIL_INSTANCE="learner-t"),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    """The learner service as a process under a fresh instance name (``proc.instance``), so that waiting for its
+    liveliness token never mistakes a killed predecessor's token, still held by the router, for it."""
+    instance = f"learner-t{next(_starts)}"
+    p = subprocess.Popen([sys.executable, "-m", "bikvil_learner"], env=dict(env, BIKVIL_INSTANCE=instance),
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    p.instance = instance
+    return p
 
 
 def _wait_ready(bus, proc, task=TASK, timeout=30.0):
-    """Until the service answers a query on the task's model key (its subscriber is declared before)."""
-    end = time.time() + timeout
-    while time.time() < end:
+    """Until the service's liveliness token is seen (its subscribers and queryables are declared before it);
+    then its answer to a query on the task's model key."""
+    def up() -> bool:
         assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
-        try:
-            return bus.request(topics.TASK_MODEL.key(task=task), None, None, timeout=1.0)
-        except (TimeoutError, RuntimeError):
-            time.sleep(0.2)
-    raise TimeoutError("learner service did not come up")
+        return ("learner", proc.instance) in bus.alive("learner", timeout=1.0)
+    assert wait_for(up, timeout, interval=0.1), "learner service did not come up"
+    return bus.request(topics.TASK_MODEL.key(task=task), None, None, timeout=5.0)
 
 
 def test_service_end_to_end(bus_env, make_bus, tmp_path):

@@ -131,7 +131,7 @@ SERVICE = """
 import sys, time
 from bikvil_shared import service, topics
 def start(bus):
-    time.sleep(1.0)                      # slow set-up: the token must not appear before the subscriber
+    time.sleep(1.0)   # the subject: a deliberately slow set-up (the token must not appear before the subscriber)
     bus.subscribe(topics.DEMO_STATUS.all(task="rel_alive"), lambda k, m: None)
     bus.queryable(topics.LEARNER_DEMO.all(task="rel_alive"), lambda k, m: None)
 sys.exit(service.run("relalive", start))

@@ -4,10 +4,9 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import httpx
+import helpers
 from helpers import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -43,17 +42,8 @@ class Proc:
 
 
 def wait_http(url: str, proc: Proc, timeout: float = 60.0) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if proc.p.poll() is not None:
-            raise RuntimeError(f"{url}: the process exited ({proc.p.returncode}):\n{proc.text()[-3000:]}")
-        try:
-            if httpx.get(f"{url}/healthz", timeout=1).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.1)
-    raise TimeoutError(f"{url} did not come up:\n{proc.text()[-3000:]}")
+    """Until ``url/healthz`` answers (helpers.wait_http), with the process's log tail in the error."""
+    helpers.wait_http(url, proc.p, timeout, log=lambda: proc.text()[-3000:])
 
 
 def start_ingest(procs: list, env: dict, data: Path, log: Path, **settings: str) -> tuple[Proc, str]:

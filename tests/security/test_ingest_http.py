@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import socket
 import threading
-import time
 
 import httpx
 import numpy as np
@@ -188,4 +187,3 @@ def test_truncated_and_malformed_bodies(server):
                    for i in range(2)) + b"--zz--\r\n"
     r = httpx.post(url + "/v1/demos", content=two, headers=h)
     assert r.status_code == 400 and "more than one file" in r.json()["message"]
-    time.sleep(0)  # (no timing involved: every answer above is awaited)

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 
 import httpx
 import numpy as np
 import pytest
-from helpers import free_port
+from helpers import free_port, wait_http
 
 import bikvil_synth.render  # noqa: E402,F401
 
@@ -99,16 +98,7 @@ def stack(bus_env, make_bus, tmp_path):
     env = dict(bus_env, BIKVIL_INGEST_HOST="127.0.0.1", BIKVIL_INGEST_PORT=str(port), BIKVIL_LOG_LEVEL="WARNING")
     proc = subprocess.Popen([sys.executable, "-m", "bikvil_ingest"], env=env)
     url = f"http://127.0.0.1:{port}"
-    end = time.time() + 60
-    while True:
-        assert proc.poll() is None, "ingest exited"
-        try:
-            if httpx.get(f"{url}/healthz", timeout=1).status_code == 200:
-                break
-        except httpx.HTTPError:
-            pass
-        assert time.time() < end, "ingest did not come up"
-        time.sleep(0.2)
+    wait_http(url, proc, 60)
     yield url
     proc.terminate()
     proc.wait(15)

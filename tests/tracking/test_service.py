@@ -15,7 +15,7 @@ from bikvil_tracking.frames import encode_frames
 from bikvil_tracking.service import TrackingService
 from bikvil_tracking.settings import TrackingSettings
 from bikvil_tracking.sharing import owner, share_key
-from helpers import wait_subscribed
+from helpers import wait_for, wait_subscribed
 from scene import two_box_demo
 
 
@@ -102,20 +102,28 @@ def test_two_replicas_share_demos_without_doing_one_twice(bus_env, make_bus):
     logs = {n: [] for n in names}
     for n, p in zip(names, procs):
         threading.Thread(target=lambda p=p, n=n: logs[n].extend(p.stderr), daemon=True).start()
+    live: set[str] = set()
+
+    def all_up() -> bool:   # liveliness: each replica's subscribers are declared before its token
+        assert all(p.poll() is None for p in procs), {n: b"".join(v)[-2000:] for n, v in logs.items()}
+        live.update(i for _, i in client.alive("tracking", timeout=1.0))
+        return set(names) <= live
+
+    def counts(n: str) -> dict[str, int]:   # the replica's status counts (bikvil/status/tracking/<instance>)
+        return client.request(topics.SERVICE_STATUS.key(component="tracking", instance=n), None, timeout=5).counts
+
     try:
-        end = time.time() + 120  # importing torch, cv2 and sklearn takes a while on loaded machines
-        live: set[str] = set()
-        while not set(names) <= live and time.time() < end:
-            assert all(p.poll() is None for p in procs), {n: b"".join(v)[-2000:] for n, v in logs.items()}
-            time.sleep(0.5)
-            live = {i for _, i in client.alive("tracking")}
-        assert set(names) <= live, live
+        # importing torch, cv2 and sklearn takes a while on loaded machines
+        assert wait_for(all_up, 120, interval=0.5), live
         assert wait_subscribed(client, str(topics.DEMO_FRAMES.key(task=demos[0][0], demo="d0")), 30)
         for task, _ in demos:
             f, _ = two_box_demo(T=4, W=96, H=72, task=task, demo="d0")  # objects big enough for depth masks
             publish(client, f, batch=2)
         assert got.wait(lambda: len(got.tracks) >= 4, 120), f"only {len(got.tracks)} of 4 demos tracked"
-        time.sleep(2.0)  # a duplicate would arrive by now
+        # every replica has decided on every demo (tracked or skipped): no duplicate can come after this
+        assert wait_for(lambda: all(counts(n).get("demos", 0) == len(demos) for n in names), 60, interval=0.2), \
+            {n: counts(n) for n in names}
+        assert {n: counts(n).get("demos.tracked", 0) for n in names} == per, {n: counts(n) for n in names}
         by_demo = {}
         for t in got.tracks:
             by_demo.setdefault(t.task, []).append(t.header.source)

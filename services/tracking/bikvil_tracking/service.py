@@ -77,10 +77,14 @@ class TrackingService:
         except Exception:
             log.exception("could not publish progress of %s/%s", task, demo)
 
+    def count(self, what: str, stage: str = "") -> None:
+        """One more ``what`` (``what.stage``) in the instance's status counts (``bikvil/status/tracking/<instance>``)."""
+        if getattr(self.bus, "metrics", None) is not None:
+            self.bus.metrics.count(what, stage=stage)
+
     def fail(self, task: str, demo: str, message: str) -> None:
         """Give up on a demo: a DemoStatus ``failed`` with the reason (the one way failures travel)."""
-        if getattr(self.bus, "metrics", None) is not None:
-            self.bus.metrics.count("failures")
+        self.count("failures")
         try:
             self.bus.put(topics.DEMO_STATUS.key(task=task, demo=demo),
                          DemoStatus.failure(task, demo, "tracking", message, self.bus.instance))
@@ -106,6 +110,7 @@ class TrackingService:
         h = buf.head
         if not self.owns(h.task, h.demo):
             self.skipped.append(f"{h.task}/{h.demo}")
+            self.count("demos", "skipped")       # counts: demos (decided), demos.skipped, demos.tracked
             return
         self.run(demo_frames(buf))
 
@@ -155,6 +160,7 @@ class TrackingService:
             res = track_demo(f, self.s, models, self.store.load(f.task, f.objects), prog, source=self.bus.instance)
         self.bus.put(topics.DEMO_OBJECTS.key(task=f.task, demo=f.demo), res.tracks)
         self.processed.append(f"{f.task}/{f.demo}")
+        self.count("demos", "tracked")
         self.progress(f.task, f.demo, "done", 1, 1, f"{len(f.objects)} objects, {f.T} frames")
         log.info("demo %s/%s tracked: %d objects, %d frames", f.task, f.demo, len(f.objects), f.T)
 
