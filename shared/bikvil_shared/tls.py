@@ -36,6 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
+from . import settings
+
 log = logging.getLogger("bikvil.tls")
 
 #: the rules file of the source tree (images copy it to /opt/bikvil/zenoh/access.json5)
@@ -45,6 +47,16 @@ IMAGE_ACCESS = Path("/opt/bikvil/zenoh/access.json5")
 
 class TlsError(ValueError):
     """The TLS configuration cannot be used (a missing certificate, an unreadable rules file)."""
+
+
+@dataclass
+class TlsVariables:
+    """``BIKVIL_TLS_*`` as the shared loader reads them (:func:`bikvil_shared.settings.load`, service ``tls``)."""
+
+    dir: str = ""                 #: BIKVIL_TLS_DIR: the certificates' folder; empty = plain TCP
+    role: str = ""                #: BIKVIL_TLS_ROLE: which certificate (else BIKVIL_SERVICE, else the service)
+    verify_name: bool = True      #: BIKVIL_TLS_VERIFY_NAME: clients check the router's name in its certificate
+    access: str = ""              #: BIKVIL_TLS_ACCESS: the router's access rules (json5)
 
 
 @dataclass
@@ -58,15 +70,14 @@ class TlsSettings:
 
     @classmethod
     def from_env(cls, service: str = "", env: Mapping[str, str] | None = None) -> "TlsSettings | None":
-        """The settings of ``BIKVIL_TLS_*``; None when ``BIKVIL_TLS_DIR`` is not set (plain TCP)."""
+        """The settings of ``BIKVIL_TLS_*``; None when ``BIKVIL_TLS_DIR`` is not set (plain TCP). A bad value
+        (e.g. ``BIKVIL_TLS_VERIFY_NAME=maybe``) raises a SettingsError naming the variable."""
         e = os.environ if env is None else env
-        d = e.get("BIKVIL_TLS_DIR", "").strip()
-        if not d:
+        v = settings.load(TlsVariables, "tls", e)
+        if not v.dir.strip():
             return None
-        role = e.get("BIKVIL_TLS_ROLE", "").strip() or e.get("BIKVIL_SERVICE", "").strip() or service
-        verify = e.get("BIKVIL_TLS_VERIFY_NAME", "1").strip().lower() not in ("0", "false", "no", "off")
-        access = e.get("BIKVIL_TLS_ACCESS", "").strip()
-        return cls(Path(d), role, verify, Path(access) if access else None)
+        role = v.role.strip() or e.get("BIKVIL_SERVICE", "").strip() or service
+        return cls(Path(v.dir.strip()), role, v.verify_name, Path(v.access.strip()) if v.access.strip() else None)
 
     def files(self) -> dict[str, Path]:
         """ca, cert and key of the role; TlsError naming what is missing."""

@@ -71,6 +71,10 @@ def test_tls_settings_refuse_what_cannot_be_secure(tmp_path, certs):
     with pytest.raises(tls.TlsError, match="missing ca.crt, ingest.crt, ingest.key"):
         s.files()
     assert tls.TlsSettings.from_env("x", {}) is None
+    s = tls.TlsSettings.from_env("x", {"BIKVIL_TLS_DIR": str(tmp_path), "BIKVIL_TLS_VERIFY_NAME": "off"})
+    assert s.role == "x" and s.verify_name is False and s.access is None
+    with pytest.raises(ValueError, match="BIKVIL_TLS_VERIFY_NAME='maybe' is not a boolean"):
+        tls.TlsSettings.from_env("x", {"BIKVIL_TLS_DIR": str(tmp_path), "BIKVIL_TLS_VERIFY_NAME": "maybe"})
     assert tls.secure_endpoints(["tcp/router:7447", "tls/a:1"]) == ["tls/router:7447", "tls/a:1"]
     with pytest.raises(tls.TlsError, match="udp/"):
         tls.secure_endpoints(["udp/a:1"])
