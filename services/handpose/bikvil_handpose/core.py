@@ -1,8 +1,10 @@
-"""Hands of one demo in 3-D: detect per frame, make handedness consistent, lift with depth (pure but for the
-MediaPipe model, which ships inside the wheel and runs offline).
+"""Hands of one demo in 3-D: detect per frame, make handedness consistent, lift with depth, follow each hand
+through detector misses by optical flow (``flow.py``) and fill short gaps (pure but for the MediaPipe model,
+which ships inside the wheel and runs offline).
 
     result = estimate_demo(rgb_frames, depth_frames, camera, settings, masks=mask_frames, hands=["right_hand"])
-    result.hands["right_hand"]    # (T, 21, 3) float32 metres, camera frame, NaN rows where not detected
+    result.hands["right_hand"]    # (T, 21, 3) float32 metres, camera frame, NaN rows where not found
+    result.tracked["right_hand"]  # (T,) bool: rows that came from optical flow, not from the detector
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ from bikvil_shared.camera import PinholeCamera as Intrinsics  # noqa: F401 - the
 from .assign import HANDS, consistent_hands
 from .detect import Detection, HandDetector, HandposeError
 from .flow import grey, track_misses
-from .lift import lift_hand
+from .lift import PALM, lift_hand
 from .settings import HandposeSettings
 
 
@@ -113,10 +115,14 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
                 J[t], score[t], vis[t] = X, d.score, v
         if grey_frames:
             found = {t: d.uv for t, d in seen.items() if np.isfinite(J[t]).all()}
-            for t, (uv, src, k) in track_misses(grey_frames, found, s, f"{where} {name}").items():
+            flow = track_misses(grey_frames, found, s, f"{where} {name}")
+            for t, (uv, src, k) in sorted(flow.items(), key=lambda kv: kv[1][2]):   # nearest to a source first
+                prev = t - 1 if src < t else t + 1       # the row before along the track, lifted already
+                if not np.isfinite(J[prev]).all():
+                    continue                             # the track was given up there
                 X, v = lift(t, uv, seen[src].world)
-                palm_move = float(np.linalg.norm(X.mean(axis=0) - J[src].mean(axis=0)))
-                if np.isfinite(X).all() and palm_move <= s.flow_max_step_m * k:
+                if np.isfinite(X).all() and float(np.linalg.norm(X[PALM, :].mean(axis=0) - J[prev][PALM, :].mean(axis=0))) \
+                        <= s.flow_max_step_m:
                     J[t], score[t], vis[t], tracked[t] = X, s.flow_score * seen[src].score, v, True
         if np.isfinite(J).any():
             fill_gaps(J, s.fill_gap_frames)

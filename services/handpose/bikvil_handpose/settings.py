@@ -109,8 +109,8 @@ class HandposeSettings:
     flow_max_scale_step: float = 1.2
     """Largest change of the hand's image size between two frames (factor) before a track is given up."""
     flow_max_step_m: float = 0.05
-    """Largest move of a tracked hand's palm centre (metres per frame of flow from its source detection): a
-    lifted tracked row farther from the detection it came from is dropped (e.g. the flow slid onto the table)."""
+    """Largest move of a tracked hand's palm centre (mean of the palm joints, metres) from the row before it
+    along the track: a row beyond ends the track (the flow slid onto the table or the depth reads an occluder)."""
     flow_score: float = 0.5
     """A tracked row's score is this times its source detection's (lower than a detection; see ``tracked``)."""
     min_visible_joints: int = 1
