@@ -7,12 +7,19 @@ one CPU and BLAS to one thread. Prints ``name: value unit`` lines: the median wa
 (wall time per learner stage from its progress reports; cProfile own time per module — numpy's C calls show as
 builtins — and the learner functions with the largest cumulative time).
 
+One demo added to ``--demos`` (issue 16, goal ≤ 0.2 s for six; ``--scale-task`` demos): the revision after the
+n-demo one with a warm per-demo cache (``bikvil_learner.LearnCache``, as the service keeps per task), median of
+``--repeat``, beside the same n + 1 demos learned from scratch (the ratio printed, the two models compared).
+With ``--baseline REV`` a child process does the same full re-learn on ``git archive REV`` (the learner before
+the cache: every revision was a full re-learn) and the ratio is printed.
+
 Scale case (issue 16, goal ≤ 5 s per revision and ≤ 500 MB): ``--scale-demos 50`` demos of ``--scale-task``
 (place_spoon_banana: 4 objects × 300 points), one learn each in a fresh child process, which reports its wall time,
-the traced peak of the learn (tracemalloc, numpy's buffers included, a second learn) and the process's peak
-resident set (``resource.getrusage``). With ``--baseline REV`` (default ff7dc1c, the code before the speed-up) the
-same child runs on ``git archive REV`` of proto/, shared/ and services/ in a temporary directory and the ratio is
-printed; ``--baseline ''`` skips it. ``--scale-demos 0`` skips the scale case.
+the traced peak of the learn (tracemalloc, numpy's buffers included, a second learn), the process's peak
+resident set (``resource.getrusage``) and — with the cache — the 50th revision after 49 (warm cache) with the
+cache's size. With ``--baseline REV`` (default 10f8b54, the learner before the per-demo cache) the same child runs
+on ``git archive REV`` of proto/, shared/ and services/ in a temporary directory and the ratio is printed;
+``--baseline ''`` skips it. ``--scale-demos 0`` skips the scale case.
 """
 from __future__ import annotations
 
@@ -92,7 +99,8 @@ def micro(ds) -> None:
 
 
 def scale_child(task: str, n: int) -> None:
-    """Child process: one timed learn of n demos, then a traced one; prints one JSON line."""
+    """Child process: one timed learn of n demos, then a traced one, then (with the cache) the n-th revision after
+    n - 1 with a warm cache; prints one JSON line."""
     import resource
     import tracemalloc
 
@@ -100,52 +108,109 @@ def scale_child(task: str, n: int) -> None:
 
     _, ds = demos(task, n)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model = learn(ds)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     tracemalloc.start()
     learn(ds)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    out = {"wall_s": wall, "cpu_s": cpu, "traced_peak_mb": peak / 2 ** 20, "maxrss_mb": rss, "maxrss_before_mb": rss0}
+    try:
+        from bikvil_learner import LearnCache
+    except ImportError:                    # a baseline tree from before the cache
+        LearnCache = None
+    if LearnCache is not None:
+        cache = LearnCache()
+        learn(ds[:-1], cache=cache)
+        cache.sweep()
+        t0, c0 = time.perf_counter(), time.process_time()
+        learn(ds, cache=cache)
+        out["warm_wall_s"], out["warm_cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
+        cache.sweep()
+        out["cache_mb"] = cache.nbytes() / 2 ** 20
     d0 = ds[0]
-    print(json.dumps({"wall_s": wall, "traced_peak_mb": peak / 2 ** 20, "maxrss_mb": rss, "maxrss_before_mb": rss0,
-                      "objects": len(d0.points), "points": [int(v.shape[1]) for v in d0.points.values()],
-                      "constraints": sum(len(e.constraints) for e in model.edges),
+    out.update({"objects": len(d0.points), "points": [int(v.shape[1]) for v in d0.points.values()],
+                "constraints": sum(len(e.constraints) for e in model.edges),
+                "load": os.getloadavg()[0] if hasattr(os, "getloadavg") else -1.0})
+    print(json.dumps(out))
+
+
+def add_one_child(task: str, n: int, repeat: int) -> None:
+    """Child process (any revision of the learner): the from-scratch learn of n + 1 demos, median of ``repeat``."""
+    from bikvil_learner import learn
+
+    _, ds = demos(task, n + 1)
+    learn(ds)
+    times, cpu = [], []
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        learn(ds)
+        times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    print(json.dumps({"wall_s": statistics.median(times), "cpu_s": statistics.median(cpu),
                       "load": os.getloadavg()[0] if hasattr(os, "getloadavg") else -1.0}))
 
 
-def run_scale(task: str, n: int, tree: Path | None) -> dict:
-    """Run :func:`scale_child` in a fresh process on this checkout (tree None) or on an extracted older tree."""
+def run_child(args: list[str], tree: Path | None) -> dict:
+    """Run this script with ``args`` in a fresh process on this checkout (tree None) or on an extracted tree."""
     env = dict(os.environ)
     if tree is not None:
         env["PYTHONPATH"] = os.pathsep.join(str(tree / p) for p in ("proto", "shared", "services/learner",
                                                                        "services/synth"))
-    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--scale-child", "--scale-task", task,
-                          "--scale-demos", str(n)], env=env, cwd=tree or ROOT, capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), *args], env=env, cwd=tree or ROOT,
+                         capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def scale(task: str, n: int, baseline: str) -> None:
+def run_scale(task: str, n: int, tree: Path | None) -> dict:
+    """:func:`scale_child` in a fresh process on this checkout (tree None) or on an extracted older tree."""
+    return run_child(["--scale-child", "--scale-task", task, "--scale-demos", str(n)], tree)
+
+
+class Baseline:
+    """``git archive REV`` of proto/, shared/ and services/ extracted into a temporary directory."""
+
+    def __init__(self, rev: str):
+        self.rev = rev
+        self._tmp = tempfile.TemporaryDirectory(prefix="bikvil-base-")
+        arch = subprocess.run(["git", "archive", rev, "proto", "shared", "services/learner", "services/synth"],
+                              cwd=ROOT, capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", self._tmp.name], input=arch, check=True)
+        self.tree = Path(self._tmp.name)
+
+    def close(self) -> None:
+        self._tmp.cleanup()
+
+
+def scale(task: str, n: int, base: Baseline | None) -> None:
     """The scale case of issue 16, with the baseline revision measured in the same run when given."""
     new = run_scale(task, n, None)
     print(f"scale_demos: {n} count  # {task}: {new['objects']} objects, points {new['points']}")
-    print(f"scale_learn_wall: {new['wall_s']:.3f} s  # load {new['load']:.1f}; goal <= 5 s")
+    print(f"scale_learn_wall: {new['wall_s']:.3f} s  # from scratch, load {new['load']:.1f}; goal <= 5 s")
+    print(f"scale_learn_cpu: {new['cpu_s']:.3f} s  # its CPU time (what an idle core would take, about)")
+    print(f"scale_revision_warm_wall: {new['warm_wall_s']:.3f} s  # revision {n} after {n - 1} with the per-demo "
+          f"cache (the service's case); goal <= 5 s")
+    print(f"scale_revision_warm_cpu: {new['warm_cpu_s']:.3f} s  # its CPU time")
     print(f"scale_learn_traced_peak: {new['traced_peak_mb']:.1f} MB  # tracemalloc peak of one learn; goal <= 500 MB")
+    print(f"scale_cache_size: {new['cache_mb']:.1f} MB  # arrays the task's cache keeps between revisions")
     print(f"scale_process_maxrss: {new['maxrss_mb']:.1f} MB  # whole process (demos and imports included); "
           f"{new['maxrss_before_mb']:.1f} MB before the learn")
-    print(f"scale_goal_met: {int(new['wall_s'] <= 5.0 and new['traced_peak_mb'] <= 500)} bool")
-    if not baseline:
+    print(f"scale_goal_met: {int(new['wall_s'] <= 5.0 and new['traced_peak_mb'] <= 500)} bool  # wall from scratch")
+    print(f"scale_goal_met_cpu: {int(max(new['cpu_s'], new['warm_cpu_s']) <= 5.0 and new['traced_peak_mb'] <= 500)} "
+          "bool  # CPU time, from scratch and warm")
+    if base is None:
         return
-    with tempfile.TemporaryDirectory(prefix="bikvil-base-") as tmp:
-        arch = subprocess.run(["git", "archive", baseline, "proto", "shared", "services/learner", "services/synth"],
-                              cwd=ROOT, capture_output=True, check=True).stdout
-        subprocess.run(["tar", "-x", "-C", tmp], input=arch, check=True)
-        old = run_scale(task, n, Path(tmp))
-    print(f"scale_baseline_wall: {old['wall_s']:.3f} s  # {baseline}, load {old['load']:.1f}")
-    print(f"scale_baseline_traced_peak: {old['traced_peak_mb']:.1f} MB  # {baseline}")
-    print(f"scale_speedup: {old['wall_s'] / new['wall_s']:.2f} ratio  # baseline / new wall time")
+    old = run_scale(task, n, base.tree)
+    print(f"scale_baseline_wall: {old['wall_s']:.3f} s  # {base.rev}, load {old['load']:.1f}")
+    print(f"scale_baseline_cpu: {old['cpu_s']:.3f} s  # {base.rev}")
+    print(f"scale_baseline_traced_peak: {old['traced_peak_mb']:.1f} MB  # {base.rev}")
+    print(f"scale_speedup: {old['wall_s'] / new['wall_s']:.2f} ratio  # baseline / new wall time (from scratch)")
+    print(f"scale_speedup_cpu: {old['cpu_s'] / new['cpu_s']:.2f} ratio  # the same in CPU time")
+    print(f"scale_revision_speedup: {old['wall_s'] / new['warm_wall_s']:.2f} ratio  # baseline (every revision a "
+          "full re-learn) / new warm revision")
+    print(f"scale_revision_speedup_cpu: {old['cpu_s'] / new['warm_cpu_s']:.2f} ratio  # the same in CPU time")
     print(f"scale_memory_ratio: {old['traced_peak_mb'] / new['traced_peak_mb']:.2f} ratio  # baseline / new peak")
     print(f"scale_same_constraints: {int(old['constraints'] == new['constraints'])} bool  "
           f"# {new['constraints']} constraints")
@@ -158,14 +223,35 @@ def main() -> None:
     ap.add_argument("--task", default="place_spoon_1")
     ap.add_argument("--scale-demos", type=int, default=50)
     ap.add_argument("--scale-task", default="place_spoon_banana")
-    ap.add_argument("--baseline", default="ff7dc1c", help="git revision measured beside (empty: none)")
+    ap.add_argument("--baseline", default="10f8b54", help="git revision measured beside (empty: none)")
+    ap.add_argument("--only", choices=("all", "add-one", "scale"), default="all",
+                    help="add-one: only the one-new-demo case; scale: only the scale case")
     ap.add_argument("--scale-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--add-one-child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     if a.scale_child:
         scale_child(a.scale_task, a.scale_demos)
         return
+    if a.add_one_child:
+        add_one_child(a.scale_task, a.demos, a.repeat)
+        return
+    base = Baseline(a.baseline) if a.baseline else None
+    try:
+        if a.only == "all":
+            overview(a)
+        if a.only in ("all", "add-one"):
+            add_one(a.scale_task, a.demos, a.repeat, base)
+        if a.only in ("all", "scale") and a.scale_demos > 0:
+            scale(a.scale_task, a.scale_demos, base)
+    finally:
+        if base is not None:
+            base.close()
+
+
+def overview(a) -> None:
+    """The learner on ``--demos`` of ``--task``: median wall time, stages and profile."""
     from bikvil_learner import learn
 
     source, ds = demos(a.task, a.demos)
@@ -223,26 +309,49 @@ def main() -> None:
             cum[f"{module_of(filename)}.{name}"] = max(cum.get(f"{module_of(filename)}.{name}", 0.0), ct)
     for fn, ct in sorted(cum.items(), key=lambda kv: -kv[1])[1:9]:
         print(f"cumulative {fn}: {ct * 1000:.1f} ms")
-    add_one(a.scale_task, a.demos)
-    if a.scale_demos > 0:
-        scale(a.scale_task, a.scale_demos, a.baseline)
 
 
-def add_one(task: str, n: int) -> None:
-    """One new demo added to n (issue 16: ≤ 0.2 s for six): the revision's wall time after the n-demo one
-    (median of 3). The learner has no per-demo cache yet, so this is a full re-learn of n + 1 demos."""
-    from bikvil_learner import learn
+def add_one(task: str, n: int, repeat: int, base: Baseline | None) -> None:
+    """One new demo added to n (issue 16: ≤ 0.2 s for six): the revision after the n-demo one with a warm cache,
+    median of ``repeat``; the same n + 1 demos from scratch beside it (and on the baseline revision)."""
+    from bikvil_learner import LearnCache, learn
+    from bikvil_learner.service import same_model
 
     _, ds = demos(task, n + 1)
-    times = []
-    for _ in range(3):
-        learn(ds[:n])
-        t0 = time.perf_counter()
-        learn(ds)
-        times.append(time.perf_counter() - t0)
+    learn(ds)                                     # warm-up (imports, caches)
+    warm, cold, warm_cpu, cold_cpu = [], [], [], []
+    for _ in range(repeat):
+        cache = LearnCache()
+        learn(ds[:n], cache=cache)
+        cache.sweep()
+        t0, c0 = time.perf_counter(), time.process_time()
+        inc = learn(ds, cache=cache)
+        warm.append(time.perf_counter() - t0)
+        warm_cpu.append(time.process_time() - c0)
+        t0, c0 = time.perf_counter(), time.process_time()
+        full = learn(ds)
+        cold.append(time.perf_counter() - t0)
+        cold_cpu.append(time.process_time() - c0)
+    w, c = statistics.median(warm), statistics.median(cold)
+    wc, cc = statistics.median(warm_cpu), statistics.median(cold_cpu)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else -1.0
-    print(f"add_one_demo_to_{n}: {statistics.median(times):.3f} s  # {task}, load {load:.1f}; goal <= 0.2 s; "
-          "full re-learn (no per-demo cache yet)")
+    print(f"add_one_demo_to_{n}: {w:.3f} s  # {task}, revision {n + 1} with the per-demo cache warm from {n} "
+          f"(median of {repeat}, min {min(warm):.3f}), load {load:.1f}; goal <= 0.2 s")
+    print(f"add_one_demo_to_{n}_cpu: {wc:.3f} s  # its CPU time (what an idle core would take, about)")
+    print(f"add_one_from_scratch_{n + 1}: {c:.3f} s  # the same {n + 1} demos without cache (median of {repeat})")
+    print(f"add_one_from_scratch_{n + 1}_cpu: {cc:.3f} s  # its CPU time")
+    print(f"add_one_speedup: {c / w:.2f} ratio  # from scratch / with the cache (wall; CPU {cc / wc:.2f})")
+    print(f"add_one_same_model: {int(same_model(inc, full))} bool  # incremental == from scratch, bit for bit")
+    print(f"add_one_goal_met: {int(w <= 0.2)} bool  # wall")
+    print(f"add_one_goal_met_cpu: {int(wc <= 0.2)} bool  # CPU time")
+    if base is not None:
+        old = run_child(["--add-one-child", "--scale-task", task, "--demos", str(n), "--repeat", str(repeat)],
+                        base.tree)
+        print(f"add_one_baseline: {old['wall_s']:.3f} s  # {base.rev}: a full re-learn of {n + 1} (no cache), "
+              f"load {old['load']:.1f}")
+        print(f"add_one_baseline_cpu: {old['cpu_s']:.3f} s  # {base.rev}")
+        print(f"add_one_baseline_speedup: {old['wall_s'] / w:.2f} ratio  # baseline / with the cache (wall; CPU "
+              f"{old['cpu_s'] / wc:.2f})")
 
 
 if __name__ == "__main__":

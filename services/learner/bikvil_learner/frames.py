@@ -71,5 +71,14 @@ def frame_poses(frames: CandidateFrames, points: np.ndarray) -> tuple[np.ndarray
 
 
 def to_local(R: np.ndarray, o: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """x_local = Rᵀ(x − o) for frames (..., F, 3, 3), (..., F, 3) and points (..., Q, 3) → (..., F, Q, 3)."""
-    return (x[..., None, :, :] - o[..., :, None, :]) @ R          # row vectors: (x − o)ᵀ R = (Rᵀ(x − o))ᵀ
+    """x_local = Rᵀ(x − o) for frames (..., F, 3, 3), (..., F, 3) and points (..., Q, 3) → (..., F, Q, 3).
+
+    Computed as xᵀR − oᵀR, one matrix product per axis; the result is a view whose memory is laid out as
+    (..., 3, Q, F) (one plane per local axis, what :func:`bikvil_learner.pce.estimate` reads).
+    """
+    Rp = np.moveaxis(R, -1, -3)                                   # (..., 3 (i), F, 3 (j))
+    Rp = np.swapaxes(Rp, -1, -2)                                  # (..., 3 (i), 3 (j), F)
+    planes = x[..., None, :, :] @ Rp                              # (..., 3, Q, F): Σ_j x_qj R_fji
+    oR = np.einsum("...fj,...fji->...if", o, R)                   # (..., 3, F)
+    planes -= oR[..., :, None, :]
+    return np.swapaxes(np.moveaxis(planes, -3, -1), -3, -2)      # (..., F, Q, 3) view

@@ -14,6 +14,7 @@ object (the one with the largest fraction).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -56,26 +57,33 @@ def travel_steps(points: np.ndarray, velocity: float) -> np.ndarray:
 
 
 def detect(hands: dict[str, np.ndarray], points: dict[str, np.ndarray], motion: dict[str, Motion],
-           velocity: float, st: GraspSettings | None = None) -> list[Grasp]:
-    """Grasps of each hand on moving objects; ``velocity`` = the saliency speed threshold (m per step)."""
+           velocity: float, st: GraspSettings | None = None,
+           steps: Callable[[str, str], np.ndarray] | None = None,
+           travel: Callable[[str], np.ndarray] | None = None) -> list[Grasp]:
+    """Grasps of each hand on moving objects; ``velocity`` = the saliency speed threshold (m per step).
+
+    ``steps(hand, obj)`` / ``travel(obj)`` give :func:`grasp_steps` / :func:`travel_steps` (N, T) (default: computed
+    from ``hands`` and ``points``; the learner passes its per-demo cache).
+    """
     st = st or GraspSettings()
+    steps = steps or (lambda h, o: grasp_steps(hands[h], points[o], st))
+    travel = travel or (lambda o: travel_steps(points[o], velocity))
     found = []
     for h, harr in sorted(hands.items()):
         best = None
-        for o, parr in sorted(points.items()):
+        for o in sorted(points):
             if motion[o].static:
                 continue
-            steps = grasp_steps(harr, parr, st)
-            travel = travel_steps(parr, velocity)
+            on, moves = steps(h, o), travel(o)
             fr = []
             for n in range(harr.shape[0]):
-                if travel[n].any():
-                    fr.append(steps[n, travel[n]].mean())
+                if moves[n].any():
+                    fr.append(on[n, moves[n]].mean())
             if not fr:
                 continue
             f = float(np.median(fr))
             if f > st.fraction and (best is None or f > best.fraction):
-                best = Grasp(hand=h, obj=o, fraction=f, steps=steps)
+                best = Grasp(hand=h, obj=o, fraction=f, steps=on)
         if best is not None:
             found.append(best)
     return found

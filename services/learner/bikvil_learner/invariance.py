@@ -36,6 +36,11 @@ def object_poses(points: np.ndarray, canonical: np.ndarray) -> tuple[np.ndarray,
     return kabsch(src, points)
 
 
+def end_poses(end: np.ndarray, canonical: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations (N, 3, 3) and positions (N, 3) of the canonical shape fitted to end points (N, P, 3)."""
+    return kabsch(np.broadcast_to(canonical, end.shape), end)
+
+
 def mean_rotation(R: np.ndarray) -> np.ndarray:
     """Chordal mean of rotations (n, 3, 3), projected onto SO(3)."""
     U, _, Vt = np.linalg.svd(R.mean(axis=0))
@@ -68,7 +73,8 @@ class Invariance:
 
 def rank(poses: dict[str, tuple[np.ndarray, np.ndarray]], moving: list[str], static: list[str],
          diameters: dict[str, float], st: InvarianceSettings | None = None) -> Invariance:
-    """Order the moving objects by the invariance criterion. ``poses[name] = (R (N,T,3,3), p (N,T,3))``."""
+    """Order the moving objects by the invariance criterion. ``poses[name] = (R (N,T,3,3), p (N,T,3))``; only the
+    last step counts (T = 1 will do)."""
     st = st or InvarianceSettings()
     ratios: dict[tuple[str, str], tuple[float, float]] = {}
     score: dict[str, float] = {}

@@ -5,6 +5,10 @@ objects) → rough graph (every moving object under every static/virtual object 
 above it) → candidate frames and PCE per pair → truncation (empty pairs; pairs a static real master makes
 redundant) and pose constraints for free moving masters → VMPs → grasp edges, levels, coordination →
 :class:`bikvil_proto.model.TaskModel`. Every trajectory is lightly Savitzky–Golay smoothed after resampling.
+
+What a step derives from one demo alone goes through a :class:`~bikvil_learner.cache.LearnCache` (``cache=``;
+a throwaway one by default): a learner that keeps one per task re-computes only a new demo's part plus the
+cross-demo steps, and the model is the same bit for bit.
 """
 from __future__ import annotations
 
@@ -18,14 +22,15 @@ from bikvil_proto.model import (Constraint, Coordination, Edge, GraspInfo, Objec
 from bikvil_shared.trajectory import Demo
 
 from . import pme, vmp
+from .cache import LearnCache, array_key, settings_key
 from .coordination import coordinate, symmetric_fraction
 from .frames import CandidateFrames, candidate_frames, frame_poses, to_local
-from .grasp import Grasp, detect, travel_steps
-from .invariance import angle, mean_rotation, object_poses, rank
+from .grasp import Grasp, detect, grasp_steps, travel_steps
+from .invariance import angle, end_poses, mean_rotation, rank
 from .model import FrameRegistry
-from .pce import PRIORITY, Found, estimate
-from .preprocess import Prepared, prepare
-from .saliency import saliency, smooth, virtual_name, virtual_points
+from .pce import PRIORITY, Found, clusters, estimate
+from .preprocess import DemoPrep, Prepared, prepare, prepare_one
+from .saliency import judge, moving_steps, smooth, virtual_name, virtual_points
 from .settings import LearnerError, SaliencySettings, Settings
 from .truncation import levels, prune_redundant, truncate
 
@@ -33,10 +38,10 @@ Progress = Callable[[str, int, int], None]
 
 
 class _Scene:
-    """Points, canonical shapes and scales of every node (real and virtual objects), with cached frames."""
+    """Points, canonical shapes and scales of every node (real and virtual objects); demo-local results by cache."""
 
-    def __init__(self, prep: Prepared, moving: list[str], st: Settings):
-        self.prep, self.st = prep, st
+    def __init__(self, prep: Prepared, moving: list[str], st: Settings, cache: LearnCache, keys: list, sk: str):
+        self.prep, self.st, self.cache, self.keys, self.sk = prep, st, cache, keys, sk
         self.points = dict(prep.points)
         self.canonical = dict(prep.canonical)
         self.scale = dict(prep.scale)
@@ -45,19 +50,47 @@ class _Scene:
             self.points[v] = virtual_points(prep.points[m])
             self.canonical[v] = prep.canonical[m]
             self.scale[v] = prep.scale[m]
-        self._frames: dict[str, CandidateFrames] = {}
+        self._fp = {n: array_key(c) for n, c in self.canonical.items()}
+
+    def each(self, step: str, ctx: tuple, fn) -> list:
+        """``fn(n)`` for every demo n, cached under (step, demo key, settings key, *ctx)."""
+        return [self.cache.get((step, k, self.sk) + ctx, lambda n=n: fn(n)) for n, k in enumerate(self.keys)]
 
     def frames(self, name: str) -> CandidateFrames:
-        if name not in self._frames:
-            self._frames[name] = candidate_frames(name, self.canonical[name], self.st.frames)
-        return self._frames[name]
+        return self.cache.get(("frames", name, self.sk, self._fp[name]),
+                              lambda: candidate_frames(name, self.canonical[name], self.st.frames))
+
+    def labels(self, name: str) -> np.ndarray:
+        """Cluster labels of the node's canonical points (PCE)."""
+        return self.cache.get(("clusters", self.sk, self._fp[name]), lambda: clusters(
+            self.canonical[name], self.st.pce.cluster_distance * self.scale[name]))
+
+    def end_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Pose of the node's canonical shape at the last step: R (N, 1, 3, 3), p (N, 1, 3)."""
+        out = self.each("end_pose", (name, self._fp[name]),
+                        lambda n: end_poses(self.points[name][n, -1:], self.canonical[name]))
+        return np.stack([r for r, _ in out]), np.stack([p for _, p in out])
+
+    def end_frames(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate frames of the node at the last step: R (N, F, 3, 3), o (N, F, 3)."""
+        cf = self.frames(name)
+        out = self.each("end_frames", (name, self._fp[name]), lambda n: frame_poses(cf, self.points[name][n, -1]))
+        return np.stack([r for r, _ in out]), np.stack([o for _, o in out])
 
     def frame_over_time(self, name: str, f: int) -> tuple[np.ndarray, np.ndarray]:
         """Rotation (N, T, 3, 3) and origin (N, T, 3) of candidate frame f on node ``name``."""
         cf = self.frames(name)
         one = CandidateFrames(name, cf.centres[f:f + 1], cf.neighbours[f:f + 1], cf.local_coords[f:f + 1])
-        R, o = frame_poses(one, self.points[name])
-        return R[:, :, 0], o[:, :, 0]
+        out = self.each("frame_t", (name, f, self._fp[name]), lambda n: frame_poses(one, self.points[name][n]))
+        return np.stack([r[:, 0] for r, _ in out]), np.stack([o[:, 0] for _, o in out])
+
+    def frames_at(self, name: str, steps: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate frames of the node at one step per demo: R (N, F, 3, 3), o (N, F, 3)."""
+        cf = self.frames(name)
+        out = [self.cache.get(("frames_at", k, self.sk, name, t, self._fp[name]),
+                              lambda n=n, t=t: frame_poses(cf, self.points[name][n, t]))
+               for n, (k, t) in enumerate(zip(self.keys, steps))]
+        return np.stack([r for r, _ in out]), np.stack([o for _, o in out])
 
 
 def _vmp(trajs: list[np.ndarray], prep: Prepared, st: Settings):
@@ -101,8 +134,7 @@ def _grasp_info(scene: _Scene, g: Grasp, reg: FrameRegistry, joint: int) -> Gras
     N, T = g.steps.shape
     mids = [int(np.median(np.flatnonzero(g.steps[n]))) if g.steps[n].any() else T // 2 for n in range(N)]
     cf = scene.frames(g.obj)
-    pts = scene.points[g.obj]
-    R, o = frame_poses(cf, pts[np.arange(N), mids])                                # (N, F, 3, 3), (N, F, 3)
+    R, o = scene.frames_at(g.obj, mids)                                            # (N, F, 3, 3), (N, F, 3)
     ref = hand[np.arange(N), mids, joint]                                            # (N, 3)
     f = int(np.argmin(np.median(np.linalg.norm(o - ref[:, None, :], axis=-1), axis=0)))
     local = np.einsum("nji,nqj->nqi", R[:, f], hand[np.arange(N), mids] - o[:, f][:, None, :])
@@ -110,33 +142,63 @@ def _grasp_info(scene: _Scene, g: Grasp, reg: FrameRegistry, joint: int) -> Gras
     return GraspInfo(frame=idx, hand_points=NDArray.from_numpy(np.median(local, axis=0)), fraction=g.fraction)
 
 
-def learn(demos: list[Demo], settings: Settings | None = None, progress: Progress | None = None) -> TaskModel:
-    """Learn the task model of one task from its demos; :class:`LearnerError` on unusable input."""
+def _prepare(demos: list[Demo], st: Settings, cache: LearnCache, sk: str) -> tuple[Prepared, list]:
+    """Preprocessing with each demo's resampling and light Savitzky–Golay smoothing against tracking noise (the
+    perception pipeline's, paper §IV-A) cached; returns the prepared demos and their cache keys."""
+    sm = SaliencySettings(sg_window=st.preprocess.smooth_window, sg_order=st.saliency.sg_order)
+    keys: list = []
+
+    def one(i: int, d: Demo, label: str) -> DemoPrep:
+        keys.append(cache.demo_key(d, i))
+
+        def compute() -> DemoPrep:
+            p = prepare_one(d, label, st.preprocess)
+            if st.preprocess.smooth_window > st.saliency.sg_order:
+                p.points = {o: smooth(x[None], sm)[0][0] for o, x in p.points.items()}
+                p.hands = {h: smooth(x[None], sm)[0][0] for h, x in p.hands.items()}
+            return p
+        return cache.get(("prep", keys[-1], sk), compute)
+    return prepare(demos, st.preprocess, one), keys
+
+
+def learn(demos: list[Demo], settings: Settings | None = None, progress: Progress | None = None,
+          cache: LearnCache | None = None) -> TaskModel:
+    """Learn the task model of one task from its demos; :class:`LearnerError` on unusable input.
+
+    ``cache``: demo-local results kept from earlier learns of the same task (:mod:`bikvil_learner.cache`); the
+    caller sweeps it after a successful learn. The model does not depend on it.
+    """
     st = settings or Settings()
+    cache = cache if cache is not None else LearnCache(persistent=False)
+    sk = settings_key(st)
     report = progress or (lambda stage, done, total: None)
     report("preprocess", 0, 1)
-    prep = prepare(demos, st.preprocess)
-    # light Savitzky–Golay smoothing against tracking noise (the perception pipeline's, paper §IV-A)
-    sm = SaliencySettings(sg_window=st.preprocess.smooth_window, sg_order=st.saliency.sg_order)
-    if st.preprocess.smooth_window > st.saliency.sg_order:
-        prep.points = {o: smooth(p, sm)[0] for o, p in prep.points.items()}
-        prep.hands = {h: smooth(p, sm)[0] for h, p in prep.hands.items()}
+    prep, keys = _prepare(demos, st, cache, sk)
     report("preprocess", 1, 1)
 
     report("saliency", 0, 1)
-    motion = saliency(prep.points, st.saliency)
+    motion = {}
+    for o, p in prep.points.items():
+        steps = [cache.get(("motion", k, sk, o), lambda n=n: moving_steps(p[n:n + 1], st.saliency))
+                 for n, k in enumerate(keys)]
+        motion[o] = judge(np.concatenate([m for m, _ in steps]), np.concatenate([v for _, v in steps]),
+                          st.saliency)
     static = [o for o in prep.objects if motion[o].static]
     moving = [o for o in prep.objects if not motion[o].static]
-    scene = _Scene(prep, moving, st)
+    scene = _Scene(prep, moving, st, cache, keys, sk)
     statics = static + [virtual_name(m) for m in moving]
     report("saliency", 1, 1)
 
     report("grasp", 0, 1)
-    grasps = detect(prep.hands, prep.points, motion, st.saliency.velocity, st.grasp)
+    grasps = detect(prep.hands, prep.points, motion, st.saliency.velocity, st.grasp,
+                    steps=lambda h, o: np.concatenate(scene.each("grasp", (h, o), lambda n: grasp_steps(
+                        prep.hands[h][n:n + 1], prep.points[o][n:n + 1], st.grasp))),
+                    travel=lambda o: np.concatenate(scene.each("travel", (o,), lambda n: travel_steps(
+                        prep.points[o][n:n + 1], st.saliency.velocity))))
     report("grasp", 1, 1)
 
     report("invariance", 0, 1)
-    poses = {n: object_poses(scene.points[n], scene.canonical[n]) for n in statics + moving}
+    poses = {n: scene.end_pose(n) for n in statics + moving}
     inv = rank(poses, moving, statics, scene.scale, st.invariance)
     report("invariance", 1, 1)
 
@@ -146,11 +208,11 @@ def learn(demos: list[Demo], settings: Settings | None = None, progress: Progres
     for k, (M, S) in enumerate(rough):
         report("constraints", k, len(rough))
         if M not in end_frames:
-            end_frames[M] = frame_poses(scene.frames(M), scene.points[M][:, -1])   # (N, F, 3, 3), (N, F, 3)
+            end_frames[M] = scene.end_frames(M)                                    # (N, F, 3, 3), (N, F, 3)
         R, o = end_frames[M]
         local = np.swapaxes(to_local(R, o, scene.points[S][:, -1]), 0, 1)         # (F, N, P, 3)
         found[(M, S)] = estimate(local, scene.canonical[S], scene.scale[S], scene.scale[M], st.pce,
-                                 pme.fit_curve, pme.fit_surface)
+                                 pme.fit_curve, pme.fit_surface, labels=scene.labels(S))
     report("constraints", len(rough), len(rough))
 
     kept, _ = truncate(found, moving)

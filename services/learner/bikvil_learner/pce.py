@@ -51,23 +51,40 @@ def covariance(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, np.matmul(np.swapaxes(d, -1, -2), d) / max(n - 1, 1)
 
 
-def eigvals3(A: np.ndarray) -> np.ndarray:
-    """Eigenvalues, descending (..., 3), of symmetric 3×3 matrices in closed form (trigonometric method)."""
-    q = np.trace(A, axis1=-2, axis2=-1) / 3.0
-    p1 = A[..., 0, 1] ** 2 + A[..., 0, 2] ** 2 + A[..., 1, 2] ** 2
-    p2 = (A[..., 0, 0] - q) ** 2 + (A[..., 1, 1] - q) ** 2 + (A[..., 2, 2] - q) ** 2 + 2.0 * p1
+def moments(x: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """Mean (..., 3) and the six sample-covariance entries (c00, c11, c22, c01, c02, c12), each (...,), over the
+    axis -2 of x (..., N, 3) (cheaper than 3×3 matrix products per point; any memory layout)."""
+    n = x.shape[-2]
+    planes = np.moveaxis(x, (-2, -1), (0, 1))                           # (N, 3, ...) views
+    mean = planes.mean(axis=0)                                           # (3, ...)
+    d = planes - mean
+    k = 1.0 / max(n - 1, 1)
+    c = tuple(np.einsum("n...,n...->...", d[:, i], d[:, j]) * k for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2),
+                                                                              (1, 2)))
+    return np.moveaxis(mean, 0, -1), c
+
+
+def eigvals_sym(a00, a11, a22, a01, a02, a12) -> np.ndarray:
+    """Eigenvalues, descending (..., 3), of symmetric 3×3 matrices given by their six entries (..., each), in
+    closed form (trigonometric method)."""
+    q = (a00 + a11 + a22) / 3.0
+    p1 = a01 ** 2 + a02 ** 2 + a12 ** 2
+    p2 = (a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * p1
     p = np.sqrt(p2 / 6.0)
-    safe = np.where(p > 1e-30, p, 1.0)
-    B = (A - q[..., None, None] * np.eye(3)) / safe[..., None, None]
-    det = (B[..., 0, 0] * (B[..., 1, 1] * B[..., 2, 2] - B[..., 1, 2] * B[..., 2, 1])
-           - B[..., 0, 1] * (B[..., 1, 0] * B[..., 2, 2] - B[..., 1, 2] * B[..., 2, 0])
-           + B[..., 0, 2] * (B[..., 1, 0] * B[..., 2, 1] - B[..., 1, 1] * B[..., 2, 0]))   # cofactors: no LU per matrix
+    sf = np.where(p > 1e-30, p, 1.0)
+    b00, b11, b22, b01, b02, b12 = (a00 - q) / sf, (a11 - q) / sf, (a22 - q) / sf, a01 / sf, a02 / sf, a12 / sf
+    det = b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02)
     r = np.clip(det / 2.0, -1.0, 1.0)
     phi = np.arccos(r) / 3.0
     e1 = q + 2.0 * p * np.cos(phi)
     e3 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
     out = np.stack([e1, 3.0 * q - e1 - e3, e3], axis=-1)
     return np.where((p > 1e-30)[..., None], out, q[..., None])
+
+
+def eigvals3(A: np.ndarray) -> np.ndarray:
+    """Eigenvalues, descending (..., 3), of symmetric 3×3 matrices A (..., 3, 3) (:func:`eigvals_sym`)."""
+    return eigvals_sym(A[..., 0, 0], A[..., 1, 1], A[..., 2, 2], A[..., 0, 1], A[..., 0, 2], A[..., 1, 2])
 
 
 def pca(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -109,18 +126,21 @@ def _residual(t: str, sigma: np.ndarray, st: PCESettings) -> np.ndarray:
 
 
 def estimate(local_end: np.ndarray, slave_canonical: np.ndarray, s_slave: float, s_master: float,
-             st: PCESettings | None = None, fit_curve=None, fit_surface=None) -> list[Found]:
+             st: PCESettings | None = None, fit_curve=None, fit_surface=None,
+             labels: np.ndarray | None = None) -> list[Found]:
     """Constraints of a slave in a master's candidate frames from end positions ``local_end`` (F, N, P, 3).
 
     ``fit_curve`` / ``fit_surface``: the PME fitters (``X (N, 3) -> manifold``); None skips p2c / p2S.
+    ``labels``: :func:`clusters` of the slave's canonical points when known (the learner caches them).
     """
     st = st or PCESettings()
     F, N, P, _ = local_end.shape
-    mean, cov = covariance(np.swapaxes(local_end, 1, 2))                # (F, P, 3), (F, P, 3, 3)
-    sigma = np.sqrt(np.clip(eigvals3(cov), 0.0, None)) / max(s_slave, 1e-9)
+    mean, cov = moments(np.swapaxes(local_end, 1, 2))                   # (F, P, 3), six (F, P)
+    sigma = np.sqrt(np.clip(eigvals_sym(*cov), 0.0, None)) / max(s_slave, 1e-9)
     masks = classify(sigma, N, st)
     dist = np.linalg.norm(mean, axis=-1) / max(s_master, 1e-9)          # (F, P)
-    labels = clusters(slave_canonical, st.cluster_distance * s_slave)
+    if labels is None:
+        labels = clusters(slave_canonical, st.cluster_distance * s_slave)
     found: list[Found] = []
     taken = np.zeros((F, P), dtype=bool)
     for c in np.unique(labels):
@@ -139,7 +159,9 @@ def estimate(local_end: np.ndarray, slave_canonical: np.ndarray, s_slave: float,
 
 def _pca_found(t, f, p, mean, cov, sigma, score) -> Found:
     m = mean[f, p]
-    axes = np.linalg.eigh(cov[f, p])[1][:, ::-1]                      # axes only for the selected candidate
+    c00, c11, c22, c01, c02, c12 = (float(c[f, p]) for c in cov)
+    A = np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
+    axes = np.linalg.eigh(A)[1][:, ::-1]                              # axes only for the selected candidate
     if t == "p2p":
         geo = {"target": m.tolist()}
     elif t == "p2l":

@@ -109,10 +109,11 @@ class _TPS:
         return np.stack([(g * diff[:, :, i]) @ self.s for i in range(d)], axis=2) + self.a[1:].T[None]
 
 
-def _tps_system(t: np.ndarray, w: np.ndarray, lam: float) -> np.ndarray:
+def _tps_system(t: np.ndarray, w: np.ndarray, lam: float, E: np.ndarray | None = None) -> np.ndarray:
+    """The spline's linear system at parameters t; ``E`` = η(‖t_i − t_j‖) when already known."""
     n, d = t.shape
-    r = np.linalg.norm(t[:, None, :] - t[None, :, :], axis=2)
-    E = _eta(r, d)
+    if E is None:
+        E = _eta(np.linalg.norm(t[:, None, :] - t[None, :, :], axis=2), d)
     P = _poly(t)
     A = np.zeros((n + d + 1, n + d + 1))
     A[:n, :n] = E + lam * np.diag(1.0 / w)
@@ -138,14 +139,15 @@ def _gcv_lambda(t: np.ndarray, Y: np.ndarray, w: np.ndarray, lambdas, gamma: flo
         return float(min(lambdas))
     r = np.linalg.norm(t[:, None, :] - t[None, :, :], axis=2)
     E = _eta(r, d)
+    EP = np.hstack([E, _poly(t)])
     best, best_score = float(min(lambdas)), np.inf
     for lam in lambdas:
-        A = _tps_system(t, w, lam)
+        A = _tps_system(t, w, lam, E)
         try:
             inv = np.linalg.pinv(A)[:, :n]
         except np.linalg.LinAlgError:
             continue
-        H = np.hstack([E, _poly(t)]) @ inv           # fitted values = H Y
+        H = EP @ inv                                 # fitted values = H Y
         res = Y - H @ Y
         rss = float(np.sum(w[:, None] * res ** 2))
         tr = float(np.trace(H))

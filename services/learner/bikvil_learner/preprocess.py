@@ -2,11 +2,14 @@
 
 Result: :class:`Prepared`, arrays stacked over demos — objects ``(N, T, P, 3)``, hands ``(N, T, 21, 3)`` —
 with each object's canonical shape (given, else the first demo's first frame) and spatial scale s
-(object: diameter of the canonical shape; hand: ``hand_scale_factor`` × its diameter).
+(object: diameter of the canonical shape; hand: ``hand_scale_factor`` × its diameter). What one demo gives alone
+(:func:`prepare_one`: its checks, resampling, gap filling, hand diameters) is a :class:`DemoPrep`; the learner
+caches it per demo (:mod:`bikvil_learner.cache`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -35,6 +38,17 @@ class Prepared:
     @property
     def steps(self) -> int:
         return next(iter(self.points.values())).shape[1]
+
+
+@dataclass
+class DemoPrep:
+    """One demo resampled to the common number of steps T (what preprocessing derives from it alone)."""
+
+    points: dict[str, np.ndarray]           # object -> (T, P, 3)
+    hands: dict[str, np.ndarray]            # hand -> (T, 21, 3), gaps filled
+    start: dict[str, np.ndarray]            # object -> (P, 3) its resampled first step (a canonical shape)
+    hand_diameters: dict[str, list[float]]  # hand -> diameters (m) at steps 0, T // 2, T − 1
+    duration: float                         # seconds of the task segment
 
 
 def resample(time: np.ndarray, x: np.ndarray, steps: int) -> np.ndarray:
@@ -72,35 +86,67 @@ def fill_gaps(time: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 
 def diameter(x: np.ndarray, max_points: int = 600) -> float:
-    """Largest distance between two points of the cloud (subsampled beyond ``max_points``)."""
+    """Largest distance between two points of the cloud (subsampled beyond ``max_points``).
+
+    The farthest pair is found on squared distances from one matrix product, then measured directly.
+    """
     x = np.asarray(x, dtype=np.float64)
     if len(x) > max_points:
         x = x[np.linspace(0, len(x) - 1, max_points).astype(int)]
-    d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1)
-    return float(max(d.max(), 1e-6))
+    c = x - x.mean(axis=0)
+    sq = (c * c).sum(axis=1)
+    d2 = sq[:, None] + sq[None, :] - 2.0 * (c @ c.T)
+    i, j = np.unravel_index(int(np.argmax(d2)), d2.shape)
+    return float(max(np.linalg.norm(x[i] - x[j]), 1e-6))
 
 
-def prepare(demos: list[Demo], settings: PreprocessSettings | None = None) -> Prepared:
-    """Validate ``demos`` (each alone and against the first) and resample; raise :class:`LearnerError`."""
+def prepare_one(d: Demo, label: str, st: PreprocessSettings) -> DemoPrep:
+    """Check one demo alone and resample it to ``st.steps``; :class:`LearnerError` naming ``label`` and the key."""
+    for name in d.hands:
+        if name not in HAND_NAMES:
+            raise LearnerError(f"{label}: hands/{name}: unknown hand {name!r}; hands are named "
+                               f"{' and '.join(HAND_NAMES)}")
+    try:
+        validate(d, label)
+    except TrajectoryError as e:
+        raise LearnerError(str(e)) from None
+    T = st.steps
+    points = {o: resample(d.time, np.asarray(p, np.float64), T) for o, p in sorted(d.points.items())}
+    hands: dict[str, np.ndarray] = {}
+    for h in sorted(d.hands):
+        raw = np.asarray(d.hands[h], np.float64)
+        missing = float((~np.isfinite(raw).all(axis=2)).all(axis=1).mean())
+        if missing > st.max_hand_missing:
+            raise LearnerError(f"demo {d.demo!r}: hands/{h}: hand missing in {missing:.0%} of the steps "
+                               f"(more than {st.max_hand_missing:.0%})")
+        hands[h] = resample(d.time, fill_gaps(np.asarray(d.time, np.float64), raw), T)
+    return DemoPrep(points=points, hands=hands, start={o: p[0].copy() for o, p in points.items()},
+                    hand_diameters={h: [diameter(x[t]) for t in (0, T // 2, T - 1)] for h, x in hands.items()},
+                    duration=float(d.time[-1] - d.time[0]))
+
+
+def prepare(demos: list[Demo], settings: PreprocessSettings | None = None,
+            one: Callable[[int, Demo, str], DemoPrep] | None = None) -> Prepared:
+    """Validate ``demos`` (each alone and against the first) and resample; raise :class:`LearnerError`.
+
+    ``one(index, demo, label)`` gives a demo's :class:`DemoPrep` (default :func:`prepare_one`; the learner passes a
+    cached one that also smooths the trajectories). Afterwards each DemoPrep's arrays are views of the stacked
+    arrays of the result (one copy in memory): neither is written in place.
+    """
     st = settings or PreprocessSettings()
+    one = one or (lambda i, d, label: prepare_one(d, label, st))
     if not isinstance(demos, (list, tuple)) or len(demos) < max(1, st.min_demos):
         n = len(demos) if isinstance(demos, (list, tuple)) else 0
         raise LearnerError(f"need at least {max(1, st.min_demos)} demo(s), got {n}")
     if st.steps < 3:
         raise LearnerError(f"settings: preprocess.steps must be >= 3, got {st.steps}")
     names: list[str] = []
+    preps: list[DemoPrep] = []
     for i, d in enumerate(demos):
         if not isinstance(d, Demo):
             raise LearnerError(f"demo #{i}: expected a bikvil_shared.trajectory.Demo, got {type(d).__name__}")
         label = f"demo {d.demo!r}" if isinstance(d.demo, str) else f"demo #{i}"
-        for name in d.hands:
-            if name not in HAND_NAMES:
-                raise LearnerError(f"{label}: hands/{name}: unknown hand {name!r}; hands are named "
-                                   f"{' and '.join(HAND_NAMES)}")
-        try:
-            validate(d, label)
-        except TrajectoryError as e:
-            raise LearnerError(str(e)) from None
+        preps.append(one(i, d, label))
         if d.demo in names:
             raise LearnerError(f"{label}: meta: demo name used twice in this task")
         names.append(d.demo)
@@ -128,33 +174,22 @@ def prepare(demos: list[Demo], settings: PreprocessSettings | None = None) -> Pr
             raise LearnerError(f"{label}: hands/{h}: hand present in demo {has!r} only "
                                "(every demo of a task must show the same hands)")
 
-    T = st.steps
-    points = {o: np.stack([resample(d.time, np.asarray(d.points[o], np.float64), T) for d in demos])
-              for o in objects}
-    hand_arr: dict[str, np.ndarray] = {}
-    for h in hands:
-        seq = []
-        for d in demos:
-            raw = np.asarray(d.hands[h], np.float64)
-            missing = float((~np.isfinite(raw).all(axis=2)).all(axis=1).mean())
-            if missing > st.max_hand_missing:
-                raise LearnerError(f"demo {d.demo!r}: hands/{h}: hand missing in {missing:.0%} of the steps "
-                                   f"(more than {st.max_hand_missing:.0%})")
-            seq.append(resample(d.time, fill_gaps(np.asarray(d.time, np.float64), raw), T))
-        hand_arr[h] = np.stack(seq)
+    points = {o: np.stack([p.points[o] for p in preps]) for o in objects}
+    hand_arr = {h: np.stack([p.hands[h] for p in preps]) for h in hands}
+    for n, p in enumerate(preps):   # one copy in memory: each demo's arrays become views of the stacked ones
+        p.points = {o: points[o][n] for o in objects}
+        p.hands = {h: hand_arr[h][n] for h in hands}
     canonical: dict[str, np.ndarray] = {}
     for o in objects:
         given = next((d.canonical[o] for d in demos if o in d.canonical), None)
-        c = np.asarray(given if given is not None else points[o][0, 0], np.float64)
+        c = np.asarray(given if given is not None else preps[0].start[o], np.float64)
         canonical[o] = c - c.mean(axis=0)
     scale = {o: diameter(canonical[o]) for o in objects}
     for h in hands:
-        dia = [diameter(hand_arr[h][n, t]) for n in range(len(demos)) for t in (0, T // 2, T - 1)]
-        scale[h] = st.hand_scale_factor * float(np.median(dia))
+        scale[h] = st.hand_scale_factor * float(np.median([x for p in preps for x in p.hand_diameters[h]]))
     cats: dict[str, str] = {}
     for d in demos:
         for o, c in d.categories.items():
             cats.setdefault(o, c)
     return Prepared(task=first.task, demos=names, objects=objects, points=points, hands=hand_arr,
-                    canonical=canonical, scale=scale, categories=cats,
-                    durations=[float(d.time[-1] - d.time[0]) for d in demos])
+                    canonical=canonical, scale=scale, categories=cats, durations=[p.duration for p in preps])

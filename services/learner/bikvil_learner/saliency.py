@@ -55,17 +55,27 @@ class Motion:
     static: bool
 
 
-def motion(points: np.ndarray, st: SaliencySettings | None = None) -> Motion:
-    """Saliency of one object's points (N, T, P, 3)."""
+def moving_steps(points: np.ndarray, st: SaliencySettings | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Moving steps (N, T) bool and mean point speed (N, T, m per step) of points (N, T, P, 3); each demo alone."""
     st = st or SaliencySettings()
     pos, vel = smooth(points, st, axis=1)
     speed = np.linalg.norm(vel, axis=-1).mean(axis=-1)                      # (N, T)
     offset = np.abs((pos - pos[:, -1:]).mean(axis=2))                       # (N, T, 3)
     extent = np.maximum(points.max(axis=2) - points.min(axis=2), st.min_extent)   # (N, T, 3)
-    moving = (speed > st.velocity) | (offset > st.displacement * extent).any(axis=-1)
+    return (speed > st.velocity) | (offset > st.displacement * extent).any(axis=-1), speed
+
+
+def judge(moving: np.ndarray, speed: np.ndarray, st: SaliencySettings | None = None) -> Motion:
+    """The :class:`Motion` of an object from its :func:`moving_steps` over all demos."""
+    st = st or SaliencySettings()
     fixed = moving.mean(axis=1) < st.fixed_fraction
     return Motion(moving_steps=moving, speed=speed, fixed_demos=fixed,
                   static=bool(fixed.mean() >= st.static_fraction))
+
+
+def motion(points: np.ndarray, st: SaliencySettings | None = None) -> Motion:
+    """Saliency of one object's points (N, T, P, 3)."""
+    return judge(*moving_steps(points, st), st)
 
 
 def saliency(points: dict[str, np.ndarray], st: SaliencySettings | None = None) -> dict[str, Motion]:

@@ -2,6 +2,8 @@
 
 Core (:class:`LearnerCore`, no bus): keeps every demo of every task in the durable :class:`DemoStore`, re-learns a
 task, numbers its models (revisions go on counting across restarts) and diffs each model against the previous one.
+It keeps a :class:`~bikvil_learner.cache.LearnCache` per task, so a re-learn after one new demo computes only that
+demo's own part and the cross-demo steps (the model is the same as from scratch).
 
 Adapter (:class:`LearnerService`, thin): subscribes to ``topics.DEMO_TRAJECTORY`` (DemoTrajectory); the
 subscriber only validates and queues, a worker thread stores and learns — demos that arrive during a learn wait in
@@ -33,7 +35,9 @@ from bikvil_shared.config import data_dir
 from bikvil_shared.worker import Worker
 from bikvil_shared.trajectory import Demo, TrajectoryError
 
+from .cache import LearnCache
 from .diff import describe, model_diff
+from .learn import learn
 from .settings import ServiceSettings, Settings
 from .store import Added, DemoStore
 
@@ -49,12 +53,15 @@ def same_model(a: TaskModel, b: TaskModel) -> bool:
 class LearnerCore:
     """Store, learn, number and diff — everything of the service but the bus."""
 
-    def __init__(self, store: DemoStore, learn_fn: Callable | None = None, source: str = "learner"):
-        if learn_fn is None:
-            from . import learn as learn_fn
+    def __init__(self, store: DemoStore, learn_fn: Callable | None = None, source: str = "learner",
+                 settings: Settings | None = None):
+        """``learn_fn(demos, progress=)`` replaces the learner (no cache then); else :func:`bikvil_learner.learn`
+        with ``settings`` (default ``Settings()``) and a per-task cache."""
         self.store = store
         self.learn_fn = learn_fn
+        self.settings = settings
         self.source = source
+        self.caches: dict[str, LearnCache] = {}   #: task -> the demo-local results of its last learn
         self._latest: dict[str, TaskModelUpdate] = {}
         self._lock = threading.Lock()
 
@@ -84,7 +91,12 @@ class LearnerCore:
         demos = [d for d in self.store.demos(task) if d.demo not in set(exclude)]
         if not demos:
             raise ValueError(f"task {task!r} has no demos")
-        model: TaskModel = self.learn_fn(demos, progress=progress)
+        if self.learn_fn is not None:
+            model: TaskModel = self.learn_fn(demos, progress=progress)
+        else:
+            cache = self.caches.setdefault(task, LearnCache())
+            model = learn(demos, self.settings, progress=progress, cache=cache)
+            cache.sweep()                 # keep only what this learn used (removed or replaced demos go)
         prev = self.latest(task)
         if prev is not None and same_model(prev.model, model):
             return prev          # nothing changed: no new revision, nothing stored, nothing to publish
@@ -353,10 +365,8 @@ def start(bus, root=None, settings: ServiceSettings | None = None,
     """Start the learner service on ``bus`` (store under ``BIKVIL_DATA_DIR/learner``); returns its stop function.
 
     Settings not given are read by ``Settings.load()`` (``BIKVIL_LEARNER_*``, ``BIKVIL_LEARNER_SETTINGS``)."""
-    from .learn import learn
     st = learner_settings or Settings.load()
-    core = LearnerCore(DemoStore(root or data_dir() / "learner"), source=bus.instance,
-                       learn_fn=lambda demos, progress=None: learn(demos, st, progress=progress))
+    core = LearnerCore(DemoStore(root or data_dir() / "learner"), source=bus.instance, settings=st)
     svc = LearnerService(bus, core, settings or st.service)
     svc.start()
     return svc.stop
