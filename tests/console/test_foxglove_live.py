@@ -67,7 +67,9 @@ async def _session(port: int, bus, model, scene):
 
     state_key = str(topics.CONTROLLER_STATE.key(robot=ROBOT))
     frames_key = str(topics.DEMO_FRAMES.key(task=model.task, demo="d1"))
-    want = {f"{state_key}/entities", f"{state_key}/robot_description", f"{state_key}/tf", state_key,
+    # the raw state channel is checked as advertised (its schema) below; its messages are thinned like tf's and
+    # carry nothing the view needs, so the loop waits only for the channels the 3-D view draws
+    want = {f"{state_key}/entities", f"{state_key}/robot_description", f"{state_key}/tf",
             f"{topics.TASK_MODEL.key(task=model.task)}/graph", f"{frames_key}/rgb"}
     # the foxglove.websocket.v1 protocol; foxglove-sdk ≥ 0.2x names it "foxglove.sdk.v1" (the same messages)
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None) as ws:
