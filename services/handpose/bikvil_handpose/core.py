@@ -121,8 +121,8 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
                 if not np.isfinite(J[prev]).all():
                     continue                             # the track was given up there
                 X, v = lift(t, uv, seen[src].world)
-                if np.isfinite(X).all() and float(np.linalg.norm(X[PALM, :].mean(axis=0) - J[prev][PALM, :].mean(axis=0))) \
-                        <= s.flow_max_step_m:
+                step = float(np.linalg.norm(X[list(PALM)].mean(axis=0) - J[prev][list(PALM)].mean(axis=0)))
+                if np.isfinite(X).all() and step <= s.flow_max_step_m:
                     J[t], score[t], vis[t], tracked[t] = X, s.flow_score * seen[src].score, v, True
         if np.isfinite(J).any():
             fill_gaps(J, s.fill_gap_frames)

@@ -96,7 +96,9 @@ class HandposeSettings:
     """Frames a hand's keypoints are followed by optical flow (``flow.py``) from the nearest frame where it was
     found, forward and backward, through detector misses (0: off). Chosen by bench/bench_hands_detect.py
     (place_spoon_1 + pour_water, 320×240, no masks: visible hands found 85.7 % off, 94.6 % at 15, 96.9 % at 30,
-    97.4 % at 60 frames; tracked rows' median 3-D error 24 / 22 / 22 mm)."""
+    97.4 % at 60 frames; tracked rows' median 3-D error 24 / 22 / 22 mm). At 30 over place_spoon_1, pour_water,
+    place_spoon_banana, place_serving_tray (seeds 0, 1; demos 0-3): 89.3 % → 96.7 % of visible hands, held
+    87.7 % → 97.5 %; tracked rows' median error 22 / 11 / 67 mm per task (detected rows 9 / 23 / 12 mm)."""
     flow_window_px: int = 15
     """Lucas-Kanade window side (pixels, at the frame's resolution): about a finger's width at 320×240."""
     flow_levels: int = 2
