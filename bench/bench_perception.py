@@ -2,7 +2,7 @@
 
 Run: .venv/bin/python bench/bench_perception.py [--tasks T1,T2] [--seeds 0,1,2,3,4] [--demos 6] [--size 320x240]
                                                [--cache DIR] [--mask-source propagate|cluster|bundle] [--no-hands]
-                                               [--no-graph]
+                                               [--no-graph] [--no-hand-prior] [--set FIELD=VALUE ...]
 
 Per task and seed it renders ``--demos`` demos (``bikvil_synth``; cached under ``--cache``, default
 /tmp/bikvil-bench-perception), removes the bundle's masks (the renderer's ground truth) and tracks every demo with
@@ -18,7 +18,9 @@ the tracking core's defaults (:func:`bikvil_tracking.pipeline.track_demo`), then
   (``bikvil_cli.truthcheck``) — goal equal in ≥ 4 of 5 seeds per task.
 
 Prints ``name: value`` lines and a summary per task. ``--mask-source`` picks the masks for comparison: ``cluster``
-(depth re-clustered every frame, the path before mask propagation) or ``bundle`` (the bundle's own masks). Start small (the defaults: 320×240, 2 seeds); the full figures need
+(depth re-clustered every frame, the path before mask propagation) or ``bundle`` (the bundle's own masks).
+The detected hands' keypoints go to tracking too (its held-object prior, ``bikvil_tracking.held``) unless
+``--no-hand-prior``; ``--set masks.held_prior_margin=0.2`` overrides a tracking setting (repeatable). Start small (the defaults: 320×240, 2 seeds); the full figures need
 ``--seeds 0,1,2,3,4`` and take hours on 2 cores.
 """
 from __future__ import annotations
@@ -133,6 +135,8 @@ def main() -> int:
     ap.add_argument("--mask-source", default="propagate", choices=["propagate", "cluster", "bundle"])
     ap.add_argument("--no-hands", action="store_true")
     ap.add_argument("--no-graph", action="store_true")
+    ap.add_argument("--no-hand-prior", action="store_true", help="track without the detected hands' keypoints")
+    ap.add_argument("--set", action="append", default=[], metavar="GROUP.FIELD=VALUE")
     a = ap.parse_args()
     W, H = (int(x) for x in a.size.lower().split("x"))
     from bikvil_cli.truthcheck import compare, describe, truth_model
@@ -143,7 +147,8 @@ def main() -> int:
     from bikvil_tracking.pipeline import track_demo
     from bikvil_tracking.settings import TrackingSettings
 
-    s = TrackingSettings()
+    env = {f"BIKVIL_TRACKING_{k.replace('.', '_').upper()}": v for k, v in (x.split("=", 1) for x in a.set)}
+    s = TrackingSettings.from_env(env)
     s.masks.mask_source = a.mask_source
     cache = Path(a.cache)
     summary = {}
@@ -159,8 +164,12 @@ def main() -> int:
                 if a.mask_source != "bundle":
                     f.masks = None                       # what a real recording has
                 idx = np.arange(int(truth["segment"][0]), int(truth["segment"][0]) + f.T)
+                hp = Path(str(p) + ".hands.npz")
+                kp = {}
+                if have_hands and hp.exists():
+                    kp = {k.split("/", 1)[1]: v for k, v in np.load(hp).items()}
                 try:
-                    res = track_demo(f, s, refs=refs)
+                    res = track_demo(f, s, refs=refs, hands=None if a.no_hand_prior else kp)
                 except ValueError as e:
                     print(f"{task} seed {seed} {p.name}: not tracked: {e}")
                     continue
@@ -175,11 +184,8 @@ def main() -> int:
                           + (f", held {1000 * np.median(e[held]):.1f} mm" if held.any() else ""), flush=True)
                 hands = None
                 if have_hands:
-                    hp = Path(str(p) + ".hands.npz")
                     fo, vi = hand_found(sd, hp, idx, truth)
                     found, visible = found + fo, visible + vi
-                    z = dict(np.load(hp))
-                    kp = {k.split("/", 1)[1]: v for k, v in z.items()}
                     hands = hand_tracks_from_keypoints(task, f.demo, kp, np.arange(f.T), f.fps) if kp else None
                 try:
                     demos.append(assemble(task, f.demo, res.tracks, hands))

@@ -228,12 +228,13 @@ def depth_agreement(pts: np.ndarray, depth: np.ndarray, K: np.ndarray, tol: floa
 
 def fuse_poses(xyz: np.ndarray, poses: list[tuple[np.ndarray, np.ndarray] | None], depth: np.ndarray,
                K: np.ndarray, tol: float, min_depth: float, masks: np.ndarray | None = None,
-               margin: float = 0.1) -> np.ndarray:
+               margin: float = 0.1, ruled: list[bool] | None = None) -> np.ndarray:
     """Two estimates of an object's points per frame, the one that fits the depth better kept
     (:func:`depth_agreement`, inside the object's ``masks``): ``xyz[t]`` (from its tracked points) or the
     object's pose ``poses[t]`` (frame 0 → t, e.g. of its propagated mask, :mod:`.propagate`) applied to
     ``xyz[0]``; the pose wins only by more than ``margin`` × the number of points (a flat or round object fits
-    its depth while sliding: then the tracked points decide)."""
+    its depth while sliding: then the tracked points decide); in the frames where ``ruled[t]`` (a prior of
+    :mod:`.held` chose the pose: held by a hand's keypoints, or still) the pose is kept outright."""
     out = xyz.copy()
     for t in range(1, len(xyz)):
         if poses[t] is None:
@@ -241,7 +242,9 @@ def fuse_poses(xyz: np.ndarray, poses: list[tuple[np.ndarray, np.ndarray] | None
         R, tr = poses[t]
         alt = xyz[0] @ R.T + tr
         m = masks[t] if masks is not None else None
-        if depth_agreement(alt, depth[t], K, tol, min_depth, m) > depth_agreement(xyz[t], depth[t], K, tol,
+        if ruled is not None and ruled[t]:
+            out[t] = alt
+        elif depth_agreement(alt, depth[t], K, tol, min_depth, m) > depth_agreement(xyz[t], depth[t], K, tol,
                                                                                    min_depth, m) + margin * len(alt):
             out[t] = alt
     return out
@@ -251,13 +254,13 @@ def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndar
                 masks: np.ndarray | None = None, fps: float = 15.0,
                 hidden0: np.ndarray | None = None,
                 poses: list[tuple[np.ndarray, np.ndarray] | None] | None = None,
-                fuse_tol: float = 0.012) -> tuple[np.ndarray, np.ndarray]:
+                fuse_tol: float = 0.012, ruled: list[bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """3-D trajectories of one object's tracked pixels.
 
     ``uv`` (T, P, 2), ``valid`` (T, P), ``depth`` (T, H, W) metres, ``masks`` (T, H, W) bool or None;
     ``hidden0`` (P, 3) or None: frame-0 positions of points without a pixel, moved with the object;
     ``poses``: per frame the object's rigid pose (frame 0 → t) by another estimate (None entries: none),
-    fused by depth agreement within ``fuse_tol`` (:func:`fuse_poses`).
+    fused by depth agreement within ``fuse_tol`` (:func:`fuse_poses`; ``ruled``: frames where the pose is kept).
     Returns ``(xyz, valid)``: (T, P, 3) float32 metres, complete (moved by the object's robust rigid motion,
     then smoothed), and (T, P) bool = tracked, with depth, not a local outlier and a rigid inlier.
     """
@@ -282,5 +285,5 @@ def lift_tracks(uv: np.ndarray, valid: np.ndarray, depth: np.ndarray, K: np.ndar
         return np.zeros((T, P, 3), np.float32), ok
     filled, ok = rigid_tracks(xyz, ok, s, clouds, hidden0)
     if poses is not None:
-        filled = fuse_poses(filled, poses, depth, K, fuse_tol, s.min_depth_m, masks, s.fuse_margin)
+        filled = fuse_poses(filled, poses, depth, K, fuse_tol, s.min_depth_m, masks, s.fuse_margin, ruled)
     return smooth(filled, s, fps).astype(np.float32), ok

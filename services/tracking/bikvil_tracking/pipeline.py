@@ -61,19 +61,21 @@ class DemoResult:
 
 
 def object_masks(f: DemoFrames, s: TrackingSettings, flows: PairFlows | None = None,
-                 progress: Callable[[int, int], None] | None = None
-                 ) -> tuple[np.ndarray, dict[str, list] | None]:
+                 progress: Callable[[int, int], None] | None = None, hands: dict[str, np.ndarray] | None = None,
+                 decided: dict[str, list[bool]] | None = None) -> tuple[np.ndarray, dict[str, list] | None]:
     """(T, H, W) uint8 object ids from RGB-D alone: found in frame 0 and propagated by each object's rigid
     motion (``mask_source`` "propagate", :mod:`.propagate`), or re-clustered every frame ("cluster"); the
     bundle's own masks only with "bundle" (for comparison; no default path uses them). Also per object the
-    propagation's poses (frame 0 → t; None for the other sources)."""
+    propagation's poses (frame 0 → t; None for the other sources). ``hands``: handpose keypoints of the same
+    frames (name → (T, 21, 3) camera frame, m), the propagation's held-object prior (:mod:`.held`); ``decided``
+    filled as by :func:`.propagate.propagate_demo`."""
     src = s.masks.mask_source
     if src == "bundle" and f.masks is not None:
         return f.masks, None
     if src == "cluster":
         return segment_demo(f.depth, f.K, f.objects, s.masks, f.rgb), None
     flows = flows or PairFlows(f.rgb, make_backend(s.flow))
-    return propagate_demo(f.rgb, f.depth, f.K, f.objects, s.masks, s.lift, flows, progress, f.fps)
+    return propagate_demo(f.rgb, f.depth, f.K, f.objects, s.masks, s.lift, flows, progress, f.fps, hands, decided)
 
 
 def frame0_up(f: DemoFrames, ids0: np.ndarray, s: TrackingSettings) -> np.ndarray | None:
@@ -151,15 +153,19 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
 
 def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] | None = None,
                refs: dict[str, CanonicalRef] | None = None, progress: Progress | None = None,
-               backend: FlowBackend | None = None, source: str = "") -> DemoResult:
+               backend: FlowBackend | None = None, source: str = "", hands: dict[str, np.ndarray] | None = None
+               ) -> DemoResult:
     """Track every object of a demo. ``models``: category → DON model; ``refs``: object → canonical reference
-    from the task's first demo. Raises FrameError / MaskError / TrackingError with a clear message."""
+    from the task's first demo; ``hands``: handpose keypoints of the demo's frames (name → (T, 21, 3) camera
+    frame, m, NaN where not found; optional, see :mod:`.held`). Raises FrameError / MaskError / TrackingError
+    with a clear message."""
     check_frames(f)
     models, refs = models or {}, refs or {}
     prog = progress or (lambda stage, done, total: None)
     prog("masks", 0, 1)
     flows = PairFlows(f.rgb, backend or make_backend(s.flow))
-    ids, poses = object_masks(f, s, flows, progress=lambda t, n: prog("masks", t, n))
+    decided: dict[str, list[bool]] = {}
+    ids, poses = object_masks(f, s, flows, progress=lambda t, n: prog("masks", t, n), hands=hands, decided=decided)
     masks = {o: ids == i + 1 for i, o in enumerate(f.objects)}
     prog("masks", 1, 1)
     start, canon, hidden, new_refs = {}, {}, {}, {}
@@ -175,7 +181,8 @@ def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] |
     points, valid3 = {}, {}
     for k, o in enumerate(f.objects):
         points[o], valid3[o] = lift_tracks(uv[o], valid[o], f.depth, f.K, s.lift, masks[o], f.fps, hidden[o],
-                                           poses[o] if poses else None, s.masks.prop_depth_tol_m)
+                                           poses[o] if poses else None, s.masks.prop_depth_tol_m,
+                                           decided.get(o) if s.lift.fuse_prior else None)
         prog("lift", k + 1, len(f.objects))
     tracks = ObjectTracks(
         task=f.task, demo=f.demo, time=NDArray.from_numpy(np.arange(f.T, dtype=np.float64) / max(f.fps, 1e-9)),

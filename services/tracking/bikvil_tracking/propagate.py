@@ -22,6 +22,11 @@ cluster, or the object breaks into pieces under the fingers). Instead:
    (started at the flow's pose) and the mask made again.
 
 Objects wholly hidden in a frame keep moving with the hand's pixels, or hold their pose.
+
+With ``held_prior`` (:mod:`.held`) the motion of step 2 has a prior: an object held by a hand (its keypoints
+touching the object, the hand hiding part of it) moves with the hand's palm from the frame it was last anchored,
+an untouched one stays put; another candidate must beat the prior by ``held_prior_margin``. A held object's ICP
+refinement needs ``held_icp_min_visible`` of it seen, an untouched one's must beat no refinement by the margin.
 """
 from __future__ import annotations
 
@@ -34,6 +39,7 @@ from bikvil_shared.geometry import kabsch
 
 from .flow import PairFlows, sample_bilinear
 from .handmask import scaled_px, skin_mask
+from .held import IDENTITY, check_hands, contact, cover_fraction, palm_motion, palm_speed, pick
 from .lift import backproject, icp_step, masked_cloud, robust_rigid
 from .masks import DepthSegmenter, MaskError, depth_points
 from .settings import LiftSettings, MaskSettings
@@ -102,8 +108,13 @@ class MaskPropagator:
     """Per object: model points, pose and mask, moved frame by frame (call :meth:`step` for t = 1, 2, ...)."""
 
     def __init__(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, objects: list[str], flows: PairFlows,
-                 s: MaskSettings, lift: LiftSettings, fps: float = 15.0):
+                 s: MaskSettings, lift: LiftSettings, fps: float = 15.0, hands: dict[str, np.ndarray] | None = None):
         self.rgb, self.depth, self.K, self.objects, self.flows, self.s, self.lift = rgb, depth, K, objects, flows, s, lift
+        self.hands = check_hands(hands, depth.shape[0], "mask propagation")   # name → (T, 21, 3) camera frame, m
+        self.holder: list[str | None] = [None] * len(objects)
+        self.anchor: list[tuple[np.ndarray, Pose] | None] = [None] * len(objects)   # (joints, object pose) then
+        self.contacts: list[list] = [[None] * len(objects)]                     # per frame: held.Contact
+        self.decided: list[list[bool]] = [[True] * len(objects)]               # per frame: a prior ruled
         self.W, self.fps = depth.shape[2], fps
         self.rng = np.random.default_rng(0)
         self.skin = [skin_mask(rgb[0], s)]
@@ -187,9 +198,11 @@ class MaskPropagator:
             return None
         return icp_step(a, b, self.lift, [guess] if guess is not None else [])
 
-    def _hypotheses(self, t: int, i: int, fwd: np.ndarray, bwd: np.ndarray, skin_t: np.ndarray) -> list[Pose]:
+    def _hypotheses(self, t: int, i: int, fwd: np.ndarray, bwd: np.ndarray, skin_t: np.ndarray
+                    ) -> tuple[list[Pose], Pose | None, bool]:
         """Candidate frame motions ΔT of object i from t-1 to t: its own pixels' flow, the touching hand's flow
-        (a held object moves with the hand), the last frame's motion, no motion."""
+        (a held object moves with the hand), the last frame's motion, no motion; also the touching skin's motion
+        alone (None when none) and whether skin touches the object at t-1."""
         s = self.s
         prev = self.ids[t - 1] == i + 1
         no_skin = np.zeros_like(skin_t)
@@ -200,9 +213,38 @@ class MaskPropagator:
         m, (R, tr) = self.models[i], self.poses[i]
         where = prev | np.isfinite(predicted_depth(m @ R.T + tr, self.K, prev.shape, 0))
         ring = cv2.dilate(where.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
-        hand = self._hand_motion(t, ring.astype(bool) & self.skin[t - 1] & ~prev, self.last[i])
+        touch = ring.astype(bool) & self.skin[t - 1] & ~prev
+        hand = self._hand_motion(t, touch, self.last[i])
         hyps = [h for h in (own, hand, self.last[i]) if h is not None]
-        return hyps + [(np.eye(3), np.zeros(3))]
+        return hyps + [(np.eye(3), np.zeros(3))], hand, bool(touch.sum() >= s.prop_min_matches)
+
+    def _contact(self, t: int, i: int, cur: np.ndarray, touching: bool):
+        """Object i's :class:`.held.Contact` at frame t-1 (its points ``cur``), and its silhouette's size (px)."""
+        zp = predicted_depth(cur[np.linspace(0, len(cur) - 1, min(len(cur), 3000)).astype(int)], self.K,
+                             self.depth.shape[1:], 0)
+        cover = cover_fraction(self.depth[t - 1], zp, self.skin_core[t - 1], self.s.prop_depth_tol_m,
+                               self.lift.min_depth_m)
+        speed = {h: palm_speed(J[t - 2], J[t - 1], self.fps) for h, J in self.hands.items()} if t >= 2 else {}
+        c = contact(self.holder[i], cur, {h: J[t - 1] for h, J in self.hands.items()}, touching, cover, self.s,
+                    speed)
+        return c, int(np.isfinite(zp).sum())
+
+    def _prior(self, t: int, i: int, c, pose: Pose, hand: Pose | None) -> Pose | None:
+        """The prior motion of object i from t-1 to t: its holder's palm motion since the anchor (the skin's
+        motion without keypoints), no motion when untouched, None otherwise."""
+        if c.holder is None:
+            self.anchor[i] = None
+            return IDENTITY if c.untouched else None
+        J = self.hands.get(c.holder)
+        if J is None:
+            return hand
+        if self.anchor[i] is None or c.holder != self.holder[i]:
+            self.anchor[i] = (J[t - 1], pose) if palm_motion(J[t - 1], J[t - 1]) is not None else None
+        m = palm_motion(self.anchor[i][0], J[t]) if self.anchor[i] is not None else None
+        if m is None:
+            return hand
+        target = compose(m, self.anchor[i][1])
+        return compose(target, inverse(pose))
 
     def _score(self, t: int, points: np.ndarray, exclude: np.ndarray) -> int:
         """Depth agreement of an object's moved model ``points`` with frame t: pixels where the observed depth
@@ -257,25 +299,38 @@ class MaskPropagator:
         self.skin.append(skin_t)
         self.skin_core.append(skin_mask(self.rgb[t], s, grow=False))
         table = self.table_pixels(t)
-        poses = []
+        poses, contacts, margins, priors = [], [], [], []
         for i, (m, pose) in enumerate(zip(self.models, self.poses)):
             cur = m @ pose[0].T + pose[1]
-            best = None
-            for d in self._hypotheses(t, i, fwd, bwd, skin_t):
+            hyps, hand, touching = self._hypotheses(t, i, fwd, bwd, skin_t)
+            c, npix = self._contact(t, i, cur, touching)
+            prior = self._prior(t, i, c, pose, hand) if s.held_prior else None
+            others = self._not_evidence(i, self.ids[t - 1], table, skin_t)
+            scored, k_prior = [], None
+            for k, d in enumerate(hyps + ([prior] if prior is not None else [])):
                 if np.linalg.norm(cur @ d[0].T + d[1] - cur, axis=1).max() < s.prop_still_m:
-                    d = (np.eye(3), np.zeros(3))
+                    d = IDENTITY
                 step = np.linalg.norm(cur @ d[0].T + d[1] - cur, axis=1).max()
                 if step > s.prop_max_speed_m_s / self.fps:
                     continue                                  # faster than a hand moves an object
-                others = self._not_evidence(i, self.ids[t - 1], table, skin_t)
-                sc = self._score(t, cur @ d[0].T + d[1], others)
-                if best is None or sc > best[0]:
-                    best = (sc, d)
-            poses.append(compose(best[1], pose) if best is not None else pose)
+                if k == len(hyps) or (prior is IDENTITY and d is IDENTITY and k_prior is None):
+                    k_prior = len(scored)
+                scored.append((self._score(t, cur @ d[0].T + d[1], others), d))
+            margin = s.held_prior_margin * npix
+            chosen = pick(scored, k_prior, margin) if scored else None
+            poses.append(compose(chosen, pose) if chosen is not None else pose)
+            self.holder[i] = c.holder
+            contacts.append(c)
+            margins.append(margin)
+            priors.append(k_prior is not None and chosen is scored[k_prior][1])
         ids = self._mask(t, poses, skin_t)
         if s.prop_refine_icp:
             moved = False
             for i, m in enumerate(self.models):
+                held = s.held_prior and contacts[i].holder is not None
+                if held and (ids == i + 1).sum() < s.held_icp_min_visible * np.isfinite(predicted_depth(
+                        m @ poses[i][0].T + poses[i][1], self.K, ids.shape, 0)).sum():
+                    continue                                  # the hand hides most of it: its motion rules
                 view = masked_cloud(self.depth[t], ids == i + 1, self.K, self.lift, max_points=1500)
                 if view is None:
                     continue
@@ -286,11 +341,19 @@ class MaskPropagator:
                 if np.linalg.norm(moved_pts - cur, axis=1).max() < s.prop_still_m:
                     continue
                 excl = self._not_evidence(i, ids, table, skin_t)
-                if self._score(t, moved_pts, excl) > self._score(t, cur, excl):   # ICP must fit the depth better
+                need = margins[i] if s.held_prior and contacts[i].untouched else 0.0
+                if self._score(t, moved_pts, excl) > self._score(t, cur, excl) + need:   # ICP must fit better
                     poses[i] = compose(c, poses[i])
+                    priors[i] = False
                     moved = True
             if moved:
                 ids = self._mask(t, poses, skin_t)
+        for i, c in enumerate(contacts):               # the prior lost, or ICP moved it: anchor the hand anew
+            J = self.hands.get(c.holder) if c.holder else None
+            if J is not None and not priors[i] and palm_motion(J[t], J[t]) is not None:
+                self.anchor[i] = (J[t], poses[i])
+        self.contacts.append(contacts)
+        self.decided.append([s.held_prior and (c.untouched or c.holder in self.hands) for c in contacts])
         self.last = [None if np.allclose(p[0], q[0]) and np.allclose(p[1], q[1])
                      else compose(p, inverse(q)) for p, q in zip(poses, self.poses)]
         self.poses = poses
@@ -305,11 +368,15 @@ def inverse(p: Pose) -> Pose:
 
 def propagate_demo(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, objects: list[str], s: MaskSettings,
                    lift: LiftSettings, flows: PairFlows, progress: Callable[[int, int], None] | None = None,
-                   fps: float = 15.0) -> tuple[np.ndarray, dict[str, list[Pose]]]:
+                   fps: float = 15.0, hands: dict[str, np.ndarray] | None = None,
+                   decided: dict[str, list[bool]] | None = None) -> tuple[np.ndarray, dict[str, list[Pose]]]:
     """(T, H, W) uint8 object ids of a whole demo by rigid propagation from frame 0, and per object its poses
-    (frame-0 camera coordinates → frame t). MaskError when frame 0 does not show the bundle's objects."""
+    (frame-0 camera coordinates → frame t). ``hands``: the handpose keypoints of the same frames (name → (T, 21,
+    3) camera frame, m, NaN where not found), optional; ``decided``, when given, is filled per object with
+    per frame whether a prior (held by a hand's keypoints, or free: still) ruled its pose. MaskError when frame
+    0 does not show the bundle's objects."""
     try:
-        p = MaskPropagator(rgb, depth, K, objects, flows, s, lift, fps)
+        p = MaskPropagator(rgb, depth, K, objects, flows, s, lift, fps, hands)
     except MaskError as e:
         raise MaskError(f"{e} (frame 0)") from None
     out = np.zeros(depth.shape, np.uint8)
@@ -318,4 +385,6 @@ def propagate_demo(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, objects: l
         out[t] = p.step(t)
         if progress:
             progress(t, depth.shape[0] - 1)
+    if decided is not None:
+        decided.update({o: [d[i] for d in p.decided] for i, o in enumerate(objects)})
     return out, {o: [h[i] for h in p.history] for i, o in enumerate(objects)}

@@ -53,6 +53,23 @@ class MaskSettings:
     prop_refine_icp: bool = True         #: refine each frame's pose by trimmed ICP of the mask's depth to the object
     prop_icp_iterations: int = 10        #: ... iterations
     prop_max_model_points: int = 20000   #: object model points kept from frame 0 (subsampled beyond)
+    held_prior: bool = True              #: motion priors (held.py): a held object moves with its hand, an untouched
+                                         #: one stays put unless a motion beats that by held_prior_margin
+    held_contact_m: float = 0.03         #: a hand takes an object when one of its keypoints is this close to the
+                                         #: object's points (m; MediaPipe joints lie inside the finger, 1-3 cm
+                                         #: from a thin spoon's surface in the held frames of place_spoon_1 s0)
+    held_take_speed_m_s: float = 0.2     #: ... while its palm moves slower than this (m/s; a grip closes as the
+                                         #: hand slows down, a hand sliding over the object has not grasped it)
+    held_release_m: float = 0.05         #: ... and keeps it until all its keypoints are farther than this (m;
+                                         #: 2 cm beyond the contact distance: fingers opening do not flicker it)
+    held_cover_fraction: float = 0.15    #: ... and hides at least this share of its predicted silhouette (skin or a
+                                         #: nearer surface: a grip covers part of what it holds, a hand passing by
+                                         #: a plate's rim does not)
+    held_prior_margin: float = 0.1       #: another candidate motion must beat the prior's depth score by this share
+                                         #: of the object's predicted silhouette pixels (tuned on place_spoon_1
+                                         #: seed 0, 320x240: 0.05-0.2 tried; see docs/tracking.md)
+    held_icp_min_visible: float = 0.3    #: a held object's pose is refined by ICP only when this share of its
+                                         #: predicted silhouette is seen in its mask (less: the hand's motion rules)
     sam_checkpoint: str = ""             #: path of a Segment Anything checkpoint; empty = depth clustering
     sam_model_type: str = "vit_b"        #: SAM backbone of that checkpoint (vit_b, vit_l, vit_h)
 
@@ -92,6 +109,10 @@ class LiftSettings:
     rigid_inlier_m: float = 0.01         #: a point farther than this from the rigid motion is an outlier (m)
     fuse_margin: float = 0.1             #: the propagated mask's pose replaces the tracked points' motion in a frame
                                          #: when it fits the depth better by this fraction of the points
+    fuse_prior: bool = True              #: where the mask propagation's prior ruled an object's pose (held by a
+                                         #: hand's keypoints, or still: bikvil_tracking.held), the pose replaces the
+                                         #: tracked points (place_spoon_1 s0 demo_000: held pose 0-6 mm, points
+                                         #: up to 21 mm, bench_perception)
     rigid_ransac_trials: int = 64        #: RANSAC point triples per frame for the rigid motion (0 = plain Kabsch)
 
 

@@ -1,0 +1,122 @@
+"""Who holds an object, and the motion prior that follows: a held object moves with its hand, a released one
+stays put.
+
+Per object and frame t (before its motion from t-1 to t is chosen, :class:`.propagate.MaskPropagator`):
+
+- **Contact** with the handpose keypoints (camera frame, (21, 3) m per hand, MediaPipe order): the hand whose
+  joints come nearest to the object's current points (the model moved by its pose at t-1). A hand *takes* the
+  object when a joint lies within ``held_contact_m``, the hand covers at least ``held_cover_fraction`` of the
+  object's predicted silhouette (skin there, or a surface nearer than the object: a grip hides part of it) and
+  its palm moves slower than ``held_take_speed_m_s`` (a grip closes as the hand slows down; a hand sliding over
+  the object has not grasped it yet); it *keeps* it until every joint is farther than ``held_release_m``
+  (hysteresis: fingers opening for the release do not flicker the state). A hand not found in the frame: the
+  skin alone tells contact (``prop_min_matches`` skin pixels next to the silhouette, and the cover).
+- **Prior**: held → the holding hand's rigid motion since the frame it was anchored (Kabsch of its palm
+  joints: wrist and the four finger roots, which a grip does not bend, :func:`palm_motion`; the skin's motion
+  without keypoints); free (every hand seen and none within ``held_contact_m``, or no joint within
+  ``held_release_m`` and no skin next to it: an object moves only in a hand) → no motion. Any other candidate
+  motion must beat the prior's depth score by ``held_prior_margin`` of the object's predicted silhouette pixels
+  (a still spoon on a plate shows a few pixels once plate and table are excluded; a hand leaving past it must
+  not drag it). A hand within the contact distance that hides too little of the object (a plate held at its
+  rim), or a hand near it but not found: no prior, the best score wins as before.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from bikvil_shared.geometry import kabsch
+
+from .settings import MaskSettings
+
+Pose = tuple[np.ndarray, np.ndarray]
+PALM = (0, 5, 9, 13, 17)                     # wrist, index/middle/ring/pinky roots (MediaPipe joint order)
+IDENTITY: Pose = (np.eye(3), np.zeros(3))
+
+
+def check_hands(hands: dict[str, np.ndarray] | None, T: int, where: str) -> dict[str, np.ndarray]:
+    """The hand keypoints as float64 (T, 21, 3) arrays; ValueError naming the hand when the shape is wrong."""
+    out = {}
+    for name, J in (hands or {}).items():
+        J = np.asarray(J, dtype=np.float64)
+        if J.ndim != 3 or J.shape[1:] != (21, 3) or J.shape[0] != T:
+            raise ValueError(f"{where}: hand keypoints {name!r} have shape {J.shape}, expected ({T}, 21, 3)")
+        out[name] = J
+    return out
+
+
+def palm_motion(a: np.ndarray, b: np.ndarray) -> Pose | None:
+    """Rigid motion (R, t) carrying the palm joints of ``a`` (21, 3) onto those of ``b`` (None when a palm
+    joint is missing: NaN, or all zero)."""
+    pa, pb = a[list(PALM)], b[list(PALM)]
+    if not (np.isfinite(pa).all() and np.isfinite(pb).all()) or not pa.any() or not pb.any():
+        return None
+    return kabsch(pa, pb)
+
+
+def palm_speed(a: np.ndarray, b: np.ndarray, fps: float) -> float:
+    """Largest palm-joint displacement from ``a`` to ``b`` (21, 3) one frame apart, in m/s (0 when missing)."""
+    d = np.linalg.norm(b[list(PALM)] - a[list(PALM)], axis=1)
+    return float(d.max() * fps) if np.isfinite(d).all() and a.any() and b.any() else 0.0
+
+
+def joint_distance(J: np.ndarray, tree: cKDTree) -> float:
+    """Distance (m) of the nearest finite joint of ``J`` (21, 3) to the object's points in ``tree`` (inf: none)."""
+    ok = np.isfinite(J).all(axis=1) & J.any(axis=1)
+    return float(tree.query(J[ok])[0].min()) if ok.any() else np.inf
+
+
+def cover_fraction(depth: np.ndarray, zpred: np.ndarray, skin: np.ndarray, tol: float, min_depth: float) -> float:
+    """Share of the predicted silhouette (finite ``zpred``) that something hides: skin, or an observed surface
+    nearer than the object by more than ``tol`` (m), or no depth at all."""
+    sil = np.isfinite(zpred)
+    if not sil.any():
+        return 0.0
+    z = depth[sil]
+    hidden = skin[sil] | (z <= min_depth) | (z < zpred[sil] - tol)
+    return float(hidden.mean())
+
+
+@dataclass
+class Contact:
+    """An object's contact state at one frame: its holder (hand name, "skin" without keypoints, or None), the
+    nearest joint's distance (m) and whether it is free (no hand holds it: the stillness prior applies)."""
+
+    holder: str | None
+    distance: float
+    untouched: bool
+
+
+def contact(prev_holder: str | None, points: np.ndarray, hands_t: dict[str, np.ndarray], touching_skin: bool,
+            cover: float, s: MaskSettings, speed: dict[str, float] | None = None) -> Contact:
+    """The object's :class:`Contact` at a frame from its current ``points`` (N, 3), the hands' joints of that
+    frame ``hands_t`` (name → (21, 3), NaN when not found), whether skin lies next to its silhouette, the
+    hand's ``cover`` of it (:func:`cover_fraction`) and each hand's palm speed (m/s; missing: still)."""
+    tree = cKDTree(points[np.linspace(0, len(points) - 1, min(len(points), 2000)).astype(int)])
+    dist = {h: joint_distance(J, tree) for h, J in hands_t.items()}
+    near = min(dist.values()) if dist else np.inf
+    seen = {h for h, d in dist.items() if np.isfinite(d)}
+    if prev_holder in seen and dist[prev_holder] <= s.held_release_m:
+        return Contact(prev_holder, near, False)
+    speed = speed or {}
+    take = [h for h in seen if dist[h] <= s.held_contact_m and speed.get(h, 0.0) <= s.held_take_speed_m_s]
+    if take and cover >= s.held_cover_fraction:
+        return Contact(min(take, key=dist.get), near, False)
+    all_seen = bool(hands_t) and len(seen) == len(hands_t)
+    if not all_seen and touching_skin and cover >= s.held_cover_fraction:
+        return Contact("skin", near, False)             # a hand not found: the skin's own motion is the hand's
+    # free: every hand seen and none within the contact distance, or nothing near it (no joint, no skin); a
+    # hand touching it without hiding enough of it (a plate held at its rim) gives no prior either way
+    untouched = (all_seen and near > s.held_contact_m) or (not touching_skin and near > s.held_release_m)
+    return Contact(None, near, untouched)
+
+
+def pick(scored: list[tuple[int, Pose]], prior: int | None, margin: float) -> Pose:
+    """The winning motion among ``scored`` (depth score, motion): the ``prior``'s index wins unless another
+    scores more than ``margin`` above it; without a prior the best score."""
+    best = max(range(len(scored)), key=lambda k: scored[k][0])
+    if prior is None or best == prior:
+        return scored[best][1]
+    return scored[best][1] if scored[best][0] > scored[prior][0] + margin else scored[prior][1]

@@ -1,0 +1,134 @@
+"""Held-object prior (bikvil_tracking.held): a held object moves with its hand's keypoints, an object no hand holds
+stays put unless a motion beats that by a margin (toy tabletop of scene.py with a skin-coloured box hand)."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from bikvil_tracking.flow import DISFlow, PairFlows
+from bikvil_tracking.held import contact, palm_motion, pick
+from bikvil_tracking.propagate import MaskPropagator, propagate_demo
+from bikvil_tracking.settings import MaskSettings, TrackingSettings
+
+from .hand_scene import grasp_demo, skin_texture
+from .scene import Box, box_points, camera, render, texture
+
+IDENT = (np.eye(3), np.zeros(3))
+
+
+def hand_joints(path: np.ndarray, top_z: float, seed: int = 0, noise_m: float = 0.001) -> np.ndarray:
+    """(T, 21, 3) keypoints of a box hand lying flat (its top at depth ``top_z``) whose centre follows ``path``
+    (T, 3: x, y, yaw): wrist towards +x, finger roots across it, fingertips towards -x; ±``noise_m`` noise."""
+    local = np.zeros((21, 2))
+    local[0] = [0.04, 0.0]                               # a palm about 7 cm long and 6 cm wide
+    for f in range(5):                                   # thumb, index, middle, ring, pinky: root .. tip
+        y = -0.03 + 0.015 * f
+        for k in range(4):
+            local[1 + 4 * f + k] = [-0.01 - 0.01 * k, y]
+    rng = np.random.default_rng(seed)
+    J = np.zeros((len(path), 21, 3))
+    for t, (cx, cy, yaw) in enumerate(path):
+        c, s = np.cos(yaw), np.sin(yaw)
+        J[t, :, 0] = cx + c * local[:, 0] - s * local[:, 1]
+        J[t, :, 1] = cy + s * local[:, 0] + c * local[:, 1]
+        J[t, :, 2] = top_z
+    return J + rng.normal(0, noise_m, J.shape)
+
+
+def covered_grasp(T: int = 20, W: int = 320, H: int = 240):
+    """A hand larger than the object comes from the right (0-4), covers all of it (5-12; carried 5 cm left,
+    2 cm down the image and turned 0.3 rad in 7-12) and leaves to the right (13-19): while carried nothing of
+    the object is seen. Returns (DemoFrames, hand keypoints (T, 21, 3), object Box)."""
+    obj_path, hand_path = np.zeros((T, 3)), np.zeros((T, 3))
+    for t in range(T):
+        a = np.clip((t - 7) / 5.0, 0, 1)
+        obj_path[t] = [-0.02 - 0.05 * a, 0.02 * a, 0.3 * a]
+        off = np.interp(t, [0, 5, 13, 19], [0.11, 0.0, 0.0, 0.2])            # 2.2 cm a frame onto it
+        hand_path[t] = [obj_path[t, 0] + off, obj_path[t, 1], obj_path[t, 2]]
+    obj = Box("cup", (0.06, 0.04), 0.04, obj_path, texture(1, 32, 1.0))
+    other = Box("plate", (0.07, 0.07), 0.02, np.tile([0.08, -0.08, 0.0], (T, 1)), texture(2, 32, 1.0))
+    hand = Box("hand", (0.09, 0.07), 0.052, hand_path, skin_texture(3))
+    cam = camera(W, H, f=W * 150.0 / 160)
+    rgb, depth, _ = render([obj, other, hand], cam, T)
+    from bikvil_tracking.frames import DemoFrames
+    f = DemoFrames(task="t", demo="d0", fps=15.0, camera=cam, objects=["cup", "plate"],
+                   categories={"cup": "cup", "plate": "plate"}, rgb=rgb, depth=depth, masks=None)
+    return f, {"right_hand": hand_joints(hand_path, 0.6 - 0.052)}, obj
+
+
+def pose_error(obj: Box, pose, t: int) -> float:
+    """Largest error (m) of the object's frame-0 top corners carried by ``pose`` against where they are at t."""
+    truth = box_points(obj, np.array([[-0.03, -0.02], [0.03, 0.02], [0.03, -0.02], [0.0, 0.0]]))
+    R, tr = pose
+    return float(np.linalg.norm(truth[0] @ R.T + tr - truth[t], axis=1).max())
+
+
+def test_a_hand_takes_an_object_keeps_it_until_the_release_distance_and_then_leaves_it_untouched():
+    s = MaskSettings()
+    pts = np.stack(np.meshgrid(np.linspace(0, 0.05, 6), np.linspace(0, 0.03, 4), [0.5]), -1).reshape(-1, 3)
+    J = np.zeros((21, 3)) + [0.025, 0.015, 0.5]
+    far = {"left_hand": J - [0, 0, s.held_release_m + 0.01]}
+    mid = {"left_hand": J - [0, 0, (s.held_contact_m + s.held_release_m) / 2]}
+    near = {"left_hand": J - [0, 0, s.held_contact_m / 2]}
+    assert contact(None, pts, near, True, s.held_cover_fraction, s).holder == "left_hand"
+    assert contact(None, pts, near, True, s.held_cover_fraction / 2, s).holder is None    # not hidden: passing by
+    assert contact(None, pts, mid, True, 1.0, s).holder is None                            # not close enough to take
+    assert contact("left_hand", pts, mid, True, 0.0, s).holder == "left_hand"             # ... but to keep
+    c = contact("left_hand", pts, far, False, 0.0, s)
+    assert c.holder is None and c.untouched and c.distance > s.held_release_m
+    assert contact(None, pts, mid, True, 1.0, s).untouched              # every hand seen, none holds it: free
+    lost = {"left_hand": np.full((21, 3), np.nan), "right_hand": far["left_hand"]}
+    assert not contact(None, pts, lost, True, 0.0, s).untouched         # a hand not found and skin next to it
+    assert contact(None, pts, lost, True, 0.5, s).holder == "skin"      # no keypoints near: the skin holds it
+    assert contact(None, pts, lost, False, 0.0, s).untouched            # nothing near it at all
+
+
+def test_the_prior_wins_unless_another_motion_beats_it_by_the_margin_and_the_palm_moves_rigidly():
+    move = (np.eye(3), np.array([0.01, 0.0, 0.0]))
+    assert pick([(100, move), (95, IDENT)], prior=1, margin=10) is IDENT
+    assert pick([(120, move), (95, IDENT)], prior=1, margin=10) is move
+    assert pick([(100, move), (95, IDENT)], prior=None, margin=10) is move
+    J = hand_joints(np.array([[0.0, 0.0, 0.0], [0.03, -0.01, 0.4]]), 0.5, noise_m=0.0)
+    R, t = palm_motion(J[0], J[1])
+    assert np.allclose(J[0] @ R.T + t, J[1], atol=1e-9)                    # a flat rigid hand: every joint follows
+    assert palm_motion(J[0], np.full((21, 3), np.nan)) is None
+
+
+@pytest.fixture(scope="module")
+def covered():
+    return covered_grasp()
+
+
+def test_an_object_the_hand_hides_wholly_moves_with_the_hands_keypoints(covered):
+    f, hands, obj = covered
+    s = TrackingSettings()
+    p = MaskPropagator(f.rgb, f.depth, f.K, f.objects, PairFlows(f.rgb, DISFlow()), s.masks, s.lift, f.fps, hands)
+    for t in range(1, f.T):
+        p.step(t)
+    held = [c[0].holder for c in p.contacts[1:]]
+    errs = [pose_error(obj, h[0], t) for t, h in enumerate(p.history)]
+    print("holder per frame:", held)
+    print("cup pose error per frame (mm):", " ".join(f"{1000 * e:.1f}" for e in errs))
+    assert "right_hand" in held[5:12]                                      # taken while the hand covers it
+    assert held[-1] is None                                                 # and left once the hand is gone
+    assert max(errs[7:13]) < 0.006                                          # carried, turned, wholly hidden
+    assert max(errs[13:]) < 0.006                                           # and left where it was put down
+    assert max(pose_error(obj, h[1], 0) for h in p.history) < 0.002        # the other object never moved
+    # the same frames without the keypoints: only the skin's depth tells the hand's motion
+    _, poses = propagate_demo(f.rgb, f.depth, f.K, f.objects, s.masks, s.lift, PairFlows(f.rgb, DISFlow()), fps=f.fps)
+    print(f"without keypoints: cup error after transport {1000 * pose_error(obj, poses['cup'][12], 12):.1f} mm")
+
+
+def test_a_released_object_stays_put_while_the_hand_leaves():
+    f, _, obj = grasp_demo()
+    s = TrackingSettings()
+    for prior in (True, False):
+        m = dataclasses.replace(s.masks, held_prior=prior)
+        _, poses = propagate_demo(f.rgb, f.depth, f.K, f.objects, m, s.lift, PairFlows(f.rgb, DISFlow()), fps=f.fps)
+        ts = [np.linalg.norm(poses["cup"][t][1] - poses["cup"][13][1]) for t in range(13, f.T)]
+        print(f"prior {prior}: cup drift after the release (mm)", " ".join(f"{1000 * x:.2f}" for x in ts),
+              f"error at the end {1000 * pose_error(obj, poses['cup'][-1], f.T - 1):.1f} mm")
+        if prior:
+            assert max(ts[2:]) < 0.0005          # once the hand is off (2 frames of leaving), not a ½ mm of drift
+            assert pose_error(obj, poses["cup"][-1], f.T - 1) < 0.006
+        assert max(pose_error(obj, h, 0) for h in poses["plate"]) < 0.002
