@@ -96,7 +96,9 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
                                 s.track_label_penalty)
     per_hand = _select_expected(per_hand, hands)
     out = HandResult(detections=sum(len(d) for d in per_frame))
-    grey_frames = [grey(f) for f in rgb] if s.flow_max_frames > 0 and any(per_hand.values()) else []
+    # flow at the detector's resolution (``detect_max_side_px``): its window and thresholds are in those pixels
+    fs = min(1.0, s.detect_max_side_px / max(cam.width, cam.height)) if s.detect_max_side_px else 1.0
+    grey_frames = [grey(f, fs) for f in rgb] if s.flow_max_frames > 0 and any(per_hand.values()) else []
 
     def lift(t: int, uv: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m = masks[t] if masks is not None else None
@@ -114,9 +116,10 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
             if np.isfinite(X).all():
                 J[t], score[t], vis[t] = X, d.score, v
         if grey_frames:
-            found = {t: d.uv for t, d in seen.items() if np.isfinite(J[t]).all()}
+            found = {t: (d.uv + 0.5) * fs - 0.5 for t, d in seen.items() if np.isfinite(J[t]).all()}
             flow = track_misses(grey_frames, found, s, f"{where} {name}")
             for t, (uv, src, k) in sorted(flow.items(), key=lambda kv: kv[1][2]):   # nearest to a source first
+                uv = (uv + 0.5) / fs - 0.5
                 prev = t - 1 if src < t else t + 1       # the row before along the track, lifted already
                 if not np.isfinite(J[prev]).all():
                     continue                             # the track was given up there

@@ -23,11 +23,16 @@ from .detect import HandposeError
 from .settings import HandposeSettings
 
 
-def grey(rgb: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 luminance of an (H, W, 3) uint8 RGB frame."""
+def grey(rgb: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """uint8 luminance of an (H, W, 3) uint8 RGB frame, shrunk by ``scale`` ≤ 1 (area averaging)."""
     import cv2
 
-    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+    g = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+    if scale < 1.0:
+        h, w = g.shape
+        g = cv2.resize(g, (max(int(round(w * scale)), 1), max(int(round(h * scale)), 1)),
+                       interpolation=cv2.INTER_AREA)
+    return g
 
 
 def flow_step(prev: np.ndarray, nxt: np.ndarray, uv: np.ndarray, s: HandposeSettings) -> np.ndarray | None:
