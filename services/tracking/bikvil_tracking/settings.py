@@ -62,9 +62,11 @@ class MaskSettings:
                                          #: hand slows down, a hand sliding over the object has not grasped it)
     held_release_m: float = 0.05         #: ... and keeps it until all its keypoints are farther than this (m;
                                          #: 2 cm beyond the contact distance: fingers opening do not flicker it)
-    held_cover_fraction: float = 0.15    #: ... and hides at least this share of its predicted silhouette (skin or a
-                                         #: nearer surface: a grip covers part of what it holds, a hand passing by
-                                         #: a plate's rim does not)
+    held_cover_fraction: float = 0.3     #: ... and hides at least this share of its predicted silhouette (skin or a
+                                         #: nearer surface: a grip covers part of what it holds). place_spoon_1 s0
+                                         #: demo_000 (mask pixels while held / before): the held spoon 0.35-0.5
+                                         #: hidden, the plate under the right hand 0.1-0.25, whose keypoints move
+                                         #: 10 cm while the plate stays: 0.15 let it take the plate (8.9 mm)
     held_prior_margin: float = 0.1       #: another candidate motion must beat the prior's depth score by this share
                                          #: of the object's predicted silhouette pixels (tuned on place_spoon_1
                                          #: seed 0, 320x240: 0.05-0.2 tried; see docs/tracking.md)
