@@ -92,3 +92,21 @@ def test_points_hidden_in_a_later_demo_get_their_registered_place_and_follow_the
     top = pts[:, :60]                                       # the points right above the hidden ones
     np.testing.assert_allclose(pts[:, -60:] - top, np.broadcast_to([0, 0, 0.04], top.shape), atol=0.006)
     assert not res.tracks.valid["cup"].to_numpy()[:, -60:].any()
+
+
+
+def test_the_first_demo_tracked_again_gives_the_same_tracks():
+    """Frames re-sent to a restarted tracker after it stored this demo's canonical points: the same points are
+    sampled again (not registered to themselves), so the tracks are the first run's and no new reference comes."""
+    import msgspec
+
+    from bikvil_proto import encode
+    from bikvil_proto.common import Header
+
+    f, _ = two_box_demo(T=3)
+    first = track_demo(f, TrackingSettings())
+    again = track_demo(f, TrackingSettings(), refs=first.new_refs)
+    assert again.new_refs == {}
+    blank = Header(stamp=0.0)
+    assert encode(msgspec.structs.replace(again.tracks, header=blank)) == \
+        encode(msgspec.structs.replace(first.tracks, header=blank))

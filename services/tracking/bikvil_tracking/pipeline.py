@@ -9,7 +9,8 @@ Per object:
    b. an earlier demo of the task fixed the canonical points (``refs``) → its descriptors are matched (without a
       DON model: its points are registered to this demo's depth, a weaker geometric fallback, :mod:`.register`);
    c. otherwise (first demo): P points by farthest-point sampling inside the mask, lifted to 3-D = canonical;
-      their descriptors (when a model exists) become the reference for later demos;
+      their descriptors (when a model exists) become the reference for later demos; that first demo tracked again
+      (frames re-sent after a restart) is sampled the same way again, so its tracks are the same;
 3. tracked through the video by optical flow (:mod:`.flow`), lifted to 3-D (:mod:`.lift`).
 """
 from __future__ import annotations
@@ -132,6 +133,9 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
         uv, _ = match_in_mask(frame_descriptors(model, f, mask0), mask0, model.point_descriptors,
                               s.don.max_match_distance)
         return uv, model.canonical.astype(np.float32), None, None
+    own = ref is not None and ref.source == f"{f.task}/{f.demo}"
+    if own:        # this demo fixed the reference and is tracked again (re-sent): the same points as that first time
+        ref, fixed = None, ref
     if ref is not None:
         if (ref.descriptors is None or model is None) and s.don.geometric_fallback:
             uv, hidden = geometric_match(f, mask0, ref, s, up)
@@ -147,6 +151,8 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
     uv = sample_candidates(mask0, f.depth[0], f.K, s.don.n_points, s.don.seed, s.lift.min_depth_m)
     z = window_depth(f.depth[0], uv, s.lift.depth_window, s.lift.min_depth_m, mask0)
     can = backproject(uv.astype(np.float64), z.astype(np.float64), f.K).astype(np.float32)
+    if own:
+        return uv, fixed.canonical.astype(np.float32), None, None
     desc = descriptors_at(frame_descriptors(model, f, mask0), uv) if model is not None else None
     return uv, can, CanonicalRef(obj, cat, can, desc, f"{f.task}/{f.demo}", up), None
 
