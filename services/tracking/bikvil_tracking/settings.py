@@ -68,10 +68,12 @@ class MaskSettings:
                                          #: hidden, the plate under the right hand 0.1-0.25, whose keypoints move
                                          #: 10 cm while the plate stays: 0.15 let it take the plate (8.9 mm)
     held_prior_margin: float = 0.1       #: another candidate motion must beat the prior's depth score by this share
-                                         #: of the object's predicted silhouette pixels (tuned on place_spoon_1
-                                         #: seed 0, 320x240: 0.05-0.2 tried; see docs/tracking.md)
+                                         #: of the object's predicted silhouette pixels (not tuned: 10 % is about
+                                         #: the rim a 1 cm slide of a spoon uncovers at 320x240; the one value
+                                         #: measured, bench_perception place_spoon_1 s0)
     held_icp_min_visible: float = 0.3    #: a held object's pose is refined by ICP only when this share of its
-                                         #: predicted silhouette is seen in its mask (less: the hand's motion rules)
+                                         #: predicted silhouette is seen in its mask (less: the hand's motion rules;
+                                         #: not tuned, the held spoon shows 0.5-0.65 of itself, demo_000 s0)
     sam_checkpoint: str = ""             #: path of a Segment Anything checkpoint; empty = depth clustering
     sam_model_type: str = "vit_b"        #: SAM backbone of that checkpoint (vit_b, vit_l, vit_h)
 
