@@ -72,9 +72,9 @@ TINY_STEP = 3
 TINY_DEMOS = 2
 
 
-def tiny_bundles(out: Path, demos: int) -> list[Path]:
-    """Demos 0..n-1 of place_spoon_1 (seed 0) as bundle zips of TINY_SIZE at 1/TINY_STEP of the script's frame rate
-    (the ground truth written beside them is unused)."""
+def tiny_bundles(out: Path, demos: int, size: tuple[int, int] = TINY_SIZE) -> list[Path]:
+    """Demos 0..n-1 of place_spoon_1 (seed 0) as bundle zips of ``size`` (px) at 1/TINY_STEP of the script's frame
+    rate (the ground truth written beside them is unused)."""
     if importlib.util.find_spec("bikvil_synth.bundle_writer") is None:
         pytest.skip("the synthetic renderer (bikvil_synth.bundle_writer) does not exist yet")
     from dataclasses import replace
@@ -82,7 +82,7 @@ def tiny_bundles(out: Path, demos: int) -> list[Path]:
     from bikvil_synth.bundle_writer import write_bundle
     from bikvil_synth.world import generate_one
 
-    w, h, k = *TINY_SIZE, TINY_STEP
+    w, h, k = *size, TINY_STEP
     out_files = []
     for i in range(demos):
         sd = generate_one(TASK, i, 0)

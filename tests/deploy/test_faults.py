@@ -165,6 +165,9 @@ def test_fault_matrix_trajectories(tmp_path, victim):
 #: bundle runs: fast retries, and clusters from 30 px (the default 60 px, meant for 640 px wide views, loses the
 #: spoon at 160x120)
 TINY_ENV = {**FAST_RETRY, "BIKVIL_TRACKING_MIN_CLUSTER_PIXELS": "30"}
+#: the matrix's six demos at 320x240 px (default settings): at 160x120 demo_003 loses its right hand in handpose
+#: and demo_004's spoon is not segmented
+MATRIX_SIZE = (320, 240)
 
 
 @dataclass
@@ -173,21 +176,25 @@ class Reference:
     service published (the range the kill moments are drawn from)."""
 
     files: list[Path]
+    env: dict[str, str]
     model: object
     progress: dict[str, int]
 
 
-def _reference(tmp: Path, demos: int) -> Reference:
-    files = tiny_bundles(tmp / "bundles", demos)
-    job = Job(tmp, PIPELINE, env=TINY_ENV)
+def _reference(tmp: Path, demos: int, size: tuple[int, int] | None = None) -> Reference:
+    """Render ``demos`` bundles (TINY_SIZE with TINY_ENV, or ``size`` px with the default settings) and learn them
+    through the pipeline without faults, every demo learned exactly once."""
+    files = tiny_bundles(tmp / "bundles", demos, *([size] if size else []))
+    env = FAST_RETRY if size else TINY_ENV
+    job = Job(tmp, PIPELINE, env=env)
     seen = watch_statuses(job)
     try:
         t0 = time.monotonic()
         job.upload(files)
         model = learned_once(job, files, tmp, seen)
-        print(f"fault-free run of {demos} tiny bundles: {time.monotonic() - t0:.0f} s, progress messages "
-              f"{ {s: len(job.progress[s]) for s in PIPELINE} }")
-        return Reference(files, model, {s: len(job.progress[s]) for s in PIPELINE})
+        print(f"fault-free run of {demos} bundles of {size or 'tiny'}: {time.monotonic() - t0:.0f} s, progress "
+              f"messages { {s: len(job.progress[s]) for s in PIPELINE} }")
+        return Reference(files, env, model, {s: len(job.progress[s]) for s in PIPELINE})
     finally:
         job.close()
 
@@ -199,14 +206,14 @@ def tiny_ref(tmp_path_factory) -> Reference:
 
 @pytest.fixture(scope="module")
 def matrix_ref(tmp_path_factory) -> Reference:
-    return _reference(tmp_path_factory.mktemp("matrix-ref"), MATRIX_DEMOS)
+    return _reference(tmp_path_factory.mktemp("matrix-ref"), MATRIX_DEMOS, MATRIX_SIZE)
 
 
 def run_bundles(tmp_path, ref: Reference, victim: str, n_kills: int, seed: int) -> None:
     """Upload ``ref``'s bundles; SIGKILL ``victim`` at ``n_kills`` seeded moments, each the n-th Progress message
     of the victim (n below the fault-free run's count: every kill falls while it works on a demo), restart it:
     every demo learned exactly once and the model equal to the fault-free one (the pipeline is deterministic)."""
-    job = Job(tmp_path, PIPELINE, env=TINY_ENV)
+    job = Job(tmp_path, PIPELINE, env=ref.env)
     moments = sorted(random.Random(seed).sample(range(1, ref.progress[victim]), n_kills))
     seen = watch_statuses(job)
     up = Uploader(job.url, ref.files)
@@ -235,7 +242,7 @@ def test_fault_one_kill_bundles(tmp_path, tiny_ref, victim):
     run_bundles(tmp_path, tiny_ref, victim, n_kills=1, seed=14)
 
 
-#: the long tier: five seeded moments per perception service, six tiny demos
+#: the long tier: five seeded moments per perception service, six demos at MATRIX_SIZE
 @pytest.mark.slow
 @pytest.mark.long
 @pytest.mark.timeout(3600)
