@@ -156,11 +156,16 @@ class Job:
                                  Prog)
         self.models: list = []
         self.watch.subscribe(topics.TASK_MODEL.key(task=TASK), lambda k, m: self.models.append(m), TaskModelUpdate)
-        for x in services:
-            self.procs.start(x)
-        assert wait_for(lambda: set(services) <= {a for a, _ in self.watch.alive()}, timeout=120, interval=0.5), \
-            f"services not up: {self.watch.alive()}\n" + "\n".join(self.procs.tail(x) for x in services)
-        assert wait_for(lambda: _http_ok(self.url), timeout=30, interval=0.3), self.procs.tail("ingest")
+        try:   # a service that cannot start (a skip) or never comes up stops the others and the router
+            for x in services:
+                self.procs.start(x)
+            assert wait_for(lambda: set(services) <= {a for a, _ in self.watch.alive()}, timeout=120,
+                            interval=0.5), \
+                f"services not up: {self.watch.alive()}\n" + "\n".join(self.procs.tail(x) for x in services)
+            assert wait_for(lambda: _http_ok(self.url), timeout=30, interval=0.3), self.procs.tail("ingest")
+        except BaseException:
+            self.close()
+            raise
         self.ids: list[str] = []
 
     def upload(self, files) -> None:
