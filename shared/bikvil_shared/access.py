@@ -43,7 +43,7 @@ ROLES: dict[str, dict[str, tuple[str, ...]]] = {
                # as operator "console"
                QUERY: ("TASK_MODEL", "TASK_GRAPH", "SCENE_PERCEIVE", "CONTROLLER_CMD", "LEARNER_DEMO",
                        "SERVICE_STATUS")},
-    "tracking": {PUT: ("DEMO_OBJECTS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES",),
+    "tracking": {PUT: ("DEMO_OBJECTS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES", "DEMO_HANDS"),
                  SERVE: ("SCENE_PERCEIVE", "SERVICE_STATUS")},
     "handpose": {PUT: ("DEMO_HANDS", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_FRAMES",), SERVE: ("SERVICE_STATUS",)},
     "learner": {PUT: ("TASK_MODEL", "DEMO_STATUS", "PROGRESS"), SUB: ("DEMO_TRAJECTORY",),

@@ -9,7 +9,8 @@ import pytest
 
 from bikvil_proto.common import Progress
 from bikvil_proto.demo import DemoStatus
-from bikvil_proto.perception import ObjectTracks
+from bikvil_proto.common import NDArray
+from bikvil_proto.perception import HandTracks, ObjectTracks
 from bikvil_shared import topics
 from bikvil_tracking.frames import encode_frames
 from bikvil_tracking.service import TrackingService
@@ -55,7 +56,7 @@ def publish(bus, f, batch=3):
 
 def test_frames_in_object_tracks_out_and_bad_frames_refused(make_bus, tmp_path):
     svc_bus, client = make_bus("tracking"), make_bus("client")
-    svc = TrackingService(svc_bus, TrackingSettings(), root=tmp_path).start()
+    svc = TrackingService(svc_bus, TrackingSettings(hands_wait_s=0), root=tmp_path).start()   # no handpose here
     got = Collector(client)
     for key in (topics.DEMO_OBJECTS.key(task="t", demo="d0"), topics.DEMO_STATUS.key(task="t", demo="d0")):
         assert wait_subscribed(svc_bus, str(key))          # the client hears what the service says
@@ -96,7 +97,8 @@ def test_two_replicas_share_demos_without_doing_one_twice(bus_env, make_bus):
             break
     client = make_bus("client")
     got = Collector(client)
-    procs = [subprocess.Popen([sys.executable, "-m", "bikvil_tracking"], env=dict(bus_env, BIKVIL_INSTANCE=n),
+    procs = [subprocess.Popen([sys.executable, "-m", "bikvil_tracking"], env=dict(bus_env, BIKVIL_INSTANCE=n,
+                                                                                    BIKVIL_TRACKING_HANDS_WAIT_S="0"),
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for n in names]
     # drain stderr so a chatty replica never blocks on a full pipe
     logs = {n: [] for n in names}
@@ -160,3 +162,48 @@ def test_settings_from_environment_and_bad_values():
         TrackingSettings.from_env({"BIKVIL_TRACKING_N_POINTS": "many"})
     with pytest.raises(ValueError, match="SHARE_BY must be demo or task"):
         TrackingSettings.from_env({"BIKVIL_TRACKING_SHARE_BY": "random"})
+
+
+def _hands(f, T=None, where=(0.05, 0.0, 0.6)):
+    """HandTracks of a demo: a left hand 21 keypoints near ``where`` (camera frame, m), NaN in frame 1."""
+    T = f.T if T is None else T
+    a = np.tile(np.asarray(where, np.float32), (T, 21, 1))
+    a[1] = np.nan
+    return HandTracks(task=f.task, demo=f.demo, time=NDArray.from_numpy(np.arange(T) / f.fps),
+                      hands={"left_hand": NDArray.from_numpy(a)})
+
+
+def test_a_demo_waits_for_its_hands_a_bad_one_is_ignored_and_without_them_it_goes_after_the_wait(make_bus,
+                                                                                                  tmp_path):
+    svc_bus, client = make_bus("tracking"), make_bus("client")
+    svc = TrackingService(svc_bus, TrackingSettings(hands_wait_s=3), root=tmp_path).start()
+    got = Collector(client)
+    assert wait_subscribed(svc_bus, str(topics.DEMO_OBJECTS.key(task="t", demo="d0")))
+    assert wait_subscribed(client, str(topics.DEMO_HANDS.key(task="t", demo="d0")))
+    counts = lambda: svc_bus.metrics.status().counts   # noqa: E731
+    try:
+        f, _ = two_box_demo(T=5, W=96, H=72, demo="with")
+        publish(client, f)
+        assert wait_for(lambda: ("t", "with") in svc.pairing.waiting, 20)       # frames complete, hands awaited
+        client.put(topics.DEMO_HANDS.key(task="t", demo="with"), _hands(f, T=4))   # one frame short: ignored
+        assert wait_for(lambda: counts().get("rejected.hands") == 1, 10), counts()
+        assert ("t", "with") in svc.pairing.waiting and not got.tracks        # the demo still waits
+        client.put(topics.DEMO_HANDS.key(task="t", demo="with"), _hands(f))
+        assert got.wait(lambda: got.tracks, 60), "no ObjectTracks"
+        assert got.wait(lambda: any(p.job == "with" and p.stage == "done" for p in got.progress), 10)
+        assert wait_for(lambda: counts().get("demos.with_hands") == 1, 10), counts()
+        done = [p for p in got.progress if p.job == "with" and p.stage == "done"][0]
+        assert "hands left_hand" in done.message
+        bad = _hands(f)                                          # 20 keypoints: refused on arrival
+        bad.hands["left_hand"] = NDArray.from_numpy(np.zeros((f.T, 20, 3), np.float32))
+        client.put(topics.DEMO_HANDS.key(task="t", demo="late"), bad)
+        assert wait_for(lambda: counts().get("rejected.hands") == 2, 10), counts()
+        g, _ = two_box_demo(T=5, W=96, H=72, demo="late")
+        publish(client, g)                                       # no (good) hands: tracked after the 3 s wait
+        assert got.wait(lambda: any(t.demo == "late" for t in got.tracks), 60), "no ObjectTracks without hands"
+        assert wait_for(lambda: counts().get("demos.without_hands") == 1, 10), counts()
+        assert got.wait(lambda: any(p.job == "late" and p.stage == "done" and "no hands" in p.message
+                                    for p in got.progress), 10)
+        assert not got.failed, got.failed                          # no hands is not an error
+    finally:
+        svc.stop()

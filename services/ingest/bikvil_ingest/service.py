@@ -234,8 +234,8 @@ class IngestService:
         rec = self._demo_of(msg, "HandTracks")
         if rec is None or rec.kind != "bundle":
             return
-        if "handpose" in rec.stages_done and rec.has_hand_keypoints:
-            return  # our own pass-through coming back
+        if ("handpose" in rec.stages_done and rec.has_hand_keypoints) or msg.header.source == self.bus.instance:
+            return  # our own pass-through (or re-send of a stored result) coming back
         self.store.put_result(rec.id, "hands.msgpack", encode(msg))
         self.store.update(rec.id, done="handpose", message="hand result in")
         self._jobs.put(("assemble", rec.id))
@@ -350,6 +350,13 @@ class IngestService:
             self.store.put_result(rec.id, "hands.msgpack", encode(ht))
             rec = self.store.update(rec.id, done="handpose", message="hand keypoints from the bundle")
             if self.bus is not None:
+                self.bus.put(topics.DEMO_HANDS.key(task=rec.task, demo=rec.id), ht)
+        elif "handpose" in rec.stages_done and self.bus is not None:
+            # frames re-sent with hands_given (handpose skips them): a (re)started tracking gets the stored hands
+            stored = self.store.get_result(rec.id, "hands.msgpack")
+            if stored:
+                ht = decode(stored, HandTracks)
+                ht.header = Header(source=self.bus.instance)
                 self.bus.put(topics.DEMO_HANDS.key(task=rec.task, demo=rec.id), ht)
         stage = pipeline.waiting_stage(rec.stages_done) or "trajectory"
         if not self._may_attempt(rec, stages.PERCEPTION, "no tracking/handpose result within "

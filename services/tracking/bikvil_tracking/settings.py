@@ -148,6 +148,11 @@ class TrackingSettings:
     max_frames: int = 5000               #: refuse demos with more frames (memory)
     assembly_timeout_s: float = 900.0    #: drop a demo whose frames stop arriving for this long (s)
     progress_every: int = 10             #: publish flow progress every this many frames
+    hands_wait_s: float = 120.0          #: a demo whose frames are complete waits this long for its hand keypoints
+                                         #: (handpose's HandTracks, the held-object prior), then is tracked without
+                                         #: them (s; 0 = never wait). Handpose starts on the same complete frames
+                                         #: and runs MediaPipe per frame: a few frames/s on a loaded CPU, so a
+                                         #: 300-frame demo needs 1-2 min; beyond that handpose is down or behind
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> "TrackingSettings":
