@@ -11,7 +11,7 @@ from helpers import free_port, start_router, wait_port
 from bikvil_proto import NDArray, Progress, decode
 from bikvil_shared.bus import Bus
 from bikvil_shared.config import BusConfig
-from helpers import wait_for, wait_subscribed
+from helpers import wait_for
 
 PUBLISHER = r"""
 import sys, time, numpy as np
@@ -54,9 +54,12 @@ def test_two_routers_mesh():
         b = Bus("b", BusConfig(mode="client", connect=[f"tcp/127.0.0.1:{pb}"]))
         got = []
         b.subscribe("bikvil/test/mesh", lambda k, m: got.append(m), Progress)
-        assert wait_subscribed(a, "bikvil/test/mesh", timeout=15)   # b's subscription crossed both routers
-        a.publisher("bikvil/test/mesh").put(Progress(job="m", stage="s", done=1, total=1))
-        assert wait_for(lambda: got, timeout=5)
+        pub = a.publisher("bikvil/test/mesh")
+        # b's subscription crossed both routers and reached THIS publisher (a fresh publisher's first put can
+        # precede the mesh's answer to its own interest, so wait on the publisher that puts)
+        assert wait_for(lambda: pub._pub.matching_status.matching, timeout=15)
+        msg = Progress(job="m", stage="s", done=1, total=1)
+        assert wait_for(lambda: got or pub.put(msg), timeout=10, interval=0.2)   # put again until one crosses
         assert wait_for(lambda: {"a", "b", "router"} <= {s for s, _ in a.alive()})
         a.close()
         b.close()
