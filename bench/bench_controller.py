@@ -180,12 +180,7 @@ def service_figures(seconds: float, runs: int) -> dict[str, float]:
     from bikvil_shared.config import BusConfig
     from bikvil_shared.controller_client import ControllerClient
 
-    def until(cond, timeout: float, what: str) -> None:
-        end = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > end:
-                raise RuntimeError(f"timed out waiting for {what}")
-            time.sleep(0.01)
+    from waiting import wait_for as until
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

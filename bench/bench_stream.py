@@ -34,6 +34,7 @@ from bikvil_proto import decode, encode
 from bikvil_proto.perception import CameraInfo, FrameBatch
 from bikvil_shared.bus import Bus
 from bikvil_shared.config import BusConfig
+from waiting import wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 KEY = "bikvil/demo/bench_stream/cam0/frames"
@@ -62,14 +63,6 @@ def frames(w: int, h: int, n: int = 8) -> list[tuple[bytes, bytes]]:
     return out
 
 
-def wait_for(cond, timeout: float, what: str) -> None:
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            raise RuntimeError(f"timed out waiting for {what}")
-        time.sleep(0.05)
-
-
 def run(port: int, seconds: float, fps: float, w: int, h: int, record_dir: Path | None) -> dict:
     env = dict(os.environ, BIKVIL_LOG_LEVEL="WARNING", BIKVIL_ZENOH_MODE="client",
                BIKVIL_ZENOH_CONNECT=f"tcp/127.0.0.1:{port}")
@@ -79,9 +72,11 @@ def run(port: int, seconds: float, fps: float, w: int, h: int, record_dir: Path 
     if record_dir is not None:
         rec = subprocess.Popen([sys.executable, "-m", "bikvil_recorder", "--out", str(record_dir)], env=env,
                                cwd=ROOT)
-        wait_for(lambda: any(s == "recorder" for s, _ in rx.alive("recorder", timeout=0.5)), 60, "the recorder")
+        wait_for(lambda: any(s == "recorder" for s, _ in rx.alive("recorder", timeout=0.5)), 60, "the recorder",
+                 interval=0.05)
     lat: list[float] = []
     seen: set[int] = set()
+    probed = threading.Event()
     lock = threading.Lock()
 
     def on_frame(sample) -> None:
@@ -89,16 +84,19 @@ def run(port: int, seconds: float, fps: float, w: int, h: int, record_dir: Path 
         m = decode(sample.payload.to_bytes(), FrameBatch)
         with lock:
             lat.append(t - m.header.stamp)
-            seen.add(m.first)
+            if m.demo == "probe":
+                probed.set()
+            else:
+                seen.add(m.first)
 
     rx.subscribe_raw(KEY, on_frame)
     cam = CameraInfo(width=w, height=h, fx=525.0, fy=525.0, cx=w / 2, cy=h / 2)
     pngs = frames(w, h)
     pub = tx.publisher(KEY, block=True)
     # the subscription must have reached the router before the stream starts: probe until one arrives
-    probe = FrameBatch(task="bench_stream", demo="cam0", first=-1, total=0, fps=fps, camera=cam, objects=[],
+    probe = FrameBatch(task="bench_stream", demo="probe", first=0, total=1, fps=fps, camera=cam, objects=[],
                        rgb=[pngs[0][0]], depth=[pngs[0][1]])
-    wait_for(lambda: (pub.put(probe), -1 in seen)[1], 30, "the subscriber")
+    wait_for(lambda: (pub.put(probe), probed.is_set())[1], 30, "the subscriber", interval=0.05)
     with lock:
         lat.clear()
     n = int(seconds * fps)
@@ -117,7 +115,7 @@ def run(port: int, seconds: float, fps: float, w: int, h: int, record_dir: Path 
         m.header.stamp = time.time()
         pub.put(encode(m))
     try:
-        wait_for(lambda: len(seen) >= n + 1, 10, "the last frames")
+        wait_for(lambda: len(seen) >= n, 10, "the last frames", interval=0.05)
     except RuntimeError:
         pass
     recorded = None
@@ -126,11 +124,11 @@ def run(port: int, seconds: float, fps: float, w: int, h: int, record_dir: Path 
         rec.wait(30)
         from bikvil_recorder.mcapio import read
         recorded = sum(1 for f in sorted(record_dir.glob("*.mcap")) for r in read(f)
-                       if r.key == KEY and decode(r.data, FrameBatch).first >= 0)
+                       if r.key == KEY and decode(r.data, FrameBatch).demo != "probe")
     rx.close()
     tx.close()
     ms = sorted(x * 1e3 for x in lat)
-    return {"sent": n, "received": len(seen - {-1}), "recorded": recorded, "late_sends": late,
+    return {"sent": n, "received": len(seen), "recorded": recorded, "late_sends": late,
             "bytes_per_frame": len(encode(probe)),
             "median_ms": statistics.median(ms), "p99_ms": ms[min(len(ms) - 1, int(0.99 * len(ms)))],
             "max_ms": ms[-1]}
@@ -174,7 +172,7 @@ def main() -> None:
                 return True
             except Exception:
                 return False
-        wait_for(router_up, 60, "the router")
+        wait_for(router_up, 60, "the router", interval=0.05)
         results = {}
         with tempfile.TemporaryDirectory() as d:
             results["with_recorder"] = run(port, a.seconds, a.fps, w, h, Path(d))
