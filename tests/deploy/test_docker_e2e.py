@@ -299,7 +299,6 @@ def test_place_spoon_end_to_end(stack, tmp_path):
         pytest.skip(f"pipeline parts not written yet: {', '.join(missing)}")
     import httpx
 
-    from bikvil_proto.model import TaskModelUpdate
     from bikvil_shared import topics
     from bikvil_shared.bus import Bus
     from bikvil_shared.config import BusConfig
@@ -311,11 +310,8 @@ def test_place_spoon_end_to_end(stack, tmp_path):
     assert len(bundles) == 6, f"rendered {bundles}"
     _figure("e2e_synth_bundles", time.monotonic() - t0, "s")
 
-    models: list = []
     bus = Bus("e2e-operator", BusConfig(mode="client", connect=[stack["router"]]), announce=False)
     try:
-        bus.subscribe(topics.TASK_MODEL.key(task=TASK), lambda k, m: models.append(m), TaskModelUpdate)
-        time.sleep(1.0)
         t0 = time.monotonic()
         ids = []
         for b in bundles:
@@ -338,11 +334,11 @@ def test_place_spoon_end_to_end(stack, tmp_path):
             assert msg and ("failed" in msg or "missing" in msg or "refused" in msg), msg
         assert learned >= 5, f"only {learned} of 6 demos made it through perception: {failed}"
         _figure("e2e_upload_to_all_learned", time.monotonic() - t0, "s")
-        # the learner re-learns as demos arrive; the model of every learned demo is on the topic
-        assert wait_for(lambda: models and models[-1].model.n_demos >= learned, timeout=120, interval=1.0), \
-            (f"no {learned}-demo task model on {topics.TASK_MODEL.key(task=TASK)} (got revisions "
-             f"{[(m.revision, m.model.n_demos) for m in models]}; demos: {_demo_states(stack, TASK)})")
-        assert models[-1].model.task == TASK and models[-1].model.objects
+        # the learner re-learns as demos arrive; a query of the model topic returns the model of every learned demo
+        latest = _latest_model(bus, TASK, learned, timeout=120)
+        assert latest, (f"no {learned}-demo task model on {topics.TASK_MODEL.key(task=TASK)} (latest "
+                        f"{_model_query(bus, TASK)}; demos: {_demo_states(stack, TASK)})")
+        assert latest.model.task == TASK and latest.model.objects
         _figure("e2e_upload_to_model", time.monotonic() - t0, "s")
 
         if not service_available("controller"):
@@ -371,9 +367,6 @@ def test_place_spoon_end_to_end(stack, tmp_path):
         r = subprocess.run([sys.executable, "-m", "bikvil_cli", "synth", TASK, "--demos", "6", "--out", str(out),
                             "--trajectories-only"], cwd=ROOT, capture_output=True, text=True)
         assert r.returncode == 0, r.stderr[-2000:]
-        tmodels: list = []
-        bus.subscribe(topics.TASK_MODEL.key(task=traj_task), lambda k, m: tmodels.append(m), TaskModelUpdate)
-        time.sleep(0.5)
         from bikvil_shared import trajectory
 
         for f in sorted(out.glob("*.npz")):
@@ -384,8 +377,8 @@ def test_place_spoon_end_to_end(stack, tmp_path):
                 rr = httpx.post(f"{url}/v1/demos", data={"task": traj_task}, files={"file": (f.name, fh)}, headers=AUTH,
                                 timeout=120)
             assert rr.status_code == 201, rr.text
-        assert wait_for(lambda: tmodels and tmodels[-1].model.n_demos >= 6, timeout=300, interval=1.0), \
-            f"no 6-demo model of {traj_task}: {[(m.revision, m.model.n_demos) for m in tmodels]}"
+        assert _latest_model(bus, traj_task, 6, timeout=300), \
+            f"no 6-demo model of {traj_task}: latest {_model_query(bus, traj_task)}"
         scene = perceive_http(url, traj_task, snap, TOKEN)    # the same snapshot, with this task's model
         op.load(task=traj_task)
         op.set_scene(scene)
@@ -396,6 +389,33 @@ def test_place_spoon_end_to_end(stack, tmp_path):
         assert ok, f"reproduction judged unsuccessful: {detail}"
     finally:
         bus.close()
+
+
+def _model_query(bus, task: str):
+    """The learner's latest TaskModelUpdate of ``task`` by query (the model topic's queryable), None while it has
+    none (its ErrorReply not_found) or does not answer."""
+    from bikvil_proto.model import TaskModelUpdate
+    from bikvil_shared import topics
+
+    try:
+        rep = bus.request(topics.TASK_MODEL.key(task=task), timeout=5.0)
+    except (TimeoutError, RuntimeError):
+        return None
+    return rep if isinstance(rep, TaskModelUpdate) else None
+
+
+def _latest_model(bus, task: str, n_demos: int, timeout: float):
+    """Until the queried model of ``task`` holds at least ``n_demos`` demos: that model, or None after ``timeout``
+    s. A query, not a subscription: nothing is missed while a fresh subscriber is not yet known to the router."""
+    got: list = []
+
+    def has() -> bool:
+        m = _model_query(bus, task)
+        if m is not None and m.model.n_demos >= n_demos:
+            got.append(m)
+        return bool(got)
+
+    return got[-1] if wait_for(has, timeout=timeout, interval=1.0) else None
 
 
 def _copy_out(stack, service: str, src: str, dst: Path) -> None:
