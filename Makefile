@@ -36,13 +36,14 @@ test: setup
 	$(PYTEST) tests -m "not slow and not docker and not long" --timeout=900
 	$(HANDPOSE_VENV)/bin/python -m pytest tests/handpose -q --timeout=600 -p no:cacheprovider
 
-# slow tier: Docker (tier 2), the fault matrix on trajectories, long randomised runs, the browser, recordings
+# slow tier: Docker (tier 2), the fault matrix (trajectories; six tiny bundles through perception), long randomised
+# runs, the browser, recordings
 test-slow: setup
 	$(PYTEST) tests -m "(slow or docker) and not long" --timeout=1800
 
 test-all: test test-slow
 
-# long tier (not in CI: hours on 2 cores): the fault matrix through perception, the ten-demo pour-water e2e
+# long tier (not in CI: hours on 2 cores): the ten-demo pour-water e2e, the six-demo e2e inside Docker
 test-long: setup
 	$(PYTEST) tests -m long --timeout=7200
 

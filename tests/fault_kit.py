@@ -68,13 +68,17 @@ def synth(out, demos: int) -> list:
 #: 160x120 px as PNG frames
 TINY_SIZE = (160, 120)
 TINY_STEP = 3
-#: demos of the one-kill bundle cases (fast tier); the matrix uploads six
-TINY_DEMOS = 2
+#: demos of the one-kill bundle cases (fast tier)
+TINY_DEMOS = (0, 1)
+#: the six demos of the five-kill bundle matrix (slow tier): at TINY_SIZE tracking finds one object above the table
+#: in demos 2 and 4, and handpose misses the right hand in 61-79 % of the steps of demos 3, 9 and 10 (the learner
+#: refuses them), so those are left out: the matrix judges fault tolerance, not perception at 160x120
+MATRIX_BUNDLES = (0, 1, 5, 6, 7, 8)
 
 
-def tiny_bundles(out: Path, demos: int, size: tuple[int, int] = TINY_SIZE) -> list[Path]:
-    """Demos 0..n-1 of place_spoon_1 (seed 0) as bundle zips of ``size`` (px) at 1/TINY_STEP of the script's frame
-    rate (the ground truth written beside them is unused)."""
+def tiny_bundles(out: Path, demos: tuple[int, ...], size: tuple[int, int] = TINY_SIZE) -> list[Path]:
+    """Demos ``demos`` (indices) of place_spoon_1 (seed 0) as bundle zips of ``size`` (px) at 1/TINY_STEP of the
+    script's frame rate (the ground truth written beside them is unused)."""
     if importlib.util.find_spec("bikvil_synth.bundle_writer") is None:
         pytest.skip("the synthetic renderer (bikvil_synth.bundle_writer) does not exist yet")
     from dataclasses import replace
@@ -84,7 +88,7 @@ def tiny_bundles(out: Path, demos: int, size: tuple[int, int] = TINY_SIZE) -> li
 
     w, h, k = *size, TINY_STEP
     out_files = []
-    for i in range(demos):
+    for i in demos:
         sd = generate_one(TASK, i, 0)
         sd = replace(sd, fps=sd.fps / k, poses={o: p[::k] for o, p in sd.poses.items()},
                      hands={n: j[::k] for n, j in sd.hands.items()}, segment=(0, -1),

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from fault_kit import (FAST_RETRY, PIPELINE, RECONNECT_LIMIT_S, TASK, TINY_DEMOS, Job, Uploader, demo_ids,
-                       kill_restart, learned_once, model_differs, stage_of, stop_proc, synth, tiny_bundles,
+from fault_kit import (FAST_RETRY, MATRIX_BUNDLES, PIPELINE, RECONNECT_LIMIT_S, TASK, TINY_DEMOS, Job, Uploader,
+                       demo_ids, kill_restart, learned_once, model_differs, stage_of, stop_proc, synth, tiny_bundles,
                        watch_statuses)
 from helpers import free_port, start_router, wait_for, wait_subscribed
 
@@ -165,9 +165,6 @@ def test_fault_matrix_trajectories(tmp_path, victim):
 #: bundle runs: fast retries, and clusters from 30 px (the default 60 px, meant for 640 px wide views, loses the
 #: spoon at 160x120)
 TINY_ENV = {**FAST_RETRY, "BIKVIL_TRACKING_MIN_CLUSTER_PIXELS": "30"}
-#: the matrix's six demos at 320x240 px (default settings): at 160x120 demo_003 loses its right hand in handpose
-#: and demo_004's spoon is not segmented
-MATRIX_SIZE = (320, 240)
 
 
 @dataclass
@@ -181,18 +178,18 @@ class Reference:
     progress: dict[str, int]
 
 
-def _reference(tmp: Path, demos: int, size: tuple[int, int] | None = None) -> Reference:
-    """Render ``demos`` bundles (TINY_SIZE with TINY_ENV, or ``size`` px with the default settings) and learn them
-    through the pipeline without faults, every demo learned exactly once."""
-    files = tiny_bundles(tmp / "bundles", demos, *([size] if size else []))
-    env = FAST_RETRY if size else TINY_ENV
+def _reference(tmp: Path, demos: tuple[int, ...]) -> Reference:
+    """Render the tiny bundles of demos ``demos`` (indices) and learn them through the pipeline (TINY_ENV) without
+    faults, every demo learned exactly once."""
+    files = tiny_bundles(tmp / "bundles", demos)
+    env = TINY_ENV
     job = Job(tmp, PIPELINE, env=env)
     seen = watch_statuses(job)
     try:
         t0 = time.monotonic()
         job.upload(files)
         model = learned_once(job, files, tmp, seen)
-        print(f"fault-free run of {demos} bundles of {size or 'tiny'}: {time.monotonic() - t0:.0f} s, progress "
+        print(f"fault-free run of the tiny bundles of demos {demos}: {time.monotonic() - t0:.0f} s, progress "
               f"messages { {s: len(job.progress[s]) for s in PIPELINE} }")
         return Reference(files, env, model, {s: len(job.progress[s]) for s in PIPELINE})
     finally:
@@ -206,15 +203,25 @@ def tiny_ref(tmp_path_factory) -> Reference:
 
 @pytest.fixture(scope="module")
 def matrix_ref(tmp_path_factory) -> Reference:
-    return _reference(tmp_path_factory.mktemp("matrix-ref"), MATRIX_DEMOS, MATRIX_SIZE)
+    return _reference(tmp_path_factory.mktemp("matrix-ref"), MATRIX_BUNDLES)
+
+
+def spread_moments(seed: int, total: int, n: int) -> list[int]:
+    """``n`` seeded kill moments in 1..total-1, one drawn in each of ``n`` equal parts of that range: random, yet
+    spread over the whole upload (n=1: one draw over the whole range)."""
+    rng = random.Random(seed)
+    edges = [1 + k * (total - 1) // n for k in range(n + 1)]
+    assert all(a < b for a, b in zip(edges, edges[1:])), f"{n} moments do not fit in {total - 1} messages"
+    return [rng.sample(range(a, b), 1)[0] for a, b in zip(edges, edges[1:])]
 
 
 def run_bundles(tmp_path, ref: Reference, victim: str, n_kills: int, seed: int) -> None:
-    """Upload ``ref``'s bundles; SIGKILL ``victim`` at ``n_kills`` seeded moments, each the n-th Progress message
-    of the victim (n below the fault-free run's count: every kill falls while it works on a demo), restart it:
-    every demo learned exactly once and the model equal to the fault-free one (the pipeline is deterministic)."""
+    """Upload ``ref``'s bundles; SIGKILL ``victim`` at ``n_kills`` seeded moments spread over the upload, each the
+    n-th Progress message of the victim (n below the fault-free run's count: every kill falls while it works on a
+    demo), restart it: every demo learned exactly once and the model equal to the fault-free one (the pipeline is
+    deterministic)."""
     job = Job(tmp_path, PIPELINE, env=ref.env)
-    moments = sorted(random.Random(seed).sample(range(1, ref.progress[victim]), n_kills))
+    moments = spread_moments(seed, ref.progress[victim], n_kills)
     seen = watch_statuses(job)
     up = Uploader(job.url, ref.files)
     try:
@@ -242,10 +249,9 @@ def test_fault_one_kill_bundles(tmp_path, tiny_ref, victim):
     run_bundles(tmp_path, tiny_ref, victim, n_kills=1, seed=14)
 
 
-#: the long tier: five seeded moments per perception service, six demos at MATRIX_SIZE
+#: the slow tier (make test-slow, in CI): five seeded moments per perception service, six tiny demos (MATRIX_BUNDLES)
 @pytest.mark.slow
-@pytest.mark.long
-@pytest.mark.timeout(3600)
+@pytest.mark.timeout(1800)
 @pytest.mark.parametrize("victim", ["tracking", "handpose"])
 def test_fault_matrix_bundles(tmp_path, matrix_ref, victim):
     run_bundles(tmp_path, matrix_ref, victim, n_kills=5, seed=1400)
