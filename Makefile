@@ -30,10 +30,11 @@ setup: apt $(VENV)/.done $(HANDPOSE_VENV)/.done
 run: setup
 	$(VENV)/bin/bikvil main-job
 
-# fast tier (unit, service, one e2e; <= 10 min on 2 cores): everything not marked slow or docker
+# fast tier (unit, service, one e2e; <= 10 min on 2 cores): everything not marked slow, docker or long, on two
+# pytest-xdist workers, one file at a time each (module fixtures stay whole), the `heavy` files first
 PYTEST = $(VENV)/bin/python -m pytest -q -p no:cacheprovider
 test: setup
-	$(PYTEST) tests -m "not slow and not docker and not long" --timeout=900
+	$(PYTEST) tests -m "not slow and not docker and not long" --timeout=900 -n 2 --dist loadfile --no-loadscope-reorder
 	$(HANDPOSE_VENV)/bin/python -m pytest tests/handpose -q --timeout=600 -p no:cacheprovider
 
 # slow tier: Docker (tier 2), the fault matrix (trajectories; six tiny bundles through perception), long randomised

@@ -14,6 +14,12 @@ from helpers import free_port, start_router, wait_port  # noqa: F401 (re-exporte
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``heavy`` first (stable otherwise): with ``-n 2 --dist loadfile --no-loadscope-reorder``
+    (make test) each long file starts at once on a worker and the short ones fill in around it."""
+    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)
+
+
 @pytest.fixture(scope="session")
 def router():
     """Endpoint of a router process that lives for the whole test session."""

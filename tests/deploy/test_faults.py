@@ -22,6 +22,8 @@ from bikvil_proto import Progress
 from bikvil_shared.bus import Bus
 from bikvil_shared.config import BusConfig
 
+pytestmark = pytest.mark.heavy   # minutes of processes: early, beside the rest (make test's two workers)
+
 
 def _pubsub_recovers(pub: Bus, sub_got: list, key: str, limit: float) -> float:
     """Publish a fresh message every 50 ms until the subscriber has one; seconds taken (inf if never)."""

@@ -14,6 +14,7 @@ import pytest
 
 from bikvil_recorder.mcapio import read
 
+pytestmark = pytest.mark.heavy   # minutes of set-up: first, beside the rest (make test's two workers)
 
 
 def _no_masks_uploaded(out) -> None:
