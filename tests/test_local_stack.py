@@ -85,25 +85,37 @@ def bikvil(*args, env=None, timeout=60):
                           env=env, timeout=timeout)
 
 
+def listed(endpoint: str, env) -> set[str]:
+    """The services ``bikvil status`` lists for the router at ``endpoint``."""
+    r = bikvil("status", "--connect", endpoint, env=env)
+    return {line.split()[0] for line in r.stdout.splitlines() if line.strip()}
+
+
+def live(watcher: Bus) -> set[str]:
+    """The services whose liveliness tokens ``watcher`` sees (the condition waited on in-process; the CLI, a
+    Python start each call, is asked once the condition holds)."""
+    return {s for s, _ in watcher.alive(timeout=1.0)}
+
+
 def test_up_and_status(tmp_path):
     from bikvil_cli.local import SERVICES, LocalStack, service_command
 
     port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
     env = dict(os.environ, BIKVIL_DATA_DIR=str(tmp_path), BIKVIL_INGEST_PORT=str(free_port()))
     expected = {"router"} | {s for s in SERVICES if service_command(s)}
     up = subprocess.Popen([sys.executable, "-m", "bikvil_cli", "up", "--port", str(port)], env=env,
                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         wait_port(port, 20)
-        seen = set()
-
-        def all_up():
-            r = bikvil("status", "--connect", f"tcp/127.0.0.1:{port}", env=env)
-            seen.clear()
-            seen.update(line.split()[0] for line in r.stdout.splitlines() if line.strip())
-            return expected <= seen
-
-        assert wait_for(all_up, timeout=90, interval=1.0), f"expected {expected}, saw {seen}"
+        watcher = Bus("watcher", BusConfig(mode="client", connect=[endpoint]), announce=False)
+        try:
+            assert wait_for(lambda: expected <= live(watcher), timeout=90, interval=0.5), \
+                f"expected {expected}, saw {live(watcher)}"
+        finally:
+            watcher.close()
+        seen = listed(endpoint, env)
+        assert expected <= seen, f"bikvil status listed {seen}, expected {expected}"
     finally:
         up.send_signal(signal.SIGINT)
         try:
@@ -113,16 +125,22 @@ def test_up_and_status(tmp_path):
             out = up.communicate()[0]
             raise AssertionError(f"`bikvil up` did not stop within 120 s of Ctrl-C; it printed: {out}")
     assert "all stopped" in out
-    r = bikvil("status", "--connect", f"tcp/127.0.0.1:{port}", "--timeout", "1", env=env)
+    r = bikvil("status", "--connect", endpoint, "--timeout", "1", env=env)
     assert r.returncode == 1 and "Traceback" not in r.stderr
 
     # stopping one service shows it gone
     stack = LocalStack(port=free_port(), services=["recorder"], env=env).start()
     try:
         wait_port(stack.port, 20)
-        st = lambda: bikvil("status", "--connect", stack.endpoint, env=env).stdout
-        assert wait_for(lambda: "recorder" in st(), timeout=30, interval=0.5)
-        stack.procs["recorder"].kill()
-        assert wait_for(lambda: "recorder" not in st() and "router" in st(), timeout=10, interval=0.5)
+        watcher = Bus("watcher", BusConfig(mode="client", connect=[stack.endpoint]), announce=False)
+        try:
+            assert wait_for(lambda: "recorder" in live(watcher), timeout=30, interval=0.5)
+            assert "recorder" in listed(stack.endpoint, env)
+            stack.procs["recorder"].kill()
+            assert wait_for(lambda: "recorder" not in live(watcher), timeout=10, interval=0.5)
+        finally:
+            watcher.close()
+        seen = listed(stack.endpoint, env)
+        assert "recorder" not in seen and "router" in seen, seen
     finally:
         stack.stop()

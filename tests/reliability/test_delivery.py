@@ -35,6 +35,10 @@ class ScriptedLearner:
         self.calls, self.script, self.lock = [], list(script), threading.Lock()
         bus.queryable(topics.LEARNER_DEMO.all(task=task), self.answer)
 
+    def reached(self, asker, task: str) -> bool:
+        """Whether ``asker``'s session knows this queryable (a hand-over put before would find no learner)."""
+        return wait_queryable(asker, str(topics.LEARNER_DEMO.key(task=task, demo="probe")))
+
     def answer(self, key, msg):
         with self.lock:
             self.calls.append(msg)
@@ -56,6 +60,7 @@ def test_transient_failure_retried_with_persisted_attempts_then_resumed_after_re
     task = "rel_transient"
     ing_bus, learner_bus = make_bus("ingest"), make_bus("learner-test")
     fake = ScriptedLearner(learner_bus, task, [ErrorReply(code="internal", message="disk busy")] * 2)
+    assert fake.reached(ing_bus, task)
     svc = make_ingest(tmp_path, ing_bus)
     try:
         rec, _ = svc.upload(task, "a.npz", traj_bytes(task, 1), None)
@@ -82,6 +87,7 @@ def test_permanent_refusal_fails_the_demo_with_the_reason(tmp_path, make_bus):
     task = "rel_permanent"
     ing_bus, learner_bus = make_bus("ingest"), make_bus("learner-test")
     fake = ScriptedLearner(learner_bus, task, [ErrorReply(code="refused", message="points/cup: NaN at step 3")])
+    assert fake.reached(ing_bus, task)
     svc = make_ingest(tmp_path, ing_bus)
     try:
         rec, _ = svc.upload(task, "b.npz", traj_bytes(task, 2), None)

@@ -65,7 +65,7 @@ class LocalStack:
         self.endpoint = f"{'tls' if certs else 'tcp'}/127.0.0.1:{port}"
         self.names = services if services is not None else SERVICES
         self.router = router
-        self.log_dir = log_dir or data_dir() / "logs"
+        self.log_dir = log_dir or data_dir(env) / "logs"   # the data dir of the env it is given
         self.env = dict(env or os.environ, BIKVIL_ZENOH_CONNECT=self.endpoint,
                         BIKVIL_ZENOH_MODE="client" if certs else "peer")
         if certs:   # the same as compose: certificates, clients of the router, a token on ingest
