@@ -67,7 +67,8 @@ def held_frames(sd, obj: str) -> np.ndarray:
 
 
 def point_errors(res, f, truth: dict, idx: np.ndarray) -> dict[str, np.ndarray]:
-    """Per object (T, P) metres: tracked points against their frame-0 positions moved by the true pose."""
+    """Per object (T, P) metres: tracked points against their frame-0 positions moved by the true pose (NaN where
+    tracking gives a point no position; the medians leave those out and the per-demo line counts them)."""
     out = {}
     for o in f.objects:
         pose = truth[f"poses_cam/{o}"][idx]
@@ -180,8 +181,10 @@ def main() -> int:
                     all_e.append(e.ravel())
                     held = held_frames(sd, o)[idx]
                     held_e.append(e[held].ravel())
-                    print(f"{task} seed {seed} {p.name} {o}: median {1000 * np.median(e):.1f} mm"
-                          + (f", held {1000 * np.median(e[held]):.1f} mm" if held.any() else ""), flush=True)
+                    lost = int(np.isnan(e).all(axis=0).sum())
+                    print(f"{task} seed {seed} {p.name} {o}: median {1000 * np.nanmedian(e):.1f} mm"
+                          + (f", held {1000 * np.nanmedian(e[held]):.1f} mm" if held.any() else "")
+                          + (f" ({lost} of {e.shape[1]} points without a position)" if lost else ""), flush=True)
                 hands = None
                 if have_hands:
                     fo, vi = hand_found(sd, hp, idx, truth)
@@ -191,8 +194,8 @@ def main() -> int:
                     demos.append(assemble(task, f.demo, res.tracks, hands))
                 except ValueError as e:
                     print(f"{task} seed {seed} {p.name}: not assembled: {e}")
-            row = {"median_mm": 1000 * float(np.median(np.concatenate(all_e))) if all_e else float("nan"),
-                   "held_median_mm": 1000 * float(np.median(np.concatenate(held_e))) if held_e else float("nan"),
+            row = {"median_mm": 1000 * float(np.nanmedian(np.concatenate(all_e))) if all_e else float("nan"),
+                   "held_median_mm": 1000 * float(np.nanmedian(np.concatenate(held_e))) if held_e else float("nan"),
                    "hands_found": found / visible if visible else float("nan")}
             if not a.no_graph and have_hands and demos:
                 cmp = compare(learn(demos), truth_model(task, seed, a.demos, keep=[d.demo for d in demos]))

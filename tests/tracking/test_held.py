@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bikvil_tracking.flow import DISFlow, PairFlows
-from bikvil_tracking.held import contact, palm_motion, pick
+from bikvil_tracking.held import contact, grip_bound, palm_motion, pick, slips
 from bikvil_tracking.propagate import MaskPropagator, propagate_demo
 from bikvil_tracking.settings import MaskSettings, TrackingSettings
 
@@ -97,6 +97,23 @@ def test_the_prior_wins_unless_another_motion_beats_it_by_the_margin_and_the_pal
 @pytest.fixture(scope="module")
 def covered():
     return covered_grasp()
+
+
+def test_a_held_object_cannot_be_pulled_out_of_the_hand_by_a_jump_but_a_keypoint_glitch_bounds_nothing():
+    rng = np.random.default_rng(1)
+    cur = rng.uniform(-0.05, 0.05, (200, 3)) + [0.0, 0.0, 0.6]
+    palm = (np.eye(3), np.array([0.02, 0.0, 0.0]))          # the holding palm moved 2 cm this frame
+    hands = {"left_hand": np.zeros((5, 21, 3))}
+    at = grip_bound(cur, palm, "left_hand", hands, max_step_m=0.1)
+    assert at is not None and np.allclose(at, cur + [0.02, 0.0, 0.0])
+    s = MaskSettings()
+    assert not slips(cur + [0.03, 0.0, 0.0], at, s.held_max_slip_m)          # 1 cm off the palm: a grip's play
+    assert slips(cur + [0.09, 0.0, 0.0], at, s.held_max_slip_m)              # a 7 cm flow jump: refused
+    assert not slips(cur + [0.09, 0.0, 0.0], None, s.held_max_slip_m)        # no bound, nothing refused
+    assert grip_bound(cur, palm, "skin", hands, 0.1) is None                 # the skin alone bounds nothing
+    assert grip_bound(cur, None, "left_hand", hands, 0.1) is None
+    glitch = (np.eye(3), np.array([0.3, 0.0, 0.0]))                          # 30 cm in a frame: a bad detection
+    assert grip_bound(cur, glitch, "left_hand", hands, max_step_m=0.1) is None
 
 
 def test_an_object_the_hand_hides_wholly_moves_with_the_hands_keypoints(covered):

@@ -113,6 +113,23 @@ def contact(prev_holder: str | None, points: np.ndarray, hands_t: dict[str, np.n
     return Contact(None, near, untouched)
 
 
+def grip_bound(cur: np.ndarray, prior: Pose | None, holder: str | None, hands: dict, max_step_m: float
+               ) -> np.ndarray | None:
+    """Where the holding hand's palm motion ``prior`` puts an object's points ``cur`` (N, 3), when a hand's
+    keypoints hold it (``holder`` in ``hands``; the skin alone is too vague to bound anything) and that motion
+    is plausible (no point moves more than ``max_step_m``: a keypoint glitch gives no bound); else None."""
+    if prior is None or holder not in hands:
+        return None
+    at = cur @ prior[0].T + prior[1]
+    return at if np.linalg.norm(at - cur, axis=1).max() <= max_step_m else None
+
+
+def slips(moved: np.ndarray, bound: np.ndarray | None, max_slip_m: float) -> bool:
+    """Whether a candidate motion that puts the object's points at ``moved`` (N, 3) pulls it out of its
+    holder's grip: mean distance to the grip's place ``bound`` (:func:`grip_bound`) above ``max_slip_m``."""
+    return bound is not None and float(np.linalg.norm(moved - bound, axis=1).mean()) > max_slip_m
+
+
 def pick(scored: list[tuple[int, Pose]], prior: int | None, margin: float) -> Pose:
     """The winning motion among ``scored`` (depth score, motion): the ``prior``'s index wins unless another
     scores more than ``margin`` above it; without a prior the best score."""

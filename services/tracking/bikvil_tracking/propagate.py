@@ -26,7 +26,9 @@ Objects wholly hidden in a frame keep moving with the hand's pixels, or hold the
 With ``held_prior`` (:mod:`.held`) the motion of step 2 has a prior: an object held by a hand (its keypoints
 touching the object, the hand hiding part of it) moves with the hand's palm from the frame it was last anchored,
 an untouched one stays put; another candidate must beat the prior by ``held_prior_margin``. A held object's ICP
-refinement needs ``held_icp_min_visible`` of it seen, an untouched one's must beat no refinement by the margin.
+refinement needs ``held_icp_min_visible`` of it seen, an untouched one's must beat no refinement by the margin. A candidate that moves a held object farther than
+``held_max_slip_m`` from where its holder's palm puts it is refused (a grip does not slip in one frame); no
+motion stays a candidate (the hand puts it down and lets go).
 """
 from __future__ import annotations
 
@@ -39,7 +41,8 @@ from bikvil_shared.geometry import kabsch
 
 from .flow import PairFlows, sample_bilinear
 from .handmask import scaled_px, skin_mask
-from .held import IDENTITY, check_hands, contact, cover_fraction, palm_motion, palm_speed, pick
+from .held import (IDENTITY, check_hands, contact, cover_fraction, grip_bound, palm_motion, palm_speed, pick,
+                   slips)
 from .lift import backproject, icp_step, masked_cloud, robust_rigid
 from .masks import DepthSegmenter, MaskError, depth_points
 from .settings import LiftSettings, MaskSettings
@@ -299,7 +302,7 @@ class MaskPropagator:
         self.skin.append(skin_t)
         self.skin_core.append(skin_mask(self.rgb[t], s, grow=False))
         table = self.table_pixels(t)
-        poses, contacts, margins, priors = [], [], [], []
+        poses, contacts, margins, priors, held_ats = [], [], [], [], []
         for i, (m, pose) in enumerate(zip(self.models, self.poses)):
             cur = m @ pose[0].T + pose[1]
             hyps, hand, touching = self._hypotheses(t, i, fwd, bwd, skin_t)
@@ -307,12 +310,16 @@ class MaskPropagator:
             prior = self._prior(t, i, c, pose, hand) if s.held_prior else None
             others = self._not_evidence(i, self.ids[t - 1], table, skin_t)
             scored, k_prior = [], None
+            held_at = grip_bound(cur, prior, c.holder, self.hands, s.prop_max_speed_m_s / self.fps)
             for k, d in enumerate(hyps + ([prior] if prior is not None else [])):
                 if np.linalg.norm(cur @ d[0].T + d[1] - cur, axis=1).max() < s.prop_still_m:
                     d = IDENTITY
-                step = np.linalg.norm(cur @ d[0].T + d[1] - cur, axis=1).max()
+                moved = cur @ d[0].T + d[1]
+                step = np.linalg.norm(moved - cur, axis=1).max()
                 if step > s.prop_max_speed_m_s / self.fps:
                     continue                                  # faster than a hand moves an object
+                if k < len(hyps) and d is not IDENTITY and slips(moved, held_at, s.held_max_slip_m):
+                    continue                                  # the object would slip out of the holding hand
                 if k == len(hyps) or (prior is IDENTITY and d is IDENTITY and k_prior is None):
                     k_prior = len(scored)
                 scored.append((self._score(t, cur @ d[0].T + d[1], others), d))
@@ -320,6 +327,7 @@ class MaskPropagator:
             chosen = pick(scored, k_prior, margin) if scored else None
             poses.append(compose(chosen, pose) if chosen is not None else pose)
             self.holder[i] = c.holder
+            held_ats.append(held_at)
             contacts.append(c)
             margins.append(margin)
             priors.append(k_prior is not None and chosen is scored[k_prior][1])
@@ -340,6 +348,8 @@ class MaskPropagator:
                 moved_pts = cur @ c[0].T + c[1]
                 if np.linalg.norm(moved_pts - cur, axis=1).max() < s.prop_still_m:
                     continue
+                if slips(moved_pts, held_ats[i], s.held_max_slip_m):
+                    continue                                  # would slip out of the holding hand
                 excl = self._not_evidence(i, ids, table, skin_t)
                 need = margins[i] if s.held_prior and contacts[i].untouched else 0.0
                 if self._score(t, moved_pts, excl) > self._score(t, cur, excl) + need:   # ICP must fit better

@@ -71,6 +71,12 @@ class MaskSettings:
                                          #: of the object's predicted silhouette pixels (not tuned: 10 % is about
                                          #: the rim a 1 cm slide of a spoon uncovers at 320x240; the one value
                                          #: measured, bench_perception place_spoon_1 s0)
+    held_max_slip_m: float = 0.025       #: a held object moves with its hand: a candidate motion that puts it
+                                         #: farther than this (mean over its points, m) from where the holder's
+                                         #: palm motion puts it is refused (a grip does not slip 2.5 cm in one
+                                         #: frame; detected keypoints jitter 0.5-1 cm; no motion stays allowed:
+                                         #: the hand lets go). place_spoon_1 s0 demo_005:
+                                         #: the spoon's own flow jumped 68 mm in one frame and won the depth score
     held_icp_min_visible: float = 0.3    #: a held object's pose is refined by ICP only when this share of its
                                          #: predicted silhouette is seen in its mask (less: the hand's motion rules;
                                          #: not tuned, the held spoon shows 0.5-0.65 of itself, demo_000 s0)
