@@ -67,9 +67,7 @@ async def _session(port: int, bus, model, scene):
 
     state_key = str(topics.CONTROLLER_STATE.key(robot=ROBOT))
     frames_key = str(topics.DEMO_FRAMES.key(task=model.task, demo="d1"))
-    # the raw state channel is checked as advertised (its schema) below; its messages are thinned like tf's and
-    # carry nothing the view needs, so the loop waits only for the channels the 3-D view draws
-    want = {f"{state_key}/entities", f"{state_key}/robot_description", f"{state_key}/tf",
+    want = {f"{state_key}/entities", f"{state_key}/robot_description", f"{state_key}/tf", state_key,
             f"{topics.TASK_MODEL.key(task=model.task)}/graph", f"{frames_key}/rgb"}
     # the foxglove.websocket.v1 protocol; foxglove-sdk ≥ 0.2x names it "foxglove.sdk.v1" (the same messages)
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None) as ws:
@@ -88,6 +86,7 @@ async def _session(port: int, bus, model, scene):
         channels: dict[str, dict] = {}
         got: dict[str, dict] = {}
         subscribed: dict[int, str] = {}
+        statuses: list[str] = []        # the server's status messages (a refused subscription is one)
         entities = None
         asset = None
         await ws.send(json.dumps({"op": "fetchAsset", "requestId": 7,
@@ -97,7 +96,8 @@ async def _session(port: int, bus, model, scene):
             end = loop.time() + 120
             while entities is None or asset is None or not want <= set(got):
                 assert loop.time() < end, (f"after 120 s: entities {entities is not None}, asset {asset is not None}, "
-                                           f"missing {want - set(got)}, advertised {sorted(channels)}")
+                                           f"missing {want - set(got)}, advertised {sorted(channels)}, "
+                                           f"statuses {statuses}")
                 raw = await asyncio.wait_for(ws.recv(), timeout=60)
                 if isinstance(raw, str):
                     m = json.loads(raw)
@@ -108,6 +108,8 @@ async def _session(port: int, bus, model, scene):
                                 subscribed[c["id"]] = c["topic"]
                                 await ws.send(json.dumps({"op": "subscribe",
                                                           "subscriptions": [{"id": c["id"], "channelId": c["id"]}]}))
+                    elif m["op"] == "status":
+                        statuses.append(m["message"])
                     continue
                 if raw[0] == 0x01:      # messageData: subscription id u32, log time u64, payload
                     sub, = struct.unpack_from("<I", raw, 1)
@@ -149,8 +151,9 @@ def test_bridge_publishes_scene_entities_transforms_and_description(live, make_b
     channels, got, entities, asset = asyncio.run(_session(port, bus, model, scene))
 
     state_key = str(topics.CONTROLLER_STATE.key(robot=ROBOT))
-    # the same schemas as `bikvil export-foxglove`
+    # the same schemas as `bikvil export-foxglove`; the raw state as JSON
     assert channels[state_key]["schemaName"] == ControllerState.__struct_config__.tag
+    assert got[state_key]["robot"] == ROBOT
     assert channels[state_key]["encoding"] == "json" and channels[state_key]["schemaEncoding"] == "jsonschema"
     assert channels[f"{state_key}/entities"]["schemaName"] == "foxglove.SceneUpdate"
     assert channels[f"{state_key}/tf"]["schemaName"] == "foxglove.FrameTransforms"
@@ -190,3 +193,69 @@ def test_bridge_publishes_scene_entities_transforms_and_description(live, make_b
         assert topic in exported, f"{topic} is live but not in the export"
         assert exported[topic].name == live_ch["schemaName"]
         assert json.loads(exported[topic].data) == json.loads(live_ch["schema"])
+
+
+def test_a_client_subscribing_on_advertise_gets_every_channel():
+    """foxglove-sdk refuses a subscription that reaches it right after a channel's advertise (the race described in
+    bikvil_ingest.console.foxglove_live); the bridge advertises such a channel again, so a client that subscribes to
+    every channel the moment it is advertised receives messages on all of them. 100 channels opened one after
+    another while the client is connected, then logged every 0.1 s."""
+    import time
+    import foxglove
+    from bikvil_ingest.console.foxglove_live import Bridge, serve
+    from bikvil_ingest.console.settings import ConsoleSettings
+    from bikvil_shared.foxglove import Out
+
+    s = ConsoleSettings(foxglove_host="127.0.0.1", foxglove_port=free_port())
+    bridge = Bridge(None, s, foxglove.Context())
+    stop_server = serve(bridge, s)
+    names = [f"bikvil/test/race/{i}" for i in range(100)]
+    go, stop = threading.Event(), threading.Event()
+
+    def publish() -> None:
+        go.wait(30)
+        for n in names:
+            bridge.log(Out(n, "bikvil.Test", {"type": "object"}, b"{}", time.time_ns()))
+            time.sleep(0.002)
+        while not stop.wait(0.1):
+            for n in names:
+                bridge.log(Out(n, "bikvil.Test", {"type": "object"}, b"{}", time.time_ns()))
+
+    async def client() -> tuple[set[str], list[str]]:
+        import websockets
+        async with websockets.connect(f"ws://127.0.0.1:{s.foxglove_port}", subprotocols=SUBPROTOCOLS) as ws:
+            assert json.loads(await ws.recv())["op"] == "serverInfo"
+            go.set()
+            subscribed: dict[int, str] = {}
+            got: set[str] = set()
+            statuses: list[str] = []
+            loop = asyncio.get_running_loop()
+            end = loop.time() + 120
+            while got != set(names) and loop.time() < end:
+                raw = await asyncio.wait_for(ws.recv(), timeout=60)
+                if isinstance(raw, str):
+                    m = json.loads(raw)
+                    if m["op"] == "advertise":
+                        for c in m["channels"]:
+                            subscribed[c["id"]] = c["topic"]
+                            await ws.send(json.dumps({"op": "subscribe",
+                                                      "subscriptions": [{"id": c["id"], "channelId": c["id"]}]}))
+                    elif m["op"] == "status":
+                        statuses.append(m["message"])
+                elif raw[0] == 0x01:
+                    got.add(subscribed[struct.unpack_from("<I", raw, 1)[0]])
+            return got, statuses
+
+    t = threading.Thread(target=publish, daemon=True)
+    t.start()
+    try:
+        got, statuses = asyncio.run(client())
+    finally:
+        stop.set()
+        t.join(30)
+        stop_server()
+    refused = [m for m in statuses if "Unknown channel" in m]
+    assert got == set(names), (f"{len(set(names) - got)} channels never received; {len(refused)} subscriptions "
+                               f"refused, {bridge.readvertised} channels advertised again")
+    # every refused subscription was answered by advertising its channel again
+    assert bridge.readvertised >= len(refused)

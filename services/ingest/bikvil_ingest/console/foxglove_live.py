@@ -11,11 +11,19 @@ Every message under ``bikvil/**`` is converted; controller states are thinned to
 and camera frames to ``foxglove_image_hz`` per demo (the bus carries more than a viewer needs). Foxglove channels
 are not latched, so the last robot description, task model, model graph and scene are sent again to a client that
 subscribes to them.
+
+foxglove-sdk (≤ 0.30.3) sends a new channel's ``advertise`` to a connected client before it registers the channel for
+that client's subscriptions: a client that answers at once (more likely on a loaded host) is refused ("unknown
+channel", a status error and an ERROR record of logger ``foxglove.websocket.connected_client``) and, like the
+Foxglove app, never asks again, so the channel stays silent for it. The bridge reads those records and re-creates
+such a channel (a new id, advertised to every client again; clients subscribe by topic).
 """
 from __future__ import annotations
 
 import json
 import logging
+import queue
+import re
 import sys
 import threading
 import time
@@ -33,6 +41,8 @@ from bikvil_shared.foxglove import FoxgloveChannels, Out
 from .settings import ConsoleSettings
 
 log = logging.getLogger("bikvil.foxglove")
+SDK_CLIENT_LOGGER = "foxglove.websocket.connected_client"
+_REFUSED = re.compile(r"subscribe to unknown channel: (\d+)")
 
 
 def asset(uri: str) -> bytes | None:
@@ -59,7 +69,11 @@ class Bridge:
         self._lock = threading.Lock()
         self._resend: set[str] = set()
         self._latest: dict[str, Out] = {}
+        self._schemas: dict[tuple[str, str], dict] = {}
+        self.refused: queue.SimpleQueue[int] = queue.SimpleQueue()
+        """Ids of channels the SDK refused a client's subscription to (filled by :class:`Refusals`)."""
         self.sent = 0
+        self.readvertised = 0
 
     def start(self) -> "Bridge":
         self.bus.subscribe_raw(topics.EVERYTHING, self._on_sample)
@@ -102,16 +116,41 @@ class Bridge:
         return topic.endswith(("/robot_description", "/model/graph")) or topics.TASK_MODEL.matches(topic) \
             or topics.CONTROLLER_SCENE.matches(topic)
 
+    def _open(self, key: tuple[str, str]) -> foxglove.Channel:
+        """A new channel for ``key`` = (topic, schema name) in the context (advertised to every client)."""
+        ch = foxglove.Channel(key[0], schema=foxglove.Schema(name=key[1], encoding="jsonschema",
+                                                             data=json.dumps(self._schemas[key]).encode()),
+                              message_encoding="json", context=self.ctx)
+        self.channels[key] = ch
+        return ch
+
     def log(self, o: Out) -> None:
         with self._lock:
             ch = self.channels.get((o.topic, o.name))
             if ch is None:
-                ch = foxglove.Channel(o.topic, schema=foxglove.Schema(name=o.name, encoding="jsonschema",
-                                                                     data=json.dumps(o.schema).encode()),
-                                      message_encoding="json", context=self.ctx)
-                self.channels[(o.topic, o.name)] = ch
+                self._schemas[(o.topic, o.name)] = o.schema
+                ch = self._open((o.topic, o.name))
         ch.log(o.data, log_time=o.time_ns)
         self.sent += 1
+
+    def readvertise(self) -> int:
+        """Close and re-create every channel a subscription was refused to (see the module's docstring); a new
+        subscriber of a latched one gets its last message again. Returns how many channels were re-created."""
+        with self._lock:
+            ids: set[int] = set()
+            while True:
+                try:
+                    ids.add(self.refused.get_nowait())
+                except queue.Empty:
+                    break
+            todo = [key for key, ch in self.channels.items() if ch.id() in ids]
+            for key in todo:
+                self.channels[key].close()
+                ch = self._open(key)
+                log.info("channel %s: a client's subscription was refused by foxglove-sdk; advertised again as "
+                         "channel %d", key[0], ch.id())
+        self.readvertised += len(todo)
+        return len(todo)
 
     def resend(self) -> None:
         """Send the last message of every latched channel a client just subscribed to again."""
@@ -126,6 +165,20 @@ class Bridge:
                 self._resend.add(topic)
 
 
+class Refusals(logging.Handler):
+    """Puts the channel id of every refused subscription the SDK logs to ``sink``. It never blocks: the SDK logs
+    while it holds a client's channel lock, which creating a channel needs too."""
+
+    def __init__(self, sink: queue.SimpleQueue):
+        super().__init__(logging.ERROR)
+        self.sink = sink
+
+    def emit(self, record: logging.LogRecord) -> None:
+        m = _REFUSED.search(record.getMessage())
+        if m:
+            self.sink.put(int(m.group(1)))
+
+
 class _Listener(foxglove.ServerListener):
     def __init__(self, bridge: Bridge):
         self.bridge = bridge
@@ -134,29 +187,41 @@ class _Listener(foxglove.ServerListener):
         self.bridge.on_subscribe(channel.topic)
 
 
-def start(bus: Bus, settings: ConsoleSettings | None = None):
-    """Start the bridge and its WebSocket server on ``bus``; returns the stop function."""
-    s = settings or ConsoleSettings.from_env()
-    ctx = foxglove.Context()
-    bridge = Bridge(bus, s, ctx)
-    server = foxglove.start_server(name="bikvil", host=s.foxglove_host, port=s.foxglove_port, context=ctx,
+def serve(bridge: Bridge, s: ConsoleSettings):
+    """The WebSocket server of ``bridge`` (its context) and the thread that re-advertises refused channels and
+    re-sends latched ones every 0.1 s; returns the stop function (``.server``: the server)."""
+    refusals = Refusals(bridge.refused)
+    sdk_log = logging.getLogger(SDK_CLIENT_LOGGER)
+    sdk_log.addHandler(refusals)
+    if not sdk_log.isEnabledFor(logging.ERROR):
+        sdk_log.setLevel(logging.ERROR)
+    server = foxglove.start_server(name="bikvil", host=s.foxglove_host, port=s.foxglove_port, context=bridge.ctx,
                                    server_listener=_Listener(bridge), asset_handler=asset)
-    bridge.start()
     stop = threading.Event()
 
-    def resend() -> None:
+    def upkeep() -> None:
         while not stop.wait(0.1):
+            bridge.readvertise()
             bridge.resend()
 
-    t = threading.Thread(target=resend, name="foxglove-latched", daemon=True)
-    t.start()
-    log.info("Foxglove WebSocket on ws://%s:%d (foxglove.websocket.v1)", s.foxglove_host, server.port)
+    threading.Thread(target=upkeep, name="foxglove-upkeep", daemon=True).start()
 
     def stopper() -> None:
         stop.set()
         server.stop()
+        sdk_log.removeHandler(refusals)
 
     stopper.server = server  # type: ignore[attr-defined]
+    return stopper
+
+
+def start(bus: Bus, settings: ConsoleSettings | None = None):
+    """Start the bridge and its WebSocket server on ``bus``; returns the stop function."""
+    s = settings or ConsoleSettings.from_env()
+    bridge = Bridge(bus, s, foxglove.Context())
+    stopper = serve(bridge, s)
+    bridge.start()
+    log.info("Foxglove WebSocket on ws://%s:%d (foxglove.websocket.v1)", s.foxglove_host, stopper.server.port)
     return stopper
 
 
