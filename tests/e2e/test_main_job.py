@@ -39,8 +39,9 @@ def _main_job(out, *args):
 FAST = ("--demos", "6", "--width", "320", "--height", "240")
 
 #: why the judgement of a main job from mask-free videos is an expected failure (issue: perception without
-#: ground truth): the spoon is lost under the hand during the lift-off and transport, so the left hand's grasp,
-#: spoon->plate and the loosely coupled strategy are missing, and the reproduction misses the plate
+#: ground truth): in some demos the tracked spoon leaves the plate with the hand after the release, so the left
+#: hand's grasp fraction stays below the learner's 0.70, the grasp, edges to the virtual objects and the loosely
+#: coupled strategy are missing, and the reproduction misses the plate
 OPEN = ("perception from RGB-D alone does not yet follow the held spoon well enough for the ground-truth graph "
         "(docs/tracking.md, figures); the pipeline itself runs end to end")
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bikvil_tracking.flow import DISFlow, PairFlows
-from bikvil_tracking.held import contact, grip_bound, palm_motion, pick, slips
+from bikvil_tracking.held import contact, grip_bound, palm_motion, pick, put_down, slips
 from bikvil_tracking.propagate import MaskPropagator, propagate_demo
 from bikvil_tracking.settings import MaskSettings, TrackingSettings
 
@@ -114,6 +114,23 @@ def test_a_held_object_cannot_be_pulled_out_of_the_hand_by_a_jump_but_a_keypoint
     assert grip_bound(cur, None, "left_hand", hands, 0.1) is None
     glitch = (np.eye(3), np.array([0.3, 0.0, 0.0]))                          # 30 cm in a frame: a bad detection
     assert grip_bound(cur, glitch, "left_hand", hands, max_step_m=0.1) is None
+
+
+def test_an_object_carried_onto_a_support_is_put_down_when_the_palm_rises_but_not_at_its_pick_up():
+    s = MaskSettings()
+    plane = (np.array([0.0, 0.0, 1.0]), 0.0)                 # table z = 0, up = +z
+    rng = np.random.default_rng(2)
+    spoon = rng.uniform([-0.08, -0.01, 0.0], [0.08, 0.01, 0.01], (300, 3))   # lying on the table
+    palm = hand_joints(np.array([[0.0, 0.0, 0.05]]), 0.5, noise_m=0.0)[0]
+    up = palm + [0.0, 0.0, 0.01]                                             # 1 cm in a frame: 0.15 m/s at 15 fps
+    assert put_down(spoon, [], plane, palm, up, 15.0, travelled_m=0.2, s=s)
+    assert not put_down(spoon, [], plane, palm, up, 15.0, travelled_m=0.01, s=s)     # a pick-up: not carried yet
+    assert not put_down(spoon, [], plane, palm, palm - [0.0, 0.0, 0.01], 15.0, 0.2, s)   # still lowering it
+    lifted = spoon + [0.0, 0.0, 0.05]
+    assert not put_down(lifted, [], plane, palm, up, 15.0, 0.2, s)          # in the air: it rises with the hand
+    plate = rng.uniform([-0.1, -0.1, 0.045], [0.1, 0.1, 0.05], (2000, 3))   # a support 5 cm up: on the plate
+    assert put_down(lifted, [plate], plane, palm, up, 15.0, 0.2, s)
+    assert not put_down(spoon, [], plane, palm, np.full((21, 3), np.nan), 15.0, 0.2, s)  # hand not found
 
 
 def test_an_object_the_hand_hides_wholly_moves_with_the_hands_keypoints(covered):

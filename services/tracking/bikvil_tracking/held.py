@@ -113,6 +113,31 @@ def contact(prev_holder: str | None, points: np.ndarray, hands_t: dict[str, np.n
     return Contact(None, near, untouched)
 
 
+def put_down(points: np.ndarray, supports: list[np.ndarray], plane: tuple[np.ndarray, float], palm_prev: np.ndarray,
+             palm_now: np.ndarray, fps: float, travelled_m: float, s: MaskSettings) -> bool:
+    """Whether a held object was just put down and its hand now leaves it: it has travelled ``held_place_travel_m``
+    since it was taken (a pick-up looks the same otherwise), its lowest points (the tenth nearest the table along
+    the table normal n of ``plane`` = (n, offset), height h = n·x + offset) rest within ``held_support_gap_m`` of
+    the table or of a ``supports`` object's points, and the holder's palm (``palm_prev`` → ``palm_now``, (21, 3)
+    one frame apart) rises along n faster than ``held_leave_speed_m_s``."""
+    if travelled_m < s.held_place_travel_m:
+        return False
+    P, Q = palm_prev[list(PALM)], palm_now[list(PALM)]
+    if not (np.isfinite(P).all() and np.isfinite(Q).all()):
+        return False
+    n, off = plane
+    if float((Q - P).mean(axis=0) @ n) * fps <= s.held_leave_speed_m_s:
+        return False
+    h = points @ n + off
+    low = points[h <= np.quantile(h, 0.1)]
+    if float(np.median(low @ n + off)) <= s.held_support_gap_m:
+        return True
+    for other in supports:
+        if len(other) and float(np.median(cKDTree(other).query(low)[0])) <= s.held_support_gap_m:
+            return True
+    return False
+
+
 def grip_bound(cur: np.ndarray, prior: Pose | None, holder: str | None, hands: dict, max_step_m: float
                ) -> np.ndarray | None:
     """Where the holding hand's palm motion ``prior`` puts an object's points ``cur`` (N, 3), when a hand's

@@ -41,8 +41,8 @@ from bikvil_shared.geometry import kabsch
 
 from .flow import PairFlows, sample_bilinear
 from .handmask import scaled_px, skin_mask
-from .held import (IDENTITY, check_hands, contact, cover_fraction, grip_bound, palm_motion, palm_speed, pick,
-                   slips)
+from .held import (IDENTITY, Contact, check_hands, contact, cover_fraction, grip_bound, palm_motion, palm_speed,
+                   pick, put_down, slips)
 from .lift import backproject, icp_step, masked_cloud, robust_rigid
 from .masks import DepthSegmenter, MaskError, depth_points
 from .settings import LiftSettings, MaskSettings
@@ -115,6 +115,8 @@ class MaskPropagator:
         self.rgb, self.depth, self.K, self.objects, self.flows, self.s, self.lift = rgb, depth, K, objects, flows, s, lift
         self.hands = check_hands(hands, depth.shape[0], "mask propagation")   # name → (T, 21, 3) camera frame, m
         self.holder: list[str | None] = [None] * len(objects)
+        self.taken: list[np.ndarray | None] = [None] * len(objects)             # centroid when its hand took it
+        self.put_by: list[str | None] = [None] * len(objects)                   # the hand that just put it down
         self.anchor: list[tuple[np.ndarray, Pose] | None] = [None] * len(objects)   # (joints, object pose) then
         self.contacts: list[list] = [[None] * len(objects)]                     # per frame: held.Contact
         self.decided: list[list[bool]] = [[True] * len(objects)]               # per frame: a prior ruled
@@ -232,6 +234,29 @@ class MaskPropagator:
                     speed)
         return c, int(np.isfinite(zp).sum())
 
+    def _placing(self, t: int, i: int, c: Contact, cur: np.ndarray) -> Contact:
+        """Object i's contact after the put-down rule (:func:`.held.put_down`): a hand that has carried it onto a
+        support and rises lets it go; nothing takes it again before the nearest joint was beyond the release
+        distance (the other hand holding the plate under it, the skin of the leaving hand)."""
+        if c.distance > self.s.held_release_m:
+            self.put_by[i] = None
+        if c.holder is not None and self.put_by[i] is not None:
+            return Contact(None, c.distance, True)         # just put down: nothing takes it while that hand is near
+        J = self.hands.get(c.holder) if c.holder else None
+        if J is None:
+            self.taken[i] = None if c.holder is None else self.taken[i]
+            return c
+        if self.taken[i] is None or c.holder != self.holder[i]:
+            self.taken[i] = cur.mean(axis=0)
+            return c
+        supports = [self.models[j][::max(1, len(self.models[j]) // 2000)] @ p[0].T + p[1]
+                    for j, p in enumerate(self.poses) if j != i]
+        if t >= 1 and put_down(cur, supports, self.plane, J[t - 1], J[t], self.fps,
+                               float(np.linalg.norm(cur.mean(axis=0) - self.taken[i])), self.s):
+            self.put_by[i], self.taken[i] = c.holder, None
+            return Contact(None, c.distance, True)
+        return c
+
     def _prior(self, t: int, i: int, c, pose: Pose, hand: Pose | None) -> Pose | None:
         """The prior motion of object i from t-1 to t: its holder's palm motion since the anchor (the skin's
         motion without keypoints), no motion when untouched, None otherwise."""
@@ -307,6 +332,7 @@ class MaskPropagator:
             cur = m @ pose[0].T + pose[1]
             hyps, hand, touching = self._hypotheses(t, i, fwd, bwd, skin_t)
             c, npix = self._contact(t, i, cur, touching)
+            c = self._placing(t, i, c, cur)
             prior = self._prior(t, i, c, pose, hand) if s.held_prior else None
             others = self._not_evidence(i, self.ids[t - 1], table, skin_t)
             scored, k_prior = [], None

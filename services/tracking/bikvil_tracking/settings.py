@@ -77,6 +77,14 @@ class MaskSettings:
                                          #: frame; detected keypoints jitter 0.5-1 cm; no motion stays allowed:
                                          #: the hand lets go). place_spoon_1 s0 demo_005:
                                          #: the spoon's own flow jumped 68 mm in one frame and won the depth score
+    held_place_travel_m: float = 0.05    #: a held object is put down (free again, it stays) once it has travelled
+                                         #: this far since it was taken (m; a pick-up rests on a support too) ...
+    held_support_gap_m: float = 0.01     #: ... its lowest points rest within this of the table or another object
+                                         #: (m) ...
+    held_leave_speed_m_s: float = 0.05   #: ... and its hand's palm rises faster than this (m/s along the table
+                                         #: normal); the hand that put it down cannot take it again before all its
+                                         #: joints were farther than held_release_m (place_spoon_1 s0: the spoon
+                                         #: was carried off the plate by the hand that let it go)
     held_icp_min_visible: float = 0.3    #: a held object's pose is refined by ICP only when this share of its
                                          #: predicted silhouette is seen in its mask (less: the hand's motion rules;
                                          #: not tuned, the held spoon shows 0.5-0.65 of itself, demo_000 s0)
