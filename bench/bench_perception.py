@@ -15,7 +15,8 @@ the tracking core's defaults (:func:`bikvil_tracking.pipeline.track_demo`), then
   frames) against the frames where the renderer shows a hand (its hand mask) — goal ≥ 95 %;
 - graph: the learner's pure ``learn`` on the assembled trajectories (ingest's ``assemble``: tracked objects +
   detected hands) against the model learned from the ground truth of the same demos
-  (``bikvil_cli.truthcheck``) — goal equal in ≥ 4 of 5 seeds per task.
+  (``bikvil_cli.truthcheck``) — goal equal in ≥ 4 of 5 seeds per task; before it, the learner's grasp-step
+  fraction per hand, object and demo (:func:`grasp_fractions`: where a missing grasp comes from).
 
 Prints ``name: value`` lines and a summary per task. ``--mask-source`` picks the masks for comparison: ``cluster``
 (depth re-clustered every frame, the path before mask propagation) or ``bundle`` (the bundle's own masks).
@@ -124,6 +125,25 @@ def hand_found(sd, hands_npz: Path, idx: np.ndarray, truth: dict) -> tuple[int, 
     return found, visible
 
 
+def grasp_fractions(demos: list) -> list[str]:
+    """Per hand and object, the learner's grasp-step fraction of each demo (paper §IV-B.2, bikvil_learner.grasp:
+    contact-and-firm steps among those where the object travels; a grasp needs the median over demos above
+    GraspSettings.fraction), as lines ``grasp left_hand->spoon: median 0.80 | 0.86 0.73 ...``."""
+    from bikvil_learner import LearnCache, Settings
+    from bikvil_learner.grasp import grasp_steps, travel_steps
+    from bikvil_learner.learn import _prepare, settings_key     # the learner's own preparation (smoothed)
+
+    st = Settings()
+    prep, _ = _prepare(demos, st, LearnCache(persistent=False), settings_key(st))
+    out = []
+    for h in sorted(prep.hands):
+        for o in sorted(prep.points):
+            on, mv = grasp_steps(prep.hands[h], prep.points[o], st.grasp), travel_steps(prep.points[o], st.saliency.velocity)
+            fr = [float(on[k, mv[k]].mean()) if mv[k].any() else float("nan") for k in range(on.shape[0])]
+            out.append(f"grasp {h}->{o}: median {np.nanmedian(fr):.2f} | " + " ".join(f"{x:.2f}" for x in fr))
+    return out
+
+
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "--hands-worker":
         return hands_worker(sys.argv[2:])
@@ -198,6 +218,8 @@ def main() -> int:
                    "held_median_mm": 1000 * float(np.nanmedian(np.concatenate(held_e))) if held_e else float("nan"),
                    "hands_found": found / visible if visible else float("nan")}
             if not a.no_graph and have_hands and demos:
+                for line in grasp_fractions(demos):
+                    print(f"{task} seed {seed} {line}")
                 cmp = compare(learn(demos), truth_model(task, seed, a.demos, keep=[d.demo for d in demos]))
                 row["graph_equal"] = bool(cmp["equal"])
                 row["demos_learned"] = len(demos)
