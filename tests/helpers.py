@@ -27,6 +27,15 @@ def wait_subscribed(bus, key: str, timeout: float = 10.0) -> bool:
         pub.undeclare()
 
 
+def wait_unsubscribed(bus, key: str, timeout: float = 10.0) -> bool:
+    """Wait until no subscriber matching ``key`` is known to ``bus``'s session any more (after one was undeclared)."""
+    pub = bus.session.declare_publisher(key)
+    try:
+        return wait_for(lambda: not pub.matching_status.matching, timeout)
+    finally:
+        pub.undeclare()
+
+
 def wait_queryable(bus, key: str, timeout: float = 10.0) -> bool:
     """Wait until a queryable answering ``key`` is known to ``bus``'s session (a querier's matching status)."""
     q = bus.session.declare_querier(key)

@@ -16,7 +16,7 @@ from bikvil_recorder.mcapio import Record, RotatingWriter, RotationSettings, rea
 from bikvil_recorder.recorder import Recorder
 from bikvil_recorder.replay import replay, schedule
 
-from helpers import wait_for, wait_subscribed
+from helpers import wait_for, wait_subscribed, wait_unsubscribed
 
 
 def payloads(n=30):
@@ -41,8 +41,11 @@ def test_record_then_replay_byte_equal(make_bus, tmp_path):
     assert [r.data for r in records] == sent
     assert records[0].type == Progress.__struct_config__.tag and records[-1].type == "bikvil.unknown"
 
-    # replay into a fresh session
+    # replay into a fresh session: first the recorder's subscription is gone (closing it undeclares it), so the
+    # player's matching status can only come from the fresh subscriber (else a put may reach the router before
+    # the fresh subscription does, and be dropped there)
     fresh, player = make_bus("fresh"), make_bus("player")
+    assert wait_unsubscribed(player, "bikvil/test/rec/a")
     got = []
     fresh.subscribe_raw("bikvil/test/rec/**", lambda s: got.append(s.payload.to_bytes()))
     assert wait_subscribed(player, "bikvil/test/rec/a")

@@ -41,7 +41,7 @@ class Recorder:
         self._q: queue.Queue[Record | None] = queue.Queue()
         self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._thread.start()
-        bus.subscribe_raw(key, self._on_sample)
+        self._sub = bus.subscribe_raw(key, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         data = sample.payload.to_bytes()
@@ -68,6 +68,12 @@ class Recorder:
                 log.exception("could not write a message on %s", rec.key)
 
     def close(self) -> Path:
+        """Stop recording: undeclare the subscription (nothing more is queued), write what is queued, close the
+        file; the path of the last file."""
+        try:
+            self._sub.undeclare()
+        except Exception:                     # the session may already be closed
+            log.debug("recorder subscription already gone", exc_info=True)
         self._q.put(None)
         self._thread.join(30)
         path = self.writer.close()
