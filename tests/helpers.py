@@ -17,23 +17,23 @@ def wait_for(cond, timeout=5.0, interval=0.02):
     return bool(cond())
 
 
+def _wait_matching(bus, key: str, matching: bool, timeout: float) -> bool:
+    pub = bus.session.declare_publisher(key)
+    try:
+        return wait_for(lambda: pub.matching_status.matching == matching, timeout)
+    finally:
+        pub.undeclare()
+
+
 def wait_subscribed(bus, key: str, timeout: float = 10.0) -> bool:
     """Wait until a subscriber matching ``key`` is known to ``bus``'s session (Zenoh matching status): a message
     put after this is delivered. Replaces a fixed sleep after declaring a subscriber elsewhere."""
-    pub = bus.session.declare_publisher(key)
-    try:
-        return wait_for(lambda: pub.matching_status.matching, timeout)
-    finally:
-        pub.undeclare()
+    return _wait_matching(bus, key, True, timeout)
 
 
 def wait_unsubscribed(bus, key: str, timeout: float = 10.0) -> bool:
     """Wait until no subscriber matching ``key`` is known to ``bus``'s session any more (after one was undeclared)."""
-    pub = bus.session.declare_publisher(key)
-    try:
-        return wait_for(lambda: not pub.matching_status.matching, timeout)
-    finally:
-        pub.undeclare()
+    return _wait_matching(bus, key, False, timeout)
 
 
 def wait_queryable(bus, key: str, timeout: float = 10.0) -> bool:

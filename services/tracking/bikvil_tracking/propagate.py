@@ -26,9 +26,9 @@ Objects wholly hidden in a frame keep moving with the hand's pixels, or hold the
 With ``held_prior`` (:mod:`.held`) the motion of step 2 has a prior: an object held by a hand (its keypoints
 touching the object, the hand hiding part of it) moves with the hand's palm from the frame it was last anchored,
 an untouched one stays put; another candidate must beat the prior by ``held_prior_margin``. A held object's ICP
-refinement needs ``held_icp_min_visible`` of it seen, an untouched one's must beat no refinement by the margin. A candidate that moves a held object farther than
-``held_max_slip_m`` from where its holder's palm puts it is refused (a grip does not slip in one frame); no
-motion stays a candidate (the hand puts it down and lets go).
+refinement needs ``held_icp_min_visible`` of it seen, an untouched one's must beat no refinement by the margin.
+A candidate that moves a held object farther than ``held_max_slip_m`` from where its holder's palm puts it is
+refused (a grip does not slip in one frame); no motion stays a candidate (the hand puts it down and lets go).
 """
 from __future__ import annotations
 
@@ -244,14 +244,15 @@ class MaskPropagator:
             return Contact(None, c.distance, True)         # just put down: nothing takes it while that hand is near
         J = self.hands.get(c.holder) if c.holder else None
         if J is None:
-            self.taken[i] = None if c.holder is None else self.taken[i]
+            if c.holder is None:
+                self.taken[i] = None
             return c
         if self.taken[i] is None or c.holder != self.holder[i]:
             self.taken[i] = cur.mean(axis=0)
             return c
         supports = [self.models[j][::max(1, len(self.models[j]) // 2000)] @ p[0].T + p[1]
                     for j, p in enumerate(self.poses) if j != i]
-        if t >= 1 and put_down(cur, supports, self.plane, J[t - 1], J[t], self.fps,
+        if put_down(cur, supports, self.plane, J[t - 1], J[t], self.fps,
                                float(np.linalg.norm(cur.mean(axis=0) - self.taken[i])), self.s):
             self.put_by[i], self.taken[i] = c.holder, None
             return Contact(None, c.distance, True)
@@ -348,7 +349,7 @@ class MaskPropagator:
                     continue                                  # the object would slip out of the holding hand
                 if k == len(hyps) or (prior is IDENTITY and d is IDENTITY and k_prior is None):
                     k_prior = len(scored)
-                scored.append((self._score(t, cur @ d[0].T + d[1], others), d))
+                scored.append((self._score(t, moved, others), d))
             margin = s.held_prior_margin * npix
             chosen = pick(scored, k_prior, margin) if scored else None
             poses.append(compose(chosen, pose) if chosen is not None else pose)
