@@ -11,6 +11,9 @@ the tracking core's defaults (:func:`bikvil_tracking.pipeline.track_demo`), then
 - 3-D error of the tracked candidate points: each point's frame-0 position carried by the object's true pose
   against the tracked position, median over all points and frames, and over the frames where a hand holds the
   object (ground-truth grasp intervals) — goal ≤ 5 mm / ≤ 10 mm while held;
+- end error: per object and demo the median point error in the demo's last frame (where the learner reads the
+  end poses its constraints and masters come from; a frame-wise median hides an object carried off at the end),
+  its median over objects × demos, and how many of them end more than ``END_LOST_M`` off ("lost");
 - hands found: the handpose core (MediaPipe, in ``.venv-handpose``, run as a subprocess on the same mask-free
   frames) against the frames where the renderer shows a hand (its hand mask) — goal ≥ 95 %;
 - graph: the learner's pure ``learn`` on the assembled trajectories (ingest's ``assemble``: tracked objects +
@@ -39,6 +42,7 @@ HANDPOSE_PY = ROOT / ".venv-handpose" / "bin" / "python"
 TASKS = "place_spoon_1,pour_water,place_spoon_banana,place_serving_tray"
 HAND_IDS = {"left_hand": 1, "right_hand": 2}     # the renderer's hand mask ids
 VISIBLE_PX = 50                                  # a hand is visible in a frame with this many hand pixels
+END_LOST_M = 0.05                                # an object whose last-frame error exceeds this ended "lost"
 
 
 def render(task: str, seed: int, demos: int, W: int, H: int, cache: Path) -> list[Path]:
@@ -177,7 +181,7 @@ def main() -> int:
         for seed in (int(x) for x in a.seeds.split(",")):
             paths = render(task, seed, a.demos, W, H, cache)
             have_hands = not a.no_hands and run_hands(paths)
-            all_e, held_e, found, visible, demos, refs = [], [], 0, 0, [], {}
+            all_e, held_e, end_e, found, visible, demos, refs = [], [], [], 0, 0, [], {}
             for i, p in enumerate(paths):
                 sd = generate_one(task, i, seed)
                 truth = dict(np.load(p.with_name(p.name + ".truth.npz")))
@@ -202,8 +206,10 @@ def main() -> int:
                     held = held_frames(sd, o)[idx]
                     held_e.append(e[held].ravel())
                     lost = int(np.isnan(e).all(axis=0).sum())
+                    end_e.append(float(np.nanmedian(e[-1])))
                     print(f"{task} seed {seed} {p.name} {o}: median {1000 * np.nanmedian(e):.1f} mm"
                           + (f", held {1000 * np.nanmedian(e[held]):.1f} mm" if held.any() else "")
+                          + f", end {1000 * end_e[-1]:.1f} mm"
                           + (f" ({lost} of {e.shape[1]} points without a position)" if lost else ""), flush=True)
                 hands = None
                 if have_hands:
@@ -216,6 +222,8 @@ def main() -> int:
                     print(f"{task} seed {seed} {p.name}: not assembled: {e}")
             row = {"median_mm": 1000 * float(np.nanmedian(np.concatenate(all_e))) if all_e else float("nan"),
                    "held_median_mm": 1000 * float(np.nanmedian(np.concatenate(held_e))) if held_e else float("nan"),
+                   "end_median_mm": 1000 * float(np.nanmedian(end_e)) if end_e else float("nan"),
+                   "ends_lost": int(sum(x > END_LOST_M for x in end_e)), "ends": len(end_e),
                    "hands_found": found / visible if visible else float("nan")}
             if not a.no_graph and have_hands and demos:
                 for line in grasp_fractions(demos):
@@ -230,7 +238,10 @@ def main() -> int:
     for task, rows in summary.items():
         med = np.nanmedian([r["median_mm"] for r in rows])
         held = np.nanmedian([r["held_median_mm"] for r in rows])
-        line = f"{task}: point error median {med:.1f} mm, held {held:.1f} mm (median over {len(rows)} seeds)"
+        end = np.nanmedian([r["end_median_mm"] for r in rows])
+        line = (f"{task}: point error median {med:.1f} mm, held {held:.1f} mm, end {end:.1f} mm (median over "
+                f"{len(rows)} seeds); {sum(r['ends_lost'] for r in rows)} of {sum(r['ends'] for r in rows)} "
+                f"object ends more than {100 * END_LOST_M:.0f} cm off")
         hf = [r["hands_found"] for r in rows if np.isfinite(r["hands_found"])]
         if hf:
             line += f"; hands found {100 * np.mean(hf):.1f} %"

@@ -166,3 +166,51 @@ def test_a_released_object_stays_put_while_the_hand_leaves():
             assert max(ts[2:]) < 0.0005          # once the hand is off (2 frames of leaving), not a ½ mm of drift
             assert pose_error(obj, poses["cup"][-1], f.T - 1) < 0.006
         assert max(pose_error(obj, h, 0) for h in poses["plate"]) < 0.002
+
+
+def thin_carry(T: int = 20, W: int = 320, H: int = 240):
+    """A 6 mm thin object carried 5.4 cm by a hand that covers it (as :func:`covered_grasp`), put down at 13 and
+    left: from frame 13 the palm keypoints rise 1 cm a frame while the hand moves off to the right."""
+    obj_path, hand_path = np.zeros((T, 3)), np.zeros((T, 3))
+    for t in range(T):
+        a = np.clip((t - 7) / 5.0, 0, 1)
+        obj_path[t] = [-0.02 - 0.05 * a, 0.02 * a, 0.0]
+        off = np.interp(t, [0, 3, 5, 13, 19], [0.11, 0.02, 0.0, 0.0, 0.2])   # slowing down onto it
+        hand_path[t] = [obj_path[t, 0] + off, obj_path[t, 1], 0.0]
+    obj = Box("cup", (0.06, 0.04), 0.006, obj_path, texture(1, 32, 1.0))
+    other = Box("plate", (0.07, 0.07), 0.02, np.tile([0.08, -0.08, 0.0], (T, 1)), texture(2, 32, 1.0))
+    hand = Box("hand", (0.09, 0.07), 0.018, hand_path, skin_texture(3))
+    cam = camera(W, H, f=W * 150.0 / 160)
+    rgb, depth, _ = render([obj, other, hand], cam, T)
+    from bikvil_tracking.frames import DemoFrames
+    f = DemoFrames(task="t", demo="d0", fps=15.0, camera=cam, objects=["cup", "plate"],
+                   categories={"cup": "cup", "plate": "plate"}, rgb=rgb, depth=depth, masks=None)
+    J = hand_joints(hand_path, 0.6 - 0.018)
+    J[13:, :, 2] -= 0.01 * np.arange(1, T - 12)[:, None]                  # the palm rises as it leaves
+    return f, {"right_hand": J}, obj
+
+
+def thin_error(obj: Box, pose, t: int) -> float:
+    truth = box_points(obj, np.array([[-0.03, -0.02], [0.03, 0.02], [0.03, -0.02], [0.0, 0.0]]))
+    R, tr = pose
+    return float(np.linalg.norm(truth[0] @ R.T + tr - truth[t], axis=1).max())
+
+
+def test_an_object_put_down_keeps_its_pose_while_the_hand_that_put_it_there_leaves():
+    f, hands, obj = thin_carry()
+    s = TrackingSettings()
+    p = MaskPropagator(f.rgb, f.depth, f.K, f.objects, PairFlows(f.rgb, DISFlow()), s.masks, s.lift, f.fps, hands)
+    put = []
+    for t in range(1, f.T):
+        p.step(t)
+        put.append(p.put_by[0])
+    print("put down by, per frame:", put)
+    down = [t + 1 for t, h in enumerate(put) if h == "right_hand"]
+    assert down, "the carried object was never put down"
+    first = down[0]
+    for t in down[1:]:                                                     # frozen while that hand is near
+        assert np.array_equal(p.history[t][0][1], p.history[first][0][1])
+        assert np.array_equal(p.history[t][0][0], p.history[first][0][0])
+    errs = [thin_error(obj, h[0], t) for t, h in enumerate(p.history)]
+    print("object pose error per frame (mm):", " ".join(f"{1000 * e:.1f}" for e in errs))
+    assert max(errs[first:]) - errs[first - 1] < 0.001                     # left where it was put down

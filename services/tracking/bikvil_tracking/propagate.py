@@ -29,6 +29,8 @@ an untouched one stays put; another candidate must beat the prior by ``held_prio
 refinement needs ``held_icp_min_visible`` of it seen, an untouched one's must beat no refinement by the margin.
 A candidate that moves a held object farther than ``held_max_slip_m`` from where its holder's palm puts it is
 refused (a grip does not slip in one frame); no motion stays a candidate (the hand puts it down and lets go).
+An object just put down (:func:`.held.put_down`) keeps its pose, without ICP, until the hand that put it there
+is beyond ``held_release_m``: the leaving hand's depth and skin would otherwise carry it off.
 """
 from __future__ import annotations
 
@@ -334,6 +336,15 @@ class MaskPropagator:
             hyps, hand, touching = self._hypotheses(t, i, fwd, bwd, skin_t)
             c, npix = self._contact(t, i, cur, touching)
             c = self._placing(t, i, c, cur)
+            if self.put_by[i] is not None:                    # just put down: it stays while its hand leaves
+                self.anchor[i] = None
+                poses.append(pose)
+                self.holder[i] = None
+                held_ats.append(None)
+                contacts.append(c)
+                margins.append(0.0)
+                priors.append(True)
+                continue
             prior = self._prior(t, i, c, pose, hand) if s.held_prior else None
             others = self._not_evidence(i, self.ids[t - 1], table, skin_t)
             scored, k_prior = [], None
@@ -362,6 +373,8 @@ class MaskPropagator:
         if s.prop_refine_icp:
             moved = False
             for i, m in enumerate(self.models):
+                if self.put_by[i] is not None:
+                    continue                                  # put down: it stays (no ICP onto the leaving hand)
                 held = s.held_prior and contacts[i].holder is not None
                 if held and (ids == i + 1).sum() < s.held_icp_min_visible * np.isfinite(predicted_depth(
                         m @ poses[i][0].T + poses[i][1], self.K, ids.shape, 0)).sum():
