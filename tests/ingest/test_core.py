@@ -135,6 +135,12 @@ def test_assemble_resamples_hands_fills_gaps_and_rejects_untracked():
     objs.points["cup"] = _nd(np.full_like(pts, np.nan))  # an object never tracked is refused, naming it
     with pytest.raises(trajectory.TrajectoryError, match="points/cup"):
         pipeline.assemble("t", "d", objs, hands)
+    objs.points["cup"] = _nd(pts)                        # hands are checked as tracking checks them
+    for bad, why in ((np.zeros((3, 20, 3), np.float32), r"hands/left_hand: shape \(3, 20, 3\), expected \(3, 21, 3\)"),
+                     (np.full((3, 21, 3), np.inf, np.float32), "hands/left_hand: infinite keypoints")):
+        wrong = HandTracks(task="t", demo="d", time=_nd(t[::2]), hands={"left_hand": _nd(bad)})
+        with pytest.raises(trajectory.TrajectoryError, match="demo t/d: HandTracks of t/d: " + why):
+            pipeline.assemble("t", "d", objs, wrong)
 
 
 def test_waiting_stage_and_pass_through():

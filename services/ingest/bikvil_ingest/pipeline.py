@@ -11,6 +11,7 @@ import numpy as np
 from bikvil_proto import NDArray
 from bikvil_proto.perception import HandTracks, ObjectTracks
 from bikvil_shared import trajectory
+from bikvil_shared.hand_tracks import keypoints_of
 
 PERCEPTION = ("tracking", "handpose")
 #: services whose Progress(stage="failed") on ``bikvil/progress/<service>/<demo>`` fails a demo
@@ -81,11 +82,12 @@ def assemble(task: str, demo: str, objects: ObjectTracks, hands: HandTracks | No
         hand_arrays: dict[str, np.ndarray] = {}
         if hands is not None and hands.hands:
             ht = hands.time.to_numpy().astype(np.float64)
-            for name, h in hands.hands.items():
-                a = h.to_numpy().astype(np.float32)
-                if a.ndim != 3 or a.shape[0] != ht.shape[0]:
-                    raise trajectory.TrajectoryError(
-                        f"{where}: hands/{name}: shape {a.shape} does not match {ht.shape[0]} time stamps")
+            try:
+                keypoints = keypoints_of(hands)
+            except ValueError as e:
+                raise trajectory.TrajectoryError(f"{where}: {e}") from None
+            for name, a in keypoints.items():
+                a = a.astype(np.float32)
                 a = resample_nearest(ht, a, t) if len(ht) > 1 else np.repeat(a, len(t), axis=0)
                 if np.isfinite(a).any():  # a hand never seen is left out, as the format requires
                     hand_arrays[name] = a

@@ -18,6 +18,7 @@ from typing import Any, Callable, Hashable
 import numpy as np
 
 from bikvil_proto.perception import HandTracks
+from bikvil_shared.hand_tracks import keypoints_of
 
 
 class HandsError(ValueError):
@@ -29,24 +30,10 @@ def hands_of(msg: HandTracks) -> dict[str, np.ndarray]:
     axes), metres, NaN rows where not found; HandTracks already are in that frame and unit (handpose lifts
     its detections with the demo's own intrinsics and depth, as bench_perception passes them). Raises
     HandsError when a hand's shape is not (T, 21, 3) with T its time stamps, or it holds ±inf."""
-    where = f"HandTracks of {msg.task}/{msg.demo}"
     try:
-        n_frames = int(np.asarray(msg.time.to_numpy()).reshape(-1).shape[0])
-    except (ValueError, TypeError) as e:
-        raise HandsError(f"{where}: time: not a numeric array ({e})") from None
-    out = {}
-    for name, arr in msg.hands.items():
-        try:
-            a = np.asarray(arr.to_numpy(), dtype=np.float64)
-        except (ValueError, TypeError) as e:
-            raise HandsError(f"{where}: hands/{name}: not a numeric array ({e})") from None
-        if a.shape != (n_frames, 21, 3):
-            raise HandsError(f"{where}: hands/{name}: shape {a.shape}, expected ({n_frames}, 21, 3) "
-                             f"for its {n_frames} time stamps")
-        if np.isinf(a).any():
-            raise HandsError(f"{where}: hands/{name}: infinite keypoints (only finite values or NaN rows)")
-        out[name] = a
-    return out
+        return keypoints_of(msg)
+    except ValueError as e:
+        raise HandsError(str(e)) from None
 
 
 def fit_frames(hands: dict[str, np.ndarray], n_frames: int, where: str) -> dict[str, np.ndarray]:
