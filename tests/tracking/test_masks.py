@@ -1,4 +1,6 @@
 """Object masks from depth: table plane, clusters above it, identities over time; the SAM plug-in point."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -50,3 +52,28 @@ def test_sam_plug_in_reports_what_is_missing(tmp_path):
     f, _ = two_box_demo(T=1)
     with pytest.raises(SamUnavailable):
         segment_demo(f.depth, f.K, f.objects, MaskSettings(sam_checkpoint=str(tmp_path / "missing.pth")), f.rgb)
+
+
+@pytest.mark.parametrize("task", ["place_spoon_banana", "place_serving_tray"])
+def test_frame_zero_finds_a_flat_table_mat_and_names_the_objects_as_the_bundle_lists_them(task):
+    """A 3 mm table mat is below ``min_height_m``: with fewer 3-D clusters than objects the clusters above
+    ``flat_height_m`` that the standing objects do not cover are the flat objects (a banana lying on the mat
+    stays the banana); named left to right, flat ones last, as the synthetic world lists them."""
+    from bikvil_synth.render import render_demo, scaled_K
+    from bikvil_synth.world import generate_one
+    from bikvil_tracking.handmask import skin_mask
+
+    s = MaskSettings()
+    for seed in (0, 1):
+        sd = generate_one(task, 0, seed)
+        fr = next(render_demo(sd, 320, 240, with_flow=False))
+        names = [o.name for o in sd.objects]
+        assert names[-1] == "tablemat"
+        ids = DepthSegmenter(scaled_K(sd.camera, 320, 240), names, s).segment(fr.depth, skin_mask(fr.rgb, s))
+        for k, name in enumerate(names):
+            iou = mask_iou(ids == k + 1, fr.mask == k + 1)
+            print(task, seed, name, f"IoU {iou:.2f}")
+            assert iou > 0.9, (task, seed, name, iou)
+        off = DepthSegmenter(scaled_K(sd.camera, 320, 240), names, dataclasses.replace(s, flat_height_m=0.0))
+        with pytest.raises(MaskError, match=f"found {len(names) - 1} objects above the table"):
+            off.segment(fr.depth, skin_mask(fr.rgb, s))

@@ -8,14 +8,21 @@
    Hand pixels (skin, :mod:`.handmask`) are taken out first, so an arm holding an object falls apart from it.
    What a cluster encloses in the image is filled (flat middles of plates and trays; not a hand lying on them).
    Clusters touching the image border are taken for the demonstrator's arms and skipped.
+   Flat objects (a table mat, 3 mm): when frame 0 shows fewer clusters than the bundle lists, the pixels more
+   than ``flat_height_m`` above the plane are clustered too, and a low cluster that the clusters above
+   ``min_height_m`` cover less than half of is a flat object, kept without them (:func:`split_flat`: a banana
+   lying on a mat gives the mat and the banana).
 3. Identity: in frame 0 the N largest clusters become the N objects of the bundle's list, ordered left to right
-   in the image (the bundle lists objects left to right); afterwards each object takes the cluster whose 3-D
+   in the image, flat objects after the others (the bundle lists objects so: a banana lying on a mat has the
+   mat's column); afterwards each object takes the cluster whose 3-D
    centroid is nearest to its previous centroid (Hungarian assignment), so identities survive motion.
 
 A SAM checkpoint (``sam_checkpoint``) replaces step 2 by Segment Anything (package ``segment_anything``), prompted
 with the cluster centroids; it is loaded on first use and says clearly what is missing.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import cv2
 import numpy as np
@@ -86,6 +93,21 @@ def _filled(mask: np.ndarray) -> np.ndarray:
     return out.astype(bool) | mask
 
 
+def split_flat(low: list[np.ndarray], high: list[np.ndarray], min_pixels: int) -> list[np.ndarray]:
+    """Flat objects among ``low`` (clusters above a low height, (H, W) bool) given ``high`` (above the height
+    objects standing up rise to): a low cluster that the high clusters inside it cover less than half of is a
+    flat object, returned without them when at least ``min_pixels`` remain."""
+    out = []
+    for c in low:
+        inside = [h for h in high if (h & c).sum() > 0.5 * h.sum()]
+        cover = np.logical_or.reduce(inside) & c if inside else np.zeros_like(c)
+        if cover.sum() < 0.5 * c.sum():
+            rest = c & ~cover
+            if rest.sum() >= min_pixels:
+                out.append(rest)
+    return out
+
+
 class DepthSegmenter:
     """Labels objects frame by frame (call :meth:`segment` in time order)."""
 
@@ -139,10 +161,20 @@ class DepthSegmenter:
             clusters = [c for c in clusters if not touches_border(c)]
         return labels_img, clusters
 
+    def _flat(self, depth: np.ndarray, exclude: np.ndarray | None, high: list[np.ndarray]) -> list[np.ndarray]:
+        """Flat objects of this frame (:func:`split_flat` of the clusters above ``flat_height_m``)."""
+        low = DepthSegmenter(self.K, [], dataclasses.replace(self.s, min_height_m=self.s.flat_height_m))
+        low.plane = self.plane
+        return split_flat(low._clusters(depth, exclude)[1], high, self.s.min_cluster_pixels)
+
     def segment(self, depth: np.ndarray, exclude: np.ndarray | None = None) -> np.ndarray:
         """(H, W) uint8 object ids for one frame (0 = background, i = objects[i-1]); ``exclude`` (H, W) bool:
         pixels taken out before clustering (the hands, :func:`.handmask.skin_mask`)."""
         _, clusters = self._clusters(depth, exclude)
+        flat = 0
+        if self.prev is None and len(clusters) < len(self.objects) and self.s.flat_height_m > 0:
+            flats = self._flat(depth, exclude, clusters)
+            clusters, flat = clusters + flats, len(flats)
         out = np.zeros(depth.shape, np.uint8)
         if not clusters:
             return out
@@ -153,7 +185,8 @@ class DepthSegmenter:
             if len(clusters) < N:
                 raise MaskError(f"frame 0: found {len(clusters)} objects above the table, the bundle lists {N}")
             big = np.argsort([-c.sum() for c in clusters])[:N]
-            order = sorted(big, key=lambda i: np.nonzero(clusters[i])[1].mean())  # left to right
+            standing = len(clusters) - flat             # left to right, the flat ones (mats) after the others
+            order = sorted(big, key=lambda i: (i >= standing, np.nonzero(clusters[i])[1].mean()))
             self.prev = cents[order]
             for k, i in enumerate(order):
                 out[clusters[i]] = k + 1

@@ -44,7 +44,7 @@ from bikvil_shared import settings
 from bikvil_shared.geometry import align_rotation
 
 from .lift import masked_cloud
-from .masks import DepthSegmenter, MaskError, depth_points
+from .masks import DepthSegmenter, MaskError, depth_points, split_flat
 from .pipeline import CanonicalRef
 from .register import register, table_frame
 from .settings import TrackingSettings
@@ -153,15 +153,7 @@ def segment_snapshot(depth: np.ndarray, K: np.ndarray, s: TrackingSettings, ss: 
         high, _ = level(ss.stack_height_m, plane)
     except MaskError as e:
         raise SceneError(f"snapshot: no table plane found in the depth ({e})") from None
-    out = list(high)
-    for c in low:
-        inside = [h for h in high if (h & c).sum() > 0.5 * h.sum()]
-        cover = np.logical_or.reduce(inside) & c if inside else np.zeros_like(c)
-        if cover.sum() < 0.5 * c.sum():
-            rest = c & ~cover
-            if rest.sum() >= ss.min_cluster_pixels:
-                out.append(rest)
-    return out, plane
+    return list(high) + split_flat(low, high, ss.min_cluster_pixels), plane
 
 
 def _register(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, up: np.ndarray, scale: np.ndarray,

@@ -17,6 +17,8 @@ class MaskSettings:
     plane_iterations: int = 200          #: RANSAC hypotheses for the table plane
     plane_inlier_m: float = 0.003        #: a pixel is on the plane when closer than this (m)
     min_height_m: float = 0.004          #: object pixels lie at least this far above the plane (m)
+    flat_height_m: float = 0.002         #: frame 0 with fewer clusters than objects: flat objects (a 3 mm table mat)
+                                         #: rise this far above the plane (m; 0 = none; the scene's min_height_m)
     fill_holes: bool = True              #: fill what a cluster encloses in the image (a plate's flat middle)
     skip_border_clusters: bool = True    #: clusters touching the image border are the demonstrator's arms, not objects
     max_depth_m: float = 3.0             #: ignore depth beyond this (m)

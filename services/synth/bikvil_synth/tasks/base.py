@@ -214,7 +214,8 @@ class Script:
             gr[hand] = [(g.f0, g.f1, g.obj) for g in mine]
         cam = camera or random_camera(self.rng, self.settings)
         return SynthDemo(task=self.task, style=self.style, demo=self.demo, fps=self.settings.fps,
-                         objects=list(self.objects.values()), poses=poses, hands=hands, camera=cam,
+                         objects=left_to_right(list(self.objects.values()), poses, cam), poses=poses, hands=hands,
+                         camera=cam,
                          segment=(0, self.T), grasps=gr, truth=self.truth)
 
     def _rest(self, hand: str) -> np.ndarray:
@@ -301,3 +302,20 @@ def _interp(m: _Move, f: np.ndarray) -> np.ndarray:
 def jitter(rng: np.random.Generator, scale: float = 0.12) -> float:
     """A random timing factor around 1 (± ``scale``)."""
     return float(rng.uniform(1 - scale, 1 + scale))
+
+
+FLAT_M = 0.005   #: an object whose points span less than this in height (world z) lies flat on the table (a mat)
+
+
+def left_to_right(objects: list, poses: dict, camera: Camera) -> list:
+    """The objects as a bundle lists them (docs/bundle.md): left to right in the first frame's image (by the image
+    column x/z of each object's point centroid in the camera frame), flat objects after the others, the order
+    tracking names its frame-0 clusters by."""
+    wc = np.asarray(camera.world_to_cam, float)
+
+    def key(o) -> tuple[bool, float]:
+        W = np.asarray(poses[o.name][0], float)
+        pts = np.asarray(o.points, float) @ W[:3, :3].T + W[:3, 3]
+        c = pts.mean(axis=0) @ wc[:3, :3].T + wc[:3, 3]
+        return bool(np.ptp(pts[:, 2]) < FLAT_M), float(c[0] / c[2])
+    return sorted(objects, key=key)
