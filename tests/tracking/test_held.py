@@ -214,3 +214,23 @@ def test_an_object_put_down_keeps_its_pose_while_the_hand_that_put_it_there_leav
     errs = [thin_error(obj, h[0], t) for t, h in enumerate(p.history)]
     print("object pose error per frame (mm):", " ".join(f"{1000 * e:.1f}" for e in errs))
     assert max(errs[first:]) - errs[first - 1] < 0.001                     # left where it was put down
+
+
+def test_the_holding_hands_depth_corrects_keypoints_that_drift_while_it_carries_the_object(covered):
+    """Keypoints 1.5 cm off from frame 8 while the hand carries the cup: the palm motion alone carries the cup
+    1.5 cm off; ICP of the hand's skin surface from the anchor frame onto the skin at t takes it back (the
+    frames of the jump itself still follow it: the correction starts from the jumped palm motion)."""
+    f, hands, obj = covered
+    drift = {"right_hand": hands["right_hand"].copy()}
+    drift["right_hand"][8:] += [0.015, 0.0, 0.0]
+    s = TrackingSettings()
+    errs = {}
+    for icp in (False, True):
+        m = dataclasses.replace(s.masks, held_hand_icp=icp, prop_refine_icp=False)
+        p = MaskPropagator(f.rgb, f.depth, f.K, f.objects, PairFlows(f.rgb, DISFlow()), m, s.lift, f.fps, drift)
+        for t in range(1, f.T):
+            p.step(t)
+        errs[icp] = [pose_error(obj, h[0], t) for t, h in enumerate(p.history)]
+        print(f"hand ICP {icp}: cup error (mm)", " ".join(f"{1000 * e:.1f}" for e in errs[icp]))
+    assert max(errs[True][10:]) < 0.005                  # back on it two frames after the jump, and left there
+    assert min(errs[False][8:13]) > 0.012                 # the keypoints alone keep it off

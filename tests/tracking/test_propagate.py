@@ -9,7 +9,7 @@ from bikvil_tracking.flow import DISFlow, PairFlows
 from bikvil_tracking.handmask import skin_mask
 from bikvil_tracking.masks import DepthSegmenter, MaskError, mask_iou
 from bikvil_tracking.pipeline import track_demo
-from bikvil_tracking.propagate import propagate_demo
+from bikvil_tracking.propagate import MaskPropagator, propagate_demo
 from bikvil_tracking.settings import TrackingSettings
 
 from .hand_scene import grasp_demo
@@ -92,3 +92,21 @@ def test_bundle_masks_are_not_used_unless_asked_for_and_the_setting_is_checked()
         track_demo(dataclasses.replace(f, masks=empty), s)
     with pytest.raises(ValueError, match="BIKVIL_TRACKING_MASK_SOURCE must be propagate, cluster or bundle"):
         TrackingSettings.from_env({"BIKVIL_TRACKING_MASK_SOURCE": "sam"})
+
+
+def test_a_skin_coloured_object_is_found_in_frame_zero_when_the_hands_are_taken_out():
+    """place_spoon_1 seed 4 demo_002 has a salmon plate: all of it is skin-coloured, so taking the hands' skin out
+    leaves one object of two; frame 0 is segmented again with the skin kept (the arms touch the image border)."""
+    from bikvil_synth.render import render_demo, scaled_K
+    from bikvil_synth.world import generate_one
+
+    sd = generate_one("place_spoon_1", 2, 4)
+    fr = next(render_demo(sd, 320, 240, with_flow=False))
+    s, K, names = TrackingSettings(), scaled_K(sd.camera, 320, 240), [o.name for o in sd.objects]
+    plate = fr.mask == names.index("plate") + 1
+    assert skin_mask(fr.rgb, s.masks)[plate].mean() > 0.9                 # the plate looks like skin
+    with pytest.raises(MaskError, match="found 1 objects"):
+        DepthSegmenter(K, names, s.masks).segment(fr.depth, skin_mask(fr.rgb, s.masks))
+    p = MaskPropagator(fr.rgb[None], fr.depth[None], K, names, PairFlows(fr.rgb[None], DISFlow()), s.masks, s.lift)
+    for k, name in enumerate(names):
+        assert mask_iou(p.ids[0] == k + 1, fr.mask == k + 1) > 0.9, name

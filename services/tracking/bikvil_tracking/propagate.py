@@ -4,7 +4,8 @@ Re-clustering every frame loses an object as soon as a hand touches it (hand, ar
 cluster, or the object breaks into pieces under the fingers). Instead:
 
 1. Frame 0: table plane and 3-D clusters (:class:`.masks.DepthSegmenter`) with the hand pixels taken out first
-   (:func:`.handmask.skin_mask`). Each object's masked depth becomes its model: points ``M`` (N, 3) in the camera
+   (:func:`.handmask.skin_mask`; when that leaves too few objects, a skin-coloured object went with them: again
+   with the skin kept, the arms fall out as clusters touching the image border). Each object's masked depth becomes its model: points ``M`` (N, 3) in the camera
    frame of frame 0; its pose ``T_0 = I``.
 2. Frame t: the object's frame motion ``ΔT`` from optical flow: pixels p of its mask at t-1 (not skin) go to
    ``q = p + F(p)`` (kept when the backward flow brings q back within ``prop_fb_px`` and q is not skin);
@@ -34,10 +35,12 @@ is beyond ``held_release_m``: the leaving hand's depth and skin would otherwise 
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from bikvil_shared.geometry import kabsch
 
@@ -97,7 +100,6 @@ def assign_pixels(depth: np.ndarray, zpred: list[np.ndarray], candidate: list[np
 def refine_icp(model: np.ndarray, view: np.ndarray, iterations: int, trim: float) -> Pose:
     """Small correction (R, t) with view ≈ R · model + t: trimmed point-to-point ICP from no motion, every seen
     point ``view`` matched to its nearest ``model`` point (a partial view lies on the object)."""
-    from scipy.spatial import cKDTree
 
     tree = cKDTree(model)
     R, t = np.eye(3), np.zeros(3)
@@ -120,6 +122,8 @@ class MaskPropagator:
         self.taken: list[np.ndarray | None] = [None] * len(objects)             # centroid when its hand took it
         self.put_by: list[str | None] = [None] * len(objects)                   # the hand that just put it down
         self.anchor: list[tuple[np.ndarray, Pose] | None] = [None] * len(objects)   # (joints, object pose) then
+        self.anchor_hand: list[np.ndarray | None] = [None] * len(objects)    # the holder's skin surface then
+        self.anchor_fit: list[Pose | None] = [None] * len(objects)           # last refined palm motion since
         self.contacts: list[list] = [[None] * len(objects)]                     # per frame: held.Contact
         self.decided: list[list[bool]] = [[True] * len(objects)]               # per frame: a prior ruled
         self.W, self.fps = depth.shape[2], fps
@@ -127,7 +131,11 @@ class MaskPropagator:
         self.skin = [skin_mask(rgb[0], s)]
         self.skin_core = [skin_mask(rgb[0], s, grow=False)]
         seg = DepthSegmenter(K, objects, s)
-        ids0 = seg.segment(depth[0], self.skin[0])
+        try:
+            ids0 = seg.segment(depth[0], self.skin[0])
+        except MaskError:                    # a skin-coloured object (a salmon plate, a wooden spoon) was taken
+            seg = DepthSegmenter(K, objects, s)      # out with the hands: the arms still touch the image border
+            ids0 = seg.segment(depth[0], None)
         self.plane = seg.plane
         self.ids = [ids0]
         self.history: list[list[Pose]] = []
@@ -271,11 +279,65 @@ class MaskPropagator:
             return hand
         if self.anchor[i] is None or c.holder != self.holder[i]:
             self.anchor[i] = (J[t - 1], pose) if palm_motion(J[t - 1], J[t - 1]) is not None else None
+            self._anchor_hand(i, t - 1, J[t - 1], c.holder)
         m = palm_motion(self.anchor[i][0], J[t]) if self.anchor[i] is not None else None
         if m is None:
             return hand
+        m = self._refine_palm(t, i, m, c.holder)
         target = compose(m, self.anchor[i][1])
         return compose(target, inverse(pose))
+
+    def _hand_surface(self, t: int, near: np.ndarray, holder: str) -> np.ndarray | None:
+        """(≤ 1500, 3) skin points of frame t (the skin's own pixels, camera frame) within ``held_hand_reach_m``
+        of ``near`` (N, 3) and nearer to it than to another hand's joints at t: the ``holder``'s surface, not the
+        forearm beyond it, nor the other hand touching it (None: too few)."""
+        v, u = np.nonzero(self.skin_core[t] & (self.depth[t] > self.lift.min_depth_m))
+        near = near[np.isfinite(near).all(axis=1)]
+        if len(v) < self.lift.icp_min_points or len(near) == 0:
+            return None
+        X = backproject(np.stack([u, v], 1).astype(np.float64), self.depth[t][v, u].astype(np.float64), self.K)
+        d = cKDTree(near).query(X, distance_upper_bound=self.s.held_hand_reach_m)[0]
+        X, d = X[d <= self.s.held_hand_reach_m], d[d <= self.s.held_hand_reach_m]
+        for h, J in self.hands.items():
+            other = J[t][np.isfinite(J[t]).all(axis=1) & J[t].any(axis=1)] if h != holder else np.zeros((0, 3))
+            if len(other) and len(X):
+                keep = cKDTree(other).query(X)[0] > d
+                X, d = X[keep], d[keep]
+        if len(X) < self.lift.icp_min_points:
+            return None
+        return X[np.linspace(0, len(X) - 1, min(len(X), 1500)).astype(int)]
+
+    def _anchor_hand(self, i: int, t: int, J: np.ndarray, holder: str) -> None:
+        """Keep the ``holder``'s surface at the anchor frame t (its joints ``J``) for :meth:`_refine_palm`."""
+        self.anchor_hand[i] = self._hand_surface(t, J, holder) if self.s.held_hand_icp else None
+        self.anchor_fit[i] = None
+
+    def _refine_palm(self, t: int, i: int, m: Pose, holder: str) -> Pose:
+        """The palm motion ``m`` (anchor → t) refined by the hand's depth: trimmed ICP of the holder's skin surface
+        at the anchor, moved by m, onto the skin near it at t (started at m and at the last refined motion; a grip
+        is rigid, and the dense surface is sharper than the keypoints). Refused when it moves that surface more
+        than ``held_max_slip_m`` (mean) away from m, or its residual over every pair (distances capped at a fifth
+        of ``held_hand_reach_m``) is not ``held_hand_icp_gain`` below m's (a flat palm slides under trimmed ICP
+        at little cost); m itself without a surface."""
+        A = self.anchor_hand[i]
+        if A is None:
+            return m
+        src = A @ m[0].T + m[1]
+        view = self._hand_surface(t, src, holder)
+        if view is None:
+            return m
+        guesses = [compose(self.anchor_fit[i], inverse(m))] if self.anchor_fit[i] is not None else []
+        lift = dataclasses.replace(self.lift, icp_iterations=self.s.prop_icp_iterations)
+        c = icp_step(src, view, lift, guesses)
+        if float(np.linalg.norm(src @ c[0].T + c[1] - src, axis=1).mean()) > self.s.held_max_slip_m:
+            return m
+        tree, cap = cKDTree(src), self.s.held_hand_reach_m / 5    # every pair counts, capped (slides show)
+        before = float(np.minimum(tree.query(view)[0], cap).mean())
+        after = float(np.minimum(tree.query((view - c[1]) @ c[0])[0], cap).mean())
+        if after > (1.0 - self.s.held_hand_icp_gain) * before:
+            return m                                  # no clearly better fit: a flat palm slides under ICP
+        self.anchor_fit[i] = compose(c, m)
+        return self.anchor_fit[i]
 
     def _score(self, t: int, points: np.ndarray, exclude: np.ndarray) -> int:
         """Depth agreement of an object's moved model ``points`` with frame t: pixels where the observed depth
@@ -402,6 +464,7 @@ class MaskPropagator:
             J = self.hands.get(c.holder) if c.holder else None
             if J is not None and not priors[i] and palm_motion(J[t], J[t]) is not None:
                 self.anchor[i] = (J[t], poses[i])
+                self._anchor_hand(i, t, J[t], c.holder)
         self.contacts.append(contacts)
         self.decided.append([s.held_prior and (c.untouched or c.holder in self.hands) for c in contacts])
         self.last = [None if np.allclose(p[0], q[0]) and np.allclose(p[1], q[1])

@@ -87,6 +87,11 @@ class MaskSettings:
                                          #: normal); the hand that put it down cannot take it again before all its
                                          #: joints were farther than held_release_m (place_spoon_1 s0: the spoon
                                          #: was carried off the plate by the hand that let it go)
+    held_hand_icp: bool = True           #: a held object's palm motion is refined by ICP of the holding hand's skin
+                                         #: surface at the anchor frame onto the skin at t (keypoints drift by 2-3 cm
+                                         #: in a transport; the dense hand depth does not)
+    held_hand_reach_m: float = 0.05      #: ... the hand's surface: skin within this of its joints (m; not the arm)
+    held_hand_icp_gain: float = 0.3      #: ... kept when it lowers the trimmed residual by this share (not tuned)
     held_icp_min_visible: float = 0.3    #: a held object's pose is refined by ICP only when this share of its
                                          #: predicted silhouette is seen in its mask (less: the hand's motion rules;
                                          #: not tuned, the held spoon shows 0.5-0.65 of itself, demo_000 s0)
