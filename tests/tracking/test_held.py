@@ -35,25 +35,27 @@ def hand_joints(path: np.ndarray, top_z: float, seed: int = 0, noise_m: float = 
     return J + rng.normal(0, noise_m, J.shape)
 
 
-def covered_grasp(T: int = 20, W: int = 320, H: int = 240):
+def covered_grasp(T: int = 20, W: int = 320, H: int = 240, obj_height: float = 0.04, hand_height: float = 0.052,
+                  onto: tuple = ((0, 5, 13, 19), (0.11, 0.0, 0.0, 0.2)), turn: float = 0.3):
     """A hand larger than the object comes from the right (0-4), covers all of it (5-12; carried 5 cm left,
-    2 cm down the image and turned 0.3 rad in 7-12) and leaves to the right (13-19): while carried nothing of
-    the object is seen. Returns (DemoFrames, hand keypoints (T, 21, 3), object Box)."""
+    2 cm down the image and turned ``turn`` rad in 7-12) and leaves to the right (13-19): while carried nothing
+    of the object is seen. ``onto``: the hand's offset from the object (m) at these frames. Returns (DemoFrames,
+    hand keypoints (T, 21, 3), object Box)."""
     obj_path, hand_path = np.zeros((T, 3)), np.zeros((T, 3))
     for t in range(T):
         a = np.clip((t - 7) / 5.0, 0, 1)
-        obj_path[t] = [-0.02 - 0.05 * a, 0.02 * a, 0.3 * a]
-        off = np.interp(t, [0, 5, 13, 19], [0.11, 0.0, 0.0, 0.2])            # 2.2 cm a frame onto it
+        obj_path[t] = [-0.02 - 0.05 * a, 0.02 * a, turn * a]
+        off = np.interp(t, *onto)                                          # 2.2 cm a frame onto it
         hand_path[t] = [obj_path[t, 0] + off, obj_path[t, 1], obj_path[t, 2]]
-    obj = Box("cup", (0.06, 0.04), 0.04, obj_path, texture(1, 32, 1.0))
+    obj = Box("cup", (0.06, 0.04), obj_height, obj_path, texture(1, 32, 1.0))
     other = Box("plate", (0.07, 0.07), 0.02, np.tile([0.08, -0.08, 0.0], (T, 1)), texture(2, 32, 1.0))
-    hand = Box("hand", (0.09, 0.07), 0.052, hand_path, skin_texture(3))
+    hand = Box("hand", (0.09, 0.07), hand_height, hand_path, skin_texture(3))
     cam = camera(W, H, f=W * 150.0 / 160)
     rgb, depth, _ = render([obj, other, hand], cam, T)
     from bikvil_tracking.frames import DemoFrames
     f = DemoFrames(task="t", demo="d0", fps=15.0, camera=cam, objects=["cup", "plate"],
                    categories={"cup": "cup", "plate": "plate"}, rgb=rgb, depth=depth, masks=None)
-    return f, {"right_hand": hand_joints(hand_path, 0.6 - 0.052)}, obj
+    return f, {"right_hand": hand_joints(hand_path, 0.6 - hand_height)}, obj
 
 
 def pose_error(obj: Box, pose, t: int) -> float:
@@ -168,32 +170,13 @@ def test_a_released_object_stays_put_while_the_hand_leaves():
         assert max(pose_error(obj, h, 0) for h in poses["plate"]) < 0.002
 
 
-def thin_carry(T: int = 20, W: int = 320, H: int = 240):
-    """A 6 mm thin object carried 5.4 cm by a hand that covers it (as :func:`covered_grasp`), put down at 13 and
-    left: from frame 13 the palm keypoints rise 1 cm a frame while the hand moves off to the right."""
-    obj_path, hand_path = np.zeros((T, 3)), np.zeros((T, 3))
-    for t in range(T):
-        a = np.clip((t - 7) / 5.0, 0, 1)
-        obj_path[t] = [-0.02 - 0.05 * a, 0.02 * a, 0.0]
-        off = np.interp(t, [0, 3, 5, 13, 19], [0.11, 0.02, 0.0, 0.0, 0.2])   # slowing down onto it
-        hand_path[t] = [obj_path[t, 0] + off, obj_path[t, 1], 0.0]
-    obj = Box("cup", (0.06, 0.04), 0.006, obj_path, texture(1, 32, 1.0))
-    other = Box("plate", (0.07, 0.07), 0.02, np.tile([0.08, -0.08, 0.0], (T, 1)), texture(2, 32, 1.0))
-    hand = Box("hand", (0.09, 0.07), 0.018, hand_path, skin_texture(3))
-    cam = camera(W, H, f=W * 150.0 / 160)
-    rgb, depth, _ = render([obj, other, hand], cam, T)
-    from bikvil_tracking.frames import DemoFrames
-    f = DemoFrames(task="t", demo="d0", fps=15.0, camera=cam, objects=["cup", "plate"],
-                   categories={"cup": "cup", "plate": "plate"}, rgb=rgb, depth=depth, masks=None)
-    J = hand_joints(hand_path, 0.6 - 0.018)
-    J[13:, :, 2] -= 0.01 * np.arange(1, T - 12)[:, None]                  # the palm rises as it leaves
-    return f, {"right_hand": J}, obj
-
-
-def thin_error(obj: Box, pose, t: int) -> float:
-    truth = box_points(obj, np.array([[-0.03, -0.02], [0.03, 0.02], [0.03, -0.02], [0.0, 0.0]]))
-    R, tr = pose
-    return float(np.linalg.norm(truth[0] @ R.T + tr - truth[t], axis=1).max())
+def thin_carry(T: int = 20):
+    """A 6 mm thin object carried 5.4 cm by a hand that covers it (:func:`covered_grasp`, slowing down onto it,
+    no turn), put down at 13 and left: from frame 13 the palm keypoints rise 1 cm a frame."""
+    f, hands, obj = covered_grasp(T, obj_height=0.006, hand_height=0.018,
+                                  onto=((0, 3, 5, 13, 19), (0.11, 0.02, 0.0, 0.0, 0.2)), turn=0.0)
+    hands["right_hand"][13:, :, 2] -= 0.01 * np.arange(1, T - 12)[:, None]
+    return f, hands, obj
 
 
 def test_an_object_put_down_keeps_its_pose_while_the_hand_that_put_it_there_leaves():
@@ -211,7 +194,7 @@ def test_an_object_put_down_keeps_its_pose_while_the_hand_that_put_it_there_leav
     for t in down[1:]:                                                     # frozen while that hand is near
         assert np.array_equal(p.history[t][0][1], p.history[first][0][1])
         assert np.array_equal(p.history[t][0][0], p.history[first][0][0])
-    errs = [thin_error(obj, h[0], t) for t, h in enumerate(p.history)]
+    errs = [pose_error(obj, h[0], t) for t, h in enumerate(p.history)]
     print("object pose error per frame (mm):", " ".join(f"{1000 * e:.1f}" for e in errs))
     assert max(errs[first:]) - errs[first - 1] < 0.001                     # left where it was put down
 
