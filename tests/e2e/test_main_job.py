@@ -39,9 +39,10 @@ def _main_job(out, *args):
 FAST = ("--demos", "6", "--width", "320", "--height", "240")
 
 #: why the judgement of a main job from mask-free videos is an expected failure (issue: perception without
-#: ground truth): in some demos the tracked spoon leaves the plate with the hand after the release, so the left
-#: hand's grasp fraction stays below the learner's 0.70, the grasp, edges to the virtual objects and the loosely
-#: coupled strategy are missing, and the reproduction misses the plate
+#: ground truth): over 5 seeds of rendered place_spoon_1 demos the graph from videos equals the ground truth's in
+#: 1 (bench/bench_perception.py, docs/tracking.md): in some seeds the left hand's grasp fraction stays below the
+#: learner's 0.70 (the held spoon is hidden and the hand keypoints drift), in others the spoon's end pose is a
+#: few mm to cm off and the edges to the virtual objects (p2p/p2P at the end) are missing
 OPEN = ("perception from RGB-D alone does not yet follow the held spoon well enough for the ground-truth graph "
         "(docs/tracking.md, figures); the pipeline itself runs end to end")
 
