@@ -100,7 +100,6 @@ def assign_pixels(depth: np.ndarray, zpred: list[np.ndarray], candidate: list[np
 def refine_icp(model: np.ndarray, view: np.ndarray, iterations: int, trim: float) -> Pose:
     """Small correction (R, t) with view ≈ R · model + t: trimmed point-to-point ICP from no motion, every seen
     point ``view`` matched to its nearest ``model`` point (a partial view lies on the object)."""
-
     tree = cKDTree(model)
     R, t = np.eye(3), np.zeros(3)
     keep = max(3, int(trim * len(view)))
@@ -291,16 +290,15 @@ class MaskPropagator:
         """(≤ 1500, 3) skin points of frame t (the skin's own pixels, camera frame) within ``held_hand_reach_m``
         of ``near`` (N, 3) and nearer to it than to another hand's joints at t: the ``holder``'s surface, not the
         forearm beyond it, nor the other hand touching it (None: too few)."""
-        v, u = np.nonzero(self.skin_core[t] & (self.depth[t] > self.lift.min_depth_m))
         near = near[np.isfinite(near).all(axis=1)]
-        if len(v) < self.lift.icp_min_points or len(near) == 0:
+        X = masked_cloud(self.depth[t], self.skin_core[t], self.K, self.lift, max_points=self.skin_core[t].size)
+        if X is None or len(near) == 0:
             return None
-        X = backproject(np.stack([u, v], 1).astype(np.float64), self.depth[t][v, u].astype(np.float64), self.K)
         d = cKDTree(near).query(X, distance_upper_bound=self.s.held_hand_reach_m)[0]
         X, d = X[d <= self.s.held_hand_reach_m], d[d <= self.s.held_hand_reach_m]
         for h, J in self.hands.items():
-            other = J[t][np.isfinite(J[t]).all(axis=1) & J[t].any(axis=1)] if h != holder else np.zeros((0, 3))
-            if len(other) and len(X):
+            other = J[t][np.isfinite(J[t]).all(axis=1) & J[t].any(axis=1)]
+            if h != holder and len(other) and len(X):
                 keep = cKDTree(other).query(X)[0] > d
                 X, d = X[keep], d[keep]
         if len(X) < self.lift.icp_min_points:
