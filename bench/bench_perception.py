@@ -3,6 +3,7 @@
 Run: .venv/bin/python bench/bench_perception.py [--tasks T1,T2] [--seeds 0,1,2,3,4] [--demos 6] [--size 320x240]
                                                [--cache DIR] [--mask-source propagate|cluster|bundle] [--no-hands]
                                                [--no-graph] [--no-hand-prior] [--set FIELD=VALUE ...]
+                                               [--save-demos DIR]
 
 Per task and seed it renders ``--demos`` demos (``bikvil_synth``; cached under ``--cache``, default
 /tmp/bikvil-bench-perception), removes the bundle's masks (the renderer's ground truth) and tracks every demo with
@@ -24,7 +25,9 @@ the tracking core's defaults (:func:`bikvil_tracking.pipeline.track_demo`), then
 Prints ``name: value`` lines and a summary per task. ``--mask-source`` picks the masks for comparison: ``cluster``
 (depth re-clustered every frame, the path before mask propagation) or ``bundle`` (the bundle's own masks).
 The detected hands' keypoints go to tracking too (its held-object prior, ``bikvil_tracking.held``) unless
-``--no-hand-prior``; ``--set masks.held_prior_margin=0.2`` overrides a tracking setting (repeatable). Start small (the defaults: 320×240, 2 seeds); the full figures need
+``--no-hand-prior``; ``--set masks.held_prior_margin=0.2`` overrides a tracking setting (repeatable);
+``--save-demos DIR`` writes every assembled trajectory to ``DIR/<task>_s<seed>/<demo>.npz`` (the learner's
+input, to study a graph difference without tracking again: ``bikvil learn`` reads them). Start small (the defaults: 320×240, 2 seeds); the full figures need
 ``--seeds 0,1,2,3,4`` and take hours on 2 cores.
 """
 from __future__ import annotations
@@ -162,11 +165,13 @@ def main() -> int:
     ap.add_argument("--no-graph", action="store_true")
     ap.add_argument("--no-hand-prior", action="store_true", help="track without the detected hands' keypoints")
     ap.add_argument("--set", action="append", default=[], metavar="GROUP.FIELD=VALUE")
+    ap.add_argument("--save-demos", type=Path, default=None, metavar="DIR")
     a = ap.parse_args()
     W, H = (int(x) for x in a.size.lower().split("x"))
     from bikvil_cli.truthcheck import compare, describe, truth_model
     from bikvil_ingest.pipeline import assemble, hand_tracks_from_keypoints
     from bikvil_learner.learn import learn
+    from bikvil_shared.trajectory import save
     from bikvil_synth.world import generate_one
     from bikvil_tracking.bundle_input import frames_from_bundle
     from bikvil_tracking.pipeline import track_demo
@@ -218,6 +223,8 @@ def main() -> int:
                     hands = hand_tracks_from_keypoints(task, f.demo, kp, np.arange(f.T), f.fps) if kp else None
                 try:
                     demos.append(assemble(task, f.demo, res.tracks, hands))
+                    if a.save_demos is not None:
+                        save(demos[-1], a.save_demos / f"{task}_s{seed}" / f"{f.demo}.npz")
                 except ValueError as e:
                     print(f"{task} seed {seed} {p.name}: not assembled: {e}")
             row = {"median_mm": 1000 * float(np.nanmedian(np.concatenate(all_e))) if all_e else float("nan"),

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from bikvil_tracking.flow import DISFlow, PairFlows
-from bikvil_tracking.held import contact, grip_bound, palm_motion, pick, put_down, slips
+from bikvil_tracking.held import (IDENTITY, contact, cover_fraction, grip_bound, needed_gain, palm_motion, pick,
+                                 put_down, slips)
 from bikvil_tracking.propagate import MaskPropagator, propagate_demo
 from bikvil_tracking.settings import MaskSettings, TrackingSettings
 
@@ -90,6 +91,8 @@ def test_the_prior_wins_unless_another_motion_beats_it_by_the_margin_and_the_pal
     assert pick([(100, move), (95, IDENT)], prior=1, margin=10) is IDENT
     assert pick([(120, move), (95, IDENT)], prior=1, margin=10) is move
     assert pick([(100, move), (95, IDENT)], prior=None, margin=10) is move
+    assert pick([(100, move), (100, IDENTITY)], prior=None, margin=10) is IDENTITY   # equal scores: no motion
+    assert pick([(100, IDENTITY), (100, move)], prior=None, margin=10) is IDENTITY
     J = hand_joints(np.array([[0.0, 0.0, 0.0], [0.03, -0.01, 0.4]]), 0.5, noise_m=0.0)
     R, t = palm_motion(J[0], J[1])
     assert np.allclose(J[0] @ R.T + t, J[1], atol=1e-9)                    # a flat rigid hand: every joint follows
@@ -217,3 +220,29 @@ def test_the_holding_hands_depth_corrects_keypoints_that_drift_while_it_carries_
         print(f"hand ICP {icp}: cup error (mm)", " ".join(f"{1000 * e:.1f}" for e in errs[icp]))
     assert max(errs[True][10:]) < 0.005                  # back on it two frames after the jump, and left there
     assert min(errs[False][8:13]) > 0.012                 # the keypoints alone keep it off
+
+
+def test_the_hidden_share_of_an_object_counts_skin_nearer_surfaces_and_no_depth_but_not_the_other_objects():
+    zpred = np.full((4, 10), np.nan)
+    zpred[:, :5] = 0.80                                   # the object's predicted silhouette: 20 px at 0.80 m
+    depth = np.full((4, 10), 0.80)
+    skin = np.zeros((4, 10), bool)
+    skin[0, :5] = True                                    # row 0: a hand over it
+    depth[1, :5] = 0.70                                   # row 1: something 10 cm nearer
+    depth[2, :5] = 0.0                                    # row 2: no depth
+    assert cover_fraction(depth, zpred, skin, 0.01, 0.1) == pytest.approx(0.75)
+    others = np.zeros((4, 10), bool)
+    others[1, :5] = True                                  # ... the nearer thing is another object (a tray above a mat)
+    assert cover_fraction(depth, zpred, skin, 0.01, 0.1, others) == pytest.approx(0.5)
+    assert cover_fraction(depth, np.full((4, 10), np.nan), skin, 0.01, 0.1) == 0.0
+
+
+def test_without_a_prior_a_motion_needs_evidence_and_an_object_showing_none_needs_the_margin():
+    move = (np.eye(3), np.array([0.01, 0.0, 0.0]))
+    assert pick([(40, move), (30, IDENTITY)], prior=None, margin=300, min_gain=12) is IDENTITY   # 10 px: noise
+    assert pick([(45, move), (30, IDENTITY)], prior=None, margin=300, min_gain=12) is move       # 15 px: evidence
+    # a mat at table height shows no evidence where it lies (0 px): 18 px beside it do not move it, 300 do
+    assert pick([(18, move), (0, IDENTITY)], prior=None, margin=300, min_gain=12) is IDENTITY
+    assert pick([(320, move), (0, IDENTITY)], prior=None, margin=300, min_gain=12) is move
+    assert pick([(18, move)], prior=None, margin=300, min_gain=12) is move                 # nothing else scored
+    assert needed_gain(0, 300, 12) == 300 and needed_gain(50, 300, 12) == 12

@@ -77,3 +77,20 @@ def test_frame_zero_finds_a_flat_table_mat_and_names_the_objects_as_the_bundle_l
         off = DepthSegmenter(scaled_K(sd.camera, 320, 240), names, dataclasses.replace(s, flat_height_m=0.0))
         with pytest.raises(MaskError, match=f"found {len(names) - 1} objects above the table"):
             off.segment(fr.depth, skin_mask(fr.rgb, s))
+
+
+def test_what_an_object_encloses_is_filled_but_not_the_table_seen_through_a_handle():
+    from bikvil_tracking.masks import fill_enclosed
+    ring = np.zeros((40, 60), bool)
+    ring[5:25, 5:25] = True
+    ring[10:20, 10:20] = False                            # a loop (a handle) ...
+    ring[5:25, 35:55] = True
+    ring[10:20, 40:50] = False                            # ... and a plate's rim around its flat middle
+    depth = np.full((40, 60), 0.90)
+    depth[10:20, 10:20] = 1.15                            # the table 25 cm behind the handle
+    depth[10:20, 40:50] = 0.91                            # the plate's floor, level with its rim
+    out = fill_enclosed(ring, depth, 0.05)
+    assert not out[10:20, 10:20].any() and out[10:20, 40:50].all() and (out & ring).sum() == ring.sum()
+    assert fill_enclosed(ring)[10:20, 10:20].all()        # without depth: everything enclosed
+    depth[10:20, 10:20] = 0.0                             # a hole without depth (a dark spot): filled
+    assert fill_enclosed(ring, depth, 0.05)[10:20, 10:20].all()

@@ -47,3 +47,30 @@ def test_skin_is_no_evidence_for_an_object_that_does_not_look_like_skin(spoon):
         assert not p._not_evidence(0, p.ids[0], none, skin).any()
     finally:
         p.skin_like[0] = False
+
+
+def test_a_flat_mat_stays_put_while_a_tray_slides_over_it_past_a_hand_that_holds_neither():
+    """A 3 mm mat (all of it at table height: its depth is no evidence) under a 4 cm tray sliding 3 cm over it,
+    a hand's keypoints beside the tray, within the contact distance of both but hiding neither: no prior decides,
+    the tray follows its own depth and flow, the mat stays where it is and its pose rules its points."""
+    T = 7
+    x = np.linspace(-0.03, 0.0, T)
+    tray = Box("tray", (0.08, 0.06), 0.04, np.c_[x, np.zeros(T), np.zeros(T)], texture(3, 64, 1.0))
+    mat = Box("mat", (0.24, 0.16), 0.003, np.tile([0.0, 0.0, 0.0], (T, 1)), texture(8, 64, 1.0))
+    cam = camera(320, 240, f=300.0)
+    rgb, depth, _ = render([tray, mat], cam, T)
+    K = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]])
+    rng = np.random.default_rng(0)
+    J = np.stack([np.array([xt + 0.055, 0.0, 0.58]) + rng.normal(0, 0.003, (21, 3)) for xt in x])   # (T, 21, 3)
+    s = TrackingSettings()
+    p = MaskPropagator(rgb, depth, K, ["tray", "mat"], PairFlows(rgb, DISFlow()), s.masks, s.lift,
+                       hands={"right_hand": J})
+    for t in range(1, T):
+        p.step(t)
+    assert p.flat == [False, True]
+    mats = [c[1] for c in p.contacts[1:]]
+    assert all(c.holder is None and not c.untouched for c in mats), mats   # neither held nor free
+    R, tr = p.poses[1]
+    assert np.allclose(R, np.eye(3)) and np.allclose(tr, 0.0)              # the mat did not move at all
+    assert all(d[1] for d in p.decided[1:])                              # and its pose rules its points
+    assert abs(p.poses[0][1][0] - 0.03) < 0.004                          # the tray followed its 3 cm slide

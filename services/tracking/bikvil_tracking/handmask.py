@@ -23,6 +23,11 @@ def scaled_px(px: int, width: int) -> int:
     return 0 if px <= 0 else max(1, int(round(px * width / 320.0)))
 
 
+def scaled_area_px(px: int, width: int) -> int:
+    """A pixel count given for a 320 px wide image, scaled by area to ``width`` (at least 1 when ``px`` > 0)."""
+    return 0 if px <= 0 else max(1, int(round(px * (width / 320.0) ** 2)))
+
+
 def skin_mask(rgb: np.ndarray, s: MaskSettings, grow: bool = True) -> np.ndarray:
     """(H, W) bool: skin-coloured pixels of ``rgb`` (H, W, 3) uint8 RGB, grown by ``skin_dilate_px`` (with
     ``grow``; without, the skin's own pixels: their depth is the hand's)."""

@@ -18,7 +18,8 @@ Per object and frame t (before its motion from t-1 to t is chosen, :class:`.prop
   motion must beat the prior's depth score by ``held_prior_margin`` of the object's predicted silhouette pixels
   (a still spoon on a plate shows a few pixels once plate and table are excluded; a hand leaving past it must
   not drag it). A hand within the contact distance that hides too little of the object (a plate held at its
-  rim), or a hand near it but not found: no prior, the best score wins as before.
+  rim), or a hand near it but not found: no prior, the best score wins, but only by ``prop_min_gain_px`` over
+  staying put, or by the margin when the object shows less evidence than that where it lies (:func:`needed_gain`).
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ from bikvil_shared.geometry import kabsch
 
 from .settings import MaskSettings
 
-Pose = tuple[np.ndarray, np.ndarray]
+Pose = tuple[np.ndarray, np.ndarray]        # (R (3, 3), t (3,)): frame-0 camera coordinates → frame t
 PALM = (0, 5, 9, 13, 17)                     # wrist, index/middle/ring/pinky roots (MediaPipe joint order)
 IDENTITY: Pose = (np.eye(3), np.zeros(3))
 
@@ -68,14 +69,18 @@ def joint_distance(J: np.ndarray, tree: cKDTree) -> float:
     return float(tree.query(J[ok])[0].min()) if ok.any() else np.inf
 
 
-def cover_fraction(depth: np.ndarray, zpred: np.ndarray, skin: np.ndarray, tol: float, min_depth: float) -> float:
+def cover_fraction(depth: np.ndarray, zpred: np.ndarray, skin: np.ndarray, tol: float, min_depth: float,
+                   others: np.ndarray | None = None) -> float:
     """Share of the predicted silhouette (finite ``zpred``) that something hides: skin, or an observed surface
-    nearer than the object by more than ``tol`` (m), or no depth at all."""
+    nearer than the object by more than ``tol`` (m), or no depth at all — but not ``others`` (H, W bool: the
+    other objects' pixels; a tray carried over a table mat hides the mat, not a grip)."""
     sil = np.isfinite(zpred)
     if not sil.any():
         return 0.0
     z = depth[sil]
     hidden = skin[sil] | (z <= min_depth) | (z < zpred[sil] - tol)
+    if others is not None:
+        hidden &= ~others[sil]
     return float(hidden.mean())
 
 
@@ -155,10 +160,25 @@ def slips(moved: np.ndarray, bound: np.ndarray | None, max_slip_m: float) -> boo
     return bound is not None and float(np.linalg.norm(moved - bound, axis=1).mean()) > max_slip_m
 
 
-def pick(scored: list[tuple[int, Pose]], prior: int | None, margin: float) -> Pose:
+def needed_gain(still_score: float, margin: float, min_gain: float) -> float:
+    """Pixels a motion must fit beyond staying put (score ``still_score``) when no prior decides: ``min_gain``,
+    or ``margin`` when the object shows less than ``min_gain`` pixels of evidence where it lies (a mat at table
+    height: every pixel is table, a motion fitting the pixels of a tray or hand beside it is no evidence)."""
+    return margin if still_score < min_gain else min_gain
+
+
+def pick(scored: list[tuple[int, Pose]], prior: int | None, margin: float, min_gain: float = 0.0) -> Pose:
     """The winning motion among ``scored`` (depth score, motion): the ``prior``'s index wins unless another
-    scores more than ``margin`` above it; without a prior the best score."""
-    best = max(range(len(scored)), key=lambda k: scored[k][0])
-    if prior is None or best == prior:
+    scores more than ``margin`` above it; without a prior the best score, but no motion (:data:`IDENTITY`, when
+    scored) unless the best beats it by :func:`needed_gain` (a motion needs evidence: a flat mat's depth is the
+    table's, a slide of it gains a few pixels of noise)."""
+    best = max(range(len(scored)), key=lambda k: (scored[k][0], scored[k][1] is IDENTITY))
+    if prior is None:
+        still = [sc for sc, d in scored if d is IDENTITY]
+        if still and scored[best][1] is not IDENTITY and \
+                scored[best][0] < max(still) + needed_gain(max(still), margin, min_gain):
+            return IDENTITY
+        return scored[best][1]
+    if best == prior:
         return scored[best][1]
     return scored[best][1] if scored[best][0] > scored[prior][0] + margin else scored[prior][1]

@@ -6,7 +6,8 @@
    (DBSCAN, radius ``cluster_eps_m`` but at least ``cluster_eps_spacing`` grid spacings on the table) on a
    strided grid; every above-plane pixel takes the label of its nearest clustered grid point.
    Hand pixels (skin, :mod:`.handmask`) are taken out first, so an arm holding an object falls apart from it.
-   What a cluster encloses in the image is filled (flat middles of plates and trays; not a hand lying on them).
+   What a cluster encloses in the image is filled (flat middles of plates and trays; not a hand lying on them,
+   nor the table seen through a handle: a hole farther than ``fill_max_behind_m`` behind the object around it).
    Clusters touching the image border are taken for the demonstrator's arms and skipped.
    Flat objects (a table mat, 3 mm): when frame 0 shows fewer clusters than the bundle lists, the pixels more
    than ``flat_height_m`` above the plane are clustered too, and a low cluster that the clusters above
@@ -85,12 +86,28 @@ def table_normal(depth: np.ndarray, K: np.ndarray, background: np.ndarray, s: Ma
     return fit_plane(pts, s, np.random.default_rng(0))[0]
 
 
-def _filled(mask: np.ndarray) -> np.ndarray:
-    """The mask with everything inside its outer contours filled."""
+def fill_enclosed(mask: np.ndarray, depth: np.ndarray | None = None, max_behind_m: float = 0.0) -> np.ndarray:
+    """The mask with everything inside its outer contours filled — except, given ``depth`` (m) and
+    ``max_behind_m`` > 0, a hole whose median depth lies more than that behind the median depth of the mask's
+    pixels bordering it: background seen through the object (a kettle handle's loop), not its flat middle."""
     cs, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     out = np.zeros(mask.shape, np.uint8)
     cv2.drawContours(out, cs, -1, 1, thickness=-1)
-    return out.astype(bool) | mask
+    holes = out.astype(bool) & ~mask
+    if depth is None or max_behind_m <= 0 or not holes.any():
+        return holes | mask
+    n, lab = cv2.connectedComponents(holes.astype(np.uint8), connectivity=4)
+    ring = np.ones((5, 5), np.uint8)
+    for k in range(1, n):
+        hole = lab == k
+        z = depth[hole]
+        z = z[z > 0]
+        rim = cv2.dilate(hole.astype(np.uint8), ring).astype(bool) & mask
+        zr = depth[rim]
+        zr = zr[zr > 0]
+        if len(z) and len(zr) and np.median(z) > np.median(zr) + max_behind_m:
+            holes[hole] = False
+    return holes | mask
 
 
 def split_flat(low: list[np.ndarray], high: list[np.ndarray], min_pixels: int) -> list[np.ndarray]:
@@ -154,7 +171,7 @@ class DepthSegmenter:
         ids, counts = np.unique(labels_img[labels_img > 0], return_counts=True)
         clusters = [labels_img == i for i, c in zip(ids, counts) if c >= s.min_cluster_pixels]
         if s.fill_holes:
-            clusters = [_filled(c) for c in clusters]
+            clusters = [fill_enclosed(c, depth, s.fill_max_behind_m) for c in clusters]
             if exclude is not None:      # a hand lying on a plate is enclosed by it, not part of it
                 clusters = [c & ~exclude for c in clusters]
         if s.skip_border_clusters:

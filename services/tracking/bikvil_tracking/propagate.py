@@ -30,6 +30,9 @@ an untouched one stays put; another candidate must beat the prior by ``held_prio
 refinement needs ``held_icp_min_visible`` of it seen, an untouched one's must beat no refinement by the margin.
 A candidate that moves a held object farther than ``held_max_slip_m`` from where its holder's palm puts it is
 refused (a grip does not slip in one frame); no motion stays a candidate (the hand puts it down and lets go).
+Neither held nor free (a hand near it hiding too little): no prior, but a motion or ICP step must fit
+``prop_min_gain_px`` more pixels than staying put (:func:`.held.needed_gain`), the pixels the other objects explain
+at t are no evidence, and where a flat one (a mat at table height) stayed put its pose rules the points.
 An object just put down (:func:`.held.put_down`) keeps its pose, without ICP, until the hand that put it there
 is beyond ``held_release_m``: the leaving hand's depth and skin would otherwise carry it off.
 """
@@ -42,72 +45,19 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from bikvil_shared.geometry import kabsch
-
 from .flow import PairFlows, sample_bilinear
-from .handmask import scaled_px, skin_mask
-from .held import (IDENTITY, Contact, check_hands, contact, cover_fraction, grip_bound, palm_motion, palm_speed,
-                   pick, put_down, slips)
+from .handmask import scaled_area_px, scaled_px, skin_mask
+from .held import (IDENTITY, Contact, Pose, check_hands, contact, cover_fraction, grip_bound, needed_gain,
+                   palm_motion, palm_speed, pick, put_down, slips)
 from .lift import backproject, icp_step, masked_cloud, robust_rigid
 from .masks import DepthSegmenter, MaskError, depth_points
 from .settings import LiftSettings, MaskSettings
-
-Pose = tuple[np.ndarray, np.ndarray]          # (R (3, 3), t (3,)): frame-0 camera coordinates → frame t
+from .silhouette import assign_pixels, predicted_depth, refine_icp
 
 
 def compose(a: Pose, b: Pose) -> Pose:
     """The pose a ∘ b (first b, then a)."""
     return a[0] @ b[0], a[0] @ b[1] + a[1]
-
-
-def predicted_depth(points: np.ndarray, K: np.ndarray, shape: tuple[int, int], grow_px: int) -> np.ndarray:
-    """(H, W) float32 depth of ``points`` (N, 3) camera frame seen by the pinhole ``K``: the nearest point per
-    pixel (z-buffer); a pixel no point hits takes the mean depth of the hit pixels within ``grow_px`` (a
-    min filter would put a slanted surface too near); inf farther away."""
-    H, W = shape
-    z = points[:, 2]
-    front = z > 1e-3
-    u = np.round(K[0, 0] * points[front, 0] / z[front] + K[0, 2]).astype(np.int64)
-    v = np.round(K[1, 1] * points[front, 1] / z[front] + K[1, 2]).astype(np.int64)
-    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-    zb = np.full(H * W, np.inf, np.float32)
-    np.minimum.at(zb, v[inside] * W + u[inside], z[front][inside].astype(np.float32))
-    zb = zb.reshape(H, W)
-    if grow_px > 0:                          # empty pixels near projected ones: the mean depth of those
-        seen = np.isfinite(zb)
-        k = (2 * grow_px + 1,) * 2
-        num = cv2.boxFilter(np.where(seen, zb, 0).astype(np.float32), -1, k, normalize=False)
-        cnt = cv2.boxFilter(seen.astype(np.float32), -1, k, normalize=False)
-        fill = ~seen & (cnt > 0)
-        zb[fill] = num[fill] / cnt[fill]
-    return zb
-
-
-def assign_pixels(depth: np.ndarray, zpred: list[np.ndarray], candidate: list[np.ndarray], tol: float
-                  ) -> np.ndarray:
-    """(H, W) uint8 ids: pixel → object i+1 whose predicted depth ``zpred[i]`` is nearest to the observed
-    ``depth`` there, when within ``tol`` and the pixel is a ``candidate[i]`` of that object; 0 elsewhere."""
-    out = np.zeros(depth.shape, np.uint8)
-    if not zpred:
-        return out
-    res = np.stack([np.where(c, np.abs(depth - z), np.inf) for z, c in zip(zpred, candidate)])  # (N, H, W)
-    best = np.argmin(res, axis=0)
-    ok = np.take_along_axis(res, best[None], 0)[0] <= tol
-    out[ok] = best[ok] + 1
-    return out
-
-
-def refine_icp(model: np.ndarray, view: np.ndarray, iterations: int, trim: float) -> Pose:
-    """Small correction (R, t) with view ≈ R · model + t: trimmed point-to-point ICP from no motion, every seen
-    point ``view`` matched to its nearest ``model`` point (a partial view lies on the object)."""
-    tree = cKDTree(model)
-    R, t = np.eye(3), np.zeros(3)
-    keep = max(3, int(trim * len(view)))
-    for _ in range(iterations):
-        d, j = tree.query((view - t) @ R)
-        sel = np.argsort(d)[:keep]
-        R, t = kabsch(model[j[sel]], view[sel])
-    return R, t
 
 
 class MaskPropagator:
@@ -138,7 +88,7 @@ class MaskPropagator:
         self.plane = seg.plane
         self.ids = [ids0]
         self.history: list[list[Pose]] = []
-        self.models, self.poses, self.skin_like, self.last = [], [], [], []
+        self.models, self.poses, self.skin_like, self.last, self.flat = [], [], [], [], []
         for i in range(len(objects)):
             m = ids0 == i + 1
             cloud = masked_cloud(depth[0], m, K, lift, max_points=s.prop_max_model_points)
@@ -148,6 +98,8 @@ class MaskPropagator:
             self.poses.append((np.eye(3), np.zeros(3)))
             self.last.append(None)
             self.skin_like.append(bool(m.any() and self.skin[0][m].mean() >= s.skin_object_fraction))
+            n, off = self.plane                      # a mat: most of it at table height, no depth evidence
+            self.flat.append(bool(np.median(cloud @ n + off) <= s.min_height_m))
         self.history.append(list(self.poses))
 
     def X(self, t: int) -> np.ndarray:
@@ -236,8 +188,9 @@ class MaskPropagator:
         """Object i's :class:`.held.Contact` at frame t-1 (its points ``cur``), and its silhouette's size (px)."""
         zp = predicted_depth(cur[np.linspace(0, len(cur) - 1, min(len(cur), 3000)).astype(int)], self.K,
                              self.depth.shape[1:], 0)
+        ids = self.ids[t - 1]
         cover = cover_fraction(self.depth[t - 1], zp, self.skin_core[t - 1], self.s.prop_depth_tol_m,
-                               self.lift.min_depth_m)
+                               self.lift.min_depth_m, (ids > 0) & (ids != i + 1))
         speed = {h: palm_speed(J[t - 2], J[t - 1], self.fps) for h, J in self.hands.items()} if t >= 2 else {}
         c = contact(self.holder[i], cur, {h: J[t - 1] for h, J in self.hands.items()}, touching, cover, self.s,
                     speed)
@@ -359,6 +312,21 @@ class MaskPropagator:
         out = (ids > 0) & (ids != i + 1) | table
         return out if self.skin_like[i] else out | skin
 
+    def _others_now(self, t: int, i: int, chosen: list[Pose]) -> np.ndarray:
+        """(H, W) bool: the pixels of frame t the other objects explain (observed depth within
+        ``prop_depth_tol_m`` of theirs), moved by the pose already ``chosen`` at t (the objects before i), else by
+        their last frame motion. Not evidence for i either: a mat moved with the hand lifting the tray above it
+        would fit the pixels the tray has just moved into."""
+        out = np.zeros(self.depth.shape[1:], bool)
+        for j, m in enumerate(self.models):
+            if j == i:
+                continue
+            R, tr = chosen[j] if j < len(chosen) else \
+                compose(self.last[j], self.poses[j]) if self.last[j] is not None else self.poses[j]
+            zp = predicted_depth(m @ R.T + tr, self.K, out.shape, scaled_px(self.s.prop_dilate_px, self.W))
+            out |= np.abs(self.depth[t] - zp) <= self.s.prop_depth_tol_m          # NaN outside: False
+        return out
+
     def table_pixels(self, t: int) -> np.ndarray:
         """(H, W) bool: pixels of frame t on the table plane (not ``min_height_m`` above it)."""
         n, off = self.plane
@@ -391,6 +359,7 @@ class MaskPropagator:
         self.skin_core.append(skin_mask(self.rgb[t], s, grow=False))
         table = self.table_pixels(t)
         poses, contacts, margins, priors, held_ats = [], [], [], [], []
+        min_gain = scaled_area_px(s.prop_min_gain_px, self.W)
         for i, (m, pose) in enumerate(zip(self.models, self.poses)):
             cur = m @ pose[0].T + pose[1]
             hyps, hand, touching = self._hypotheses(t, i, fwd, bwd, skin_t)
@@ -406,7 +375,7 @@ class MaskPropagator:
                 priors.append(True)
                 continue
             prior = self._prior(t, i, c, pose, hand) if s.held_prior else None
-            others = self._not_evidence(i, self.ids[t - 1], table, skin_t)
+            others = self._not_evidence(i, self.ids[t - 1], table, skin_t) | self._others_now(t, i, poses)
             scored, k_prior = [], None
             held_at = grip_bound(cur, prior, c.holder, self.hands, s.prop_max_speed_m_s / self.fps)
             for k, d in enumerate(hyps + ([prior] if prior is not None else [])):
@@ -422,7 +391,7 @@ class MaskPropagator:
                     k_prior = len(scored)
                 scored.append((self._score(t, moved, others), d))
             margin = s.held_prior_margin * npix
-            chosen = pick(scored, k_prior, margin) if scored else None
+            chosen = pick(scored, k_prior, margin, min_gain) if scored else None
             poses.append(compose(chosen, pose) if chosen is not None else pose)
             self.holder[i] = c.holder
             held_ats.append(held_at)
@@ -451,8 +420,10 @@ class MaskPropagator:
                 if slips(moved_pts, held_ats[i], s.held_max_slip_m):
                     continue                                  # would slip out of the holding hand
                 excl = self._not_evidence(i, ids, table, skin_t)
-                need = margins[i] if s.held_prior and contacts[i].untouched else 0.0
-                if self._score(t, moved_pts, excl) > self._score(t, cur, excl) + need:   # ICP must fit better
+                now = self._score(t, cur, excl)
+                need = (margins[i] if s.held_prior and contacts[i].untouched else       # no hand holds it: evidence
+                        needed_gain(now, margins[i], min_gain) if contacts[i].holder is None else 0.0)
+                if self._score(t, moved_pts, excl) > now + need:                          # ICP must fit better
                     poses[i] = compose(c, poses[i])
                     priors[i] = False
                     moved = True
@@ -464,9 +435,13 @@ class MaskPropagator:
                 self.anchor[i] = (J[t], poses[i])
                 self._anchor_hand(i, t, J[t], c.holder)
         self.contacts.append(contacts)
-        self.decided.append([s.held_prior and (c.untouched or c.holder in self.hands) for c in contacts])
-        self.last = [None if np.allclose(p[0], q[0]) and np.allclose(p[1], q[1])
-                     else compose(p, inverse(q)) for p, q in zip(poses, self.poses)]
+        still = [np.allclose(p[0], q[0]) and np.allclose(p[1], q[1]) for p, q in zip(poses, self.poses)]
+        # the pose rules the points where a prior decided it, and where no hand holds a flat object that stayed
+        # put (the flow of a mat's points follows the tray sliding over it)
+        self.decided.append([s.held_prior and (c.untouched or c.holder in self.hands or (c.holder is None and st
+                                                                                         and self.flat[i]))
+                             for i, (c, st) in enumerate(zip(contacts, still))])
+        self.last = [None if st else compose(p, inverse(q)) for p, q, st in zip(poses, self.poses, still)]
         self.poses = poses
         self.history.append(poses)
         self.ids.append(ids)

@@ -20,6 +20,9 @@ class MaskSettings:
     flat_height_m: float = 0.002         #: frame 0 with fewer clusters than objects: flat objects (a 3 mm table mat)
                                          #: rise this far above the plane (m; 0 = none; the scene's min_height_m)
     fill_holes: bool = True              #: fill what a cluster encloses in the image (a plate's flat middle)
+    fill_max_behind_m: float = 0.05      #: ... but not a hole this far behind the object around it (m, median
+                                         #: depths): the table seen through a kettle's handle lay 0.27 m behind
+                                         #: it and became 15 of its 300 points (pour_water s0 demo_000, 320x240)
     skip_border_clusters: bool = True    #: clusters touching the image border are the demonstrator's arms, not objects
     max_depth_m: float = 3.0             #: ignore depth beyond this (m)
     stride: int = 0                      #: pixel stride for clustering (speed); 0 = image width // 320, at least 1
@@ -52,6 +55,11 @@ class MaskSettings:
     prop_max_speed_m_s: float = 1.5      #: no object point moves faster than this between frames (m/s; hands in
                                          #: tabletop demos stay below 1 m/s)
     prop_still_m: float = 0.0015         #: a frame motion moving no object point farther than this is flow noise (m)
+    prop_min_gain_px: int = 12           #: without a prior (no hand holds it, none is clear of it) a motion, and an
+                                         #: ICP step of an object no hand holds, must fit this many more pixels than
+                                         #: staying put (px² at 320 px width, scaled by area). Measured: a flat mat
+                                         #: under a lifted tray (its pixels are table, no evidence) gains 1-9 px from
+                                         #: slides of 1.4-11.7 mm (place_serving_tray s0 demo_001/005, 320x240)
     prop_refine_icp: bool = True         #: refine each frame's pose by trimmed ICP of the mask's depth to the object
     prop_icp_iterations: int = 10        #: ... iterations
     prop_max_model_points: int = 20000   #: object model points kept from frame 0 (subsampled beyond)
