@@ -174,9 +174,9 @@ def pick(scored: list[tuple[int, Pose]], prior: int | None, margin: float, min_g
     table's, a slide of it gains a few pixels of noise)."""
     best = max(range(len(scored)), key=lambda k: (scored[k][0], scored[k][1] is IDENTITY))
     if prior is None:
-        still = [sc for sc, d in scored if d is IDENTITY]
-        if still and scored[best][1] is not IDENTITY and \
-                scored[best][0] < max(still) + needed_gain(max(still), margin, min_gain):
+        still = max((sc for sc, d in scored if d is IDENTITY), default=None)
+        if still is not None and scored[best][1] is not IDENTITY and \
+                scored[best][0] < still + needed_gain(still, margin, min_gain):
             return IDENTITY
         return scored[best][1]
     if best == prior:

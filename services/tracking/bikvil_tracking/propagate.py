@@ -312,19 +312,24 @@ class MaskPropagator:
         out = (ids > 0) & (ids != i + 1) | table
         return out if self.skin_like[i] else out | skin
 
-    def _others_now(self, t: int, i: int, chosen: list[Pose]) -> np.ndarray:
+    def _others_now(self, t: int, i: int, chosen: list[Pose], explained: dict[tuple[int, bool], np.ndarray]
+                    ) -> np.ndarray:
         """(H, W) bool: the pixels of frame t the other objects explain (observed depth within
         ``prop_depth_tol_m`` of theirs), moved by the pose already ``chosen`` at t (the objects before i), else by
         their last frame motion. Not evidence for i either: a mat moved with the hand lifting the tray above it
-        would fit the pixels the tray has just moved into."""
+        would fit the pixels the tray has just moved into. ``explained``: this frame's per-object masks so far,
+        keyed (object, chosen), each made once."""
         out = np.zeros(self.depth.shape[1:], bool)
         for j, m in enumerate(self.models):
             if j == i:
                 continue
-            R, tr = chosen[j] if j < len(chosen) else \
-                compose(self.last[j], self.poses[j]) if self.last[j] is not None else self.poses[j]
-            zp = predicted_depth(m @ R.T + tr, self.K, out.shape, scaled_px(self.s.prop_dilate_px, self.W))
-            out |= np.abs(self.depth[t] - zp) <= self.s.prop_depth_tol_m          # NaN outside: False
+            key = (j, j < len(chosen))
+            if key not in explained:
+                R, tr = chosen[j] if key[1] else \
+                    compose(self.last[j], self.poses[j]) if self.last[j] is not None else self.poses[j]
+                zp = predicted_depth(m @ R.T + tr, self.K, out.shape, scaled_px(self.s.prop_dilate_px, self.W))
+                explained[key] = np.abs(self.depth[t] - zp) <= self.s.prop_depth_tol_m   # inf outside: False
+            out |= explained[key]
         return out
 
     def table_pixels(self, t: int) -> np.ndarray:
@@ -360,6 +365,7 @@ class MaskPropagator:
         table = self.table_pixels(t)
         poses, contacts, margins, priors, held_ats = [], [], [], [], []
         min_gain = scaled_area_px(s.prop_min_gain_px, self.W)
+        explained: dict[tuple[int, bool], np.ndarray] = {}
         for i, (m, pose) in enumerate(zip(self.models, self.poses)):
             cur = m @ pose[0].T + pose[1]
             hyps, hand, touching = self._hypotheses(t, i, fwd, bwd, skin_t)
@@ -375,7 +381,7 @@ class MaskPropagator:
                 priors.append(True)
                 continue
             prior = self._prior(t, i, c, pose, hand) if s.held_prior else None
-            others = self._not_evidence(i, self.ids[t - 1], table, skin_t) | self._others_now(t, i, poses)
+            others = self._not_evidence(i, self.ids[t - 1], table, skin_t) | self._others_now(t, i, poses, explained)
             scored, k_prior = [], None
             held_at = grip_bound(cur, prior, c.holder, self.hands, s.prop_max_speed_m_s / self.fps)
             for k, d in enumerate(hyps + ([prior] if prior is not None else [])):
