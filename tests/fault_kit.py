@@ -192,6 +192,8 @@ class Job:
         """kill -9 ``svc`` once it reports progress on a job, then start it again under the same name."""
         self.kill_mid_job(svc, timeout)
         self.procs.start(svc)
+        if svc == "ingest":
+            assert wait_for(lambda: _http_ok(self.url), timeout=60, interval=0.2), self.procs.tail("ingest")
 
     def assert_complete(self, n: int, timeout: float) -> None:
         """A model of all ``n`` demos arrives and every uploaded demo is learned: none was lost."""
@@ -319,6 +321,9 @@ def kill_restart(job: Job, victim: str) -> None:
     else:
         job.procs.kill9(victim)
         job.procs.start(victim)
+        if victim == "ingest":     # the demos' stages are read over its HTTP API: wait until it answers again
+            assert wait_for(lambda: _http_ok(job.url), timeout=60, interval=0.2), \
+                f"ingest not answering 60 s after its restart\n{job.procs.tail('ingest')}"
 
 
 def _finals(seen: list, ids: list[str]) -> dict[str, list[str]]:

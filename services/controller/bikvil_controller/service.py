@@ -91,7 +91,18 @@ class ControllerService:
     def _fetch_model(self, task: str) -> TaskModel:
         topics.check_name("task", task)
         key = topics.TASK_MODEL.key(task=task)
-        msg = self.bus.request(key, None, None, timeout=self.settings.model_timeout)
+        # a learner that has just started may not be known to this session yet (its query then ends at once with
+        # no reply): ask again until model_timeout has passed
+        deadline = time.monotonic() + self.settings.model_timeout
+        while True:
+            try:
+                msg = self.bus.request(key, None, None, timeout=max(deadline - time.monotonic(), 0.1))
+                break
+            except TimeoutError:
+                if time.monotonic() > deadline - 0.2:
+                    raise TimeoutError(f"no task model on {key} within {self.settings.model_timeout} s "
+                                       "(is the learner running and has it learned this task?)") from None
+                time.sleep(0.1)
         if isinstance(msg, TaskModelUpdate):
             return msg.model
         if isinstance(msg, TaskModel):
