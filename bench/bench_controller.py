@@ -89,7 +89,8 @@ def baseline_figures(base: str, solvers: list[str]) -> dict[str, float]:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def realtime(robot: Robot, plant_kind: str, seconds: float, rate: float, rt_priority: int = 0) -> dict:
+def realtime(robot: Robot, plant_kind: str, seconds: float, rate: float, rt_priority: int = 0,
+             spin: float | None = None) -> dict:
     """Tick a Runner at ``rate`` Hz for ``seconds``; reproductions of place_spoon_banana back to back."""
     import gc
     import threading
@@ -97,8 +98,10 @@ def realtime(robot: Robot, plant_kind: str, seconds: float, rate: float, rt_prio
     from bikvil_proto import Ack
     from bikvil_proto.controller import Command
     from bikvil_controller.runner import Runner, RunnerSettings
+    from bikvil_controller.service import ServiceSettings, sleep_until
 
     task, dt = "place_spoon_banana", 1.0 / rate
+    spin = ServiceSettings().spin_before_deadline if spin is None else spin
     model = rp.learned_model(task)
     if plant_kind == "mujoco":
         from bikvil_controller.mujoco_plant import MujocoPlant, MujocoSettings
@@ -150,12 +153,7 @@ def realtime(robot: Robot, plant_kind: str, seconds: float, rate: float, rt_prio
         if end > deadline:
             missed += 1
             missed_driving += driving
-        delay = deadline - time.perf_counter()
-        if delay > 0:
-            time.sleep(delay)
-            nxt = deadline
-        else:
-            nxt = time.perf_counter()   # fell behind: restart the schedule (no burst of late cycles)
+        nxt = sleep_until(deadline, spin)   # the service's loop timing (behind: the schedule restarts from now)
     if rt_priority:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     stop.set()
@@ -257,6 +255,8 @@ def main() -> int:
     ap.add_argument("--realtime", type=float, default=60.0, help="seconds of the real-time run per plant (0: none)")
     ap.add_argument("--rate", type=float, default=1000.0, help="real-time control rate, Hz")
     ap.add_argument("--plants", default="kinematic,mujoco", help="plants of the real-time run")
+    ap.add_argument("--spin", type=float, default=None,
+                    help="s of busy-waiting before each deadline (default: the service's spin_before_deadline)")
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the real-time loop (0: off)")
     ap.add_argument("--safety-runs", type=int, default=1000, help="randomised safety runs (0: none)")
     ap.add_argument("--service-seconds", type=float, default=5.0, help="state-rate window of the service (0: none)")
@@ -293,7 +293,8 @@ def main() -> int:
             print(f"{k}: {v:.1f} Hz" if k.endswith("rate") else f"{k}: {v:.1f} ms")
     for kind in [p for p in a.plants.split(",") if p] if a.realtime > 0 else []:
         print(f"realtime_load_{kind}: {os.getloadavg()[0]:.2f} (1-min load average, {os.cpu_count()} cores)")
-        r = realtime(robot, kind, a.realtime, a.rate, a.rt_priority)
+        print(f"realtime_spin_{kind}: {a.spin if a.spin is not None else 'default'} (s busy-waiting before each deadline)")
+        r = realtime(robot, kind, a.realtime, a.rate, a.rt_priority, a.spin)
         for k, v in r.items():
             print(f"realtime_{kind}_{k}: {v:.3f} ms" if k.endswith("_ms") else f"realtime_{kind}_{k}: {v}")
     for task in a.tasks.split(",") if a.scenes > 0 else []:

@@ -46,6 +46,11 @@ class ServiceSettings:
     #: longest another Python thread (state stream, bus callbacks) holds the interpreter before the control
     #: thread gets it, s (Python's default 5 ms would cost whole periods at 1 kHz; sys.setswitchinterval)
     switch_interval: float = 1e-4
+    #: the control loop sleeps until this long before each deadline and then spins on the clock, s: a thread
+    #: woken from sleep starts late and on cold caches (bench_controller --realtime 60 at 1 kHz, 2 cores, kinematic
+    #: plant: 116 missed deadlines of 59,903 and a 0.41 ms median cycle with 0; 22 of 59,969 and 0.20 ms with
+    #: 0.3 ms); costs that share of one core; 0: plain sleep
+    spin_before_deadline: float = 3e-4
 
 
 def make_plant(kind: str, robot: Robot, bus: Bus, robot_name: str, bridge_timeout: float = 0.2) -> Plant:
@@ -60,14 +65,18 @@ def make_plant(kind: str, robot: Robot, bus: Bus, robot_name: str, bridge_timeou
     raise ValueError(f"plant must be kinematic, mujoco or bridge, not {kind!r}")
 
 
-def _sleep_until(deadline: float) -> float:
-    """Sleep until ``deadline`` (perf_counter time) of a fixed-rate loop; a loop that fell behind restarts
-    its schedule from now instead of running a burst of late cycles. Returns the deadline in force."""
+def sleep_until(deadline: float, spin: float = 0.0) -> float:
+    """Sleep until ``deadline`` (perf_counter time, s) of a fixed-rate loop, the last ``spin`` s busy-waiting on
+    the clock; a loop that fell behind restarts its schedule from now instead of running a burst of late cycles.
+    Returns the deadline in force."""
     delay = deadline - time.perf_counter()
-    if delay > 0:
-        time.sleep(delay)
-        return deadline
-    return time.perf_counter()
+    if delay <= 0:
+        return time.perf_counter()
+    if delay > spin:
+        time.sleep(delay - spin)
+    while time.perf_counter() < deadline:
+        pass
+    return deadline
 
 
 class ControllerService:
@@ -140,7 +149,7 @@ class ControllerService:
                     self.plant.halt()     # the cycle itself is broken: no braking ramp to rely on
                     self.runner.v_cmd[:] = 0.0
                     self.runner.state, self.runner.message = "failed", f"control cycle failed: {e}"
-            nxt = _sleep_until(nxt + dt)
+            nxt = sleep_until(nxt + dt, self.settings.spin_before_deadline)
 
     def _state_loop(self) -> None:
         period = 1.0 / self.settings.state_rate
@@ -155,7 +164,7 @@ class ControllerService:
                 seq += 1
             except Exception:
                 log.exception("state publish failed")
-            nxt = _sleep_until(nxt + period)
+            nxt = sleep_until(nxt + period)
 
     def stop(self) -> None:
         self._stop.set()
