@@ -229,10 +229,13 @@ class Bus:
         raise TimeoutError(f"no reply on {key} within {timeout} s (is the service running?)")
 
     def request_all(self, key: Any, msg: Any = None, timeout: float = 5.0) -> list[Any]:
+        """Every decoded reply of every queryable matching ``key`` within ``timeout`` s (no consolidation: the
+        queryables answer on the query's own key, which would keep only one of them)."""
         key = _wild(key)
         payload = None if msg is None else encode(msg)
         out = []
-        for rep in self.session.get(key, payload=payload, timeout=timeout):
+        for rep in self.session.get(key, payload=payload, timeout=timeout,
+                                    consolidation=zenoh.ConsolidationMode.NONE):
             if rep.ok is not None:
                 try:
                     out.append(decode(rep.ok.payload.to_bytes()))

@@ -1,4 +1,4 @@
-"""One worker thread with a job queue: what every service adapter runs its slow work on.
+"""Worker threads with a job queue: what every service adapter runs its slow work on.
 
 Bus callbacks only check and ``put`` a job; the worker calls ``handle(job)`` for each, in order. A job whose
 handler raises does not stop the worker: ``on_error(job, exc)`` is called (a service publishes the failure as a
@@ -11,6 +11,9 @@ are dropped (they are re-sent: nothing on the bus is lost by a restart).
 
 ``key``: jobs with the same key as one queued or in hand are not queued again (``put`` returns False): a demo's
 frames re-sent after a deadline while the demo waits or is processed are not processed twice.
+
+``threads``: that many threads take jobs from the one queue (jobs then run side by side, not in order; numpy,
+OpenCV and SciPy release the interpreter in their loops, so two threads use two cores for much of the time).
 
 ``batch=True``: ``handle`` gets a list: the job and every job that arrives within ``batch_wait`` seconds after it
 (the learner learns a burst of demos once).
@@ -31,7 +34,9 @@ _STOP = object()
 class Worker:
     def __init__(self, name: str, handle: Callable[[Any], None],
                  on_error: Callable[[Any, BaseException], None] | None = None, batch: bool = False,
-                 batch_wait: float = 0.0, key: Callable[[Any], Hashable] | None = None):
+                 batch_wait: float = 0.0, key: Callable[[Any], Hashable] | None = None, threads: int = 1):
+        if threads < 1 or (batch and threads != 1):
+            raise ValueError(f"worker {name}: threads must be >= 1 (and 1 with batch), got {threads}")
         self.name = name
         self.key = key
         self._keys: set = set()            # keys of the jobs queued or in hand
@@ -41,11 +46,14 @@ class Worker:
         self.batch, self.batch_wait = batch, float(batch_wait)
         self._q: queue.Queue = queue.Queue()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"{name}-worker", daemon=True)
+        self._threads = [threading.Thread(target=self._run, name=f"{name}-worker-{k}", daemon=True)
+                         for k in range(threads)]
+        self._done_lock = threading.Lock()
         self.done = 0      #: jobs (or bursts) handled, failed ones included
 
     def start(self) -> "Worker":
-        self._thread.start()
+        for t in self._threads:
+            t.start()
         return self
 
     def put(self, job: Any) -> bool:
@@ -65,15 +73,18 @@ class Worker:
         return self._q.unfinished_tasks
 
     def stop(self, timeout: float = 30.0) -> None:
-        """Finish the job in hand, end the thread (waits up to ``timeout`` s)."""
+        """Finish the jobs in hand, end the threads (waits up to ``timeout`` s)."""
         self._stop.set()
-        self._q.put(_STOP)
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout)
+        for _ in self._threads:
+            self._q.put(_STOP)
+        end = time.monotonic() + timeout
+        for t in self._threads:
+            if t.is_alive() and threading.current_thread() is not t:
+                t.join(max(0.0, end - time.monotonic()))
 
     @property
     def alive(self) -> bool:
-        return self._thread.is_alive()
+        return any(t.is_alive() for t in self._threads)
 
     def _next_batch(self, first: Any) -> list:
         batch, end = [first], time.monotonic() + self.batch_wait
@@ -110,7 +121,8 @@ class Worker:
                     except Exception:
                         log.exception("%s: error handler failed", self.name)
             finally:
-                self.done += 1
+                with self._done_lock:
+                    self.done += 1
                 if self.key is not None:
                     with self._keys_lock:
                         for j in (work if self.batch else [work]):

@@ -94,6 +94,8 @@ def test_missed_frames_of_a_rendered_demo_are_tracked_close_to_the_truth(fixture
     f = assemble([fb])
     s = HandposeSettings(fill_gap_frames=0, fill_still_gap_frames=0)
     full = estimate_demo(f.rgb, f.depth, f.camera, s, hands=fb.hands, where="fixture")
+    assert set(full.timings) == {"detect", "lift", "hand_flow"} and full.timings["detect"] > 0.0   # stage breakdown
+    assert all(v >= 0.0 for v in full.timings.values())
     found = np.isfinite(full.hands["left_hand"]).all(axis=(1, 2)) & ~full.tracked["left_hand"]
     run = [t for t in range(2, len(found) - 4) if found[t - 1:t + 4].all()]
     assert run, "the fixture has no run of detected frames to hide"

@@ -133,3 +133,20 @@ def test_worker_with_a_key_queues_a_job_once_while_it_waits_or_runs():
     assert w.put(("d0", 3))                       # finished: the same key is new work again
     assert wait_for(lambda: w.pending() == 0, 10) and done[-1] == ("d0", 3)
     w.stop()
+
+
+def test_worker_threads_run_jobs_side_by_side():
+    import threading
+
+    import pytest
+    from bikvil_shared.worker import Worker
+
+    both = threading.Barrier(2, timeout=10)       # passes only when two jobs are in hand at once
+    ran = []
+    w = Worker("pair", lambda job: (both.wait(), ran.append(job)), threads=2, key=lambda j: j).start()
+    assert w.put("a") and w.put("b")
+    assert wait_for(lambda: w.done == 2, timeout=15) and sorted(ran) == ["a", "b"]
+    w.stop()
+    assert not w.alive
+    with pytest.raises(ValueError, match="threads"):
+        Worker("bad", print, threads=0)

@@ -59,3 +59,26 @@ def test_bus_subscribes_to_a_topic_with_its_type(make_bus):
     assert names == {"service": "unit", "task": "t1", "job": "d1"} and isinstance(msg, Progress)
     with pytest.raises(TypeError):
         a.put(key, Ack())
+
+
+def test_request_all_gets_every_service_status(make_bus):
+    """A wildcard query answered by several queryables returns each reply (the queryables answer on the query's
+    key, so a consolidating get kept one of them: ingest's /metrics showed a single other service)."""
+    from bikvil_proto.common import ServiceStatus
+    from bikvil_shared.metrics import Metrics
+
+    asker = make_bus("asker")
+    for name in ("tracking", "learner", "handpose"):
+        m = Metrics(name, f"{name}-1")
+        m.observe("stage", 0.5)
+        m.serve(make_bus(name))
+    want = {"tracking", "learner", "handpose"}
+    got: set = set()
+
+    def poll():
+        got.update(s.service for s in asker.request_all(topics.SERVICE_STATUS.all(), timeout=1.0)
+                   if isinstance(s, ServiceStatus))
+        return want <= got
+    assert wait_for(poll, timeout=15), got
+    one = [s for s in asker.request_all(topics.SERVICE_STATUS.all(), timeout=2.0) if isinstance(s, ServiceStatus)]
+    assert want <= {s.service for s in one}, [s.service for s in one]   # all of them in a single query

@@ -33,6 +33,9 @@ def test_median_3d_error_of_tracked_points(with_masks):
               f"over {f.T} frames, valid {res.tracks.valid[o].to_numpy().mean():.2f}")
         assert np.median(e) < 0.005
     t = res.tracks
+    # the stage breakdown (bench_pipeline reads it from /metrics): every stage timed, the flows counted once
+    assert set(res.timings) == {"masks", "points", "flow", "track", "lift"}
+    assert all(v >= 0.0 for v in res.timings.values()) and res.timings["flow"] > 0.0
     assert t.points["cup"].shape == [16, 300, 3] and t.valid["cup"].shape == [16, 300]
     assert t.canonical["plate"].shape == [300, 3] and t.categories == {"cup": "cup", "plate": "plate"}
     np.testing.assert_allclose(t.time.to_numpy()[:2], [0, 1 / 15])

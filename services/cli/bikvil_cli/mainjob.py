@@ -51,6 +51,25 @@ def demo_stage(url: str, demo_id: str, token: str = "") -> str:
         return ""
 
 
+def stage_seconds(url: str, token: str = "") -> dict[str, float]:
+    """``<service>_<stage>_s`` → seconds summed over the pipeline's instances, from ingest's ``GET /metrics``
+    (``bikvil_stage_seconds_sum``); {} when it cannot be read."""
+    import re
+
+    import httpx
+
+    try:
+        text = httpx.get(f"{url}/metrics", headers=_auth(token), timeout=10).text
+    except httpx.HTTPError:
+        return {}
+    out: dict[str, float] = {}
+    for m in re.finditer(r'^bikvil_stage_seconds_sum\{service="([^"]+)",instance="[^"]*",stage="([^"]+)"\} (\S+)$',
+                         text, re.M):
+        k = f"{m.group(1)}_{m.group(2)}_s"
+        out[k] = out.get(k, 0.0) + float(m.group(3))
+    return out
+
+
 def demo_problem(url: str, demo_id: str, token: str = "") -> str:
     import httpx
 
@@ -154,6 +173,7 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         res.timings["upload_to_model_s"] = time.time() - t1
         if traj_at:
             res.timings["upload_to_trajectories_s"] = max(traj_at.values()) - t1
+        res.stages = stage_seconds(url, token)
         model = updates[-1].model
 
         from bikvil_learner.model import model_to_json

@@ -11,6 +11,8 @@ from __future__ import annotations
 import logging
 import sys
 
+import time
+
 import numpy as np
 
 from bikvil_proto import NDArray, Progress
@@ -83,7 +85,9 @@ class HandposeService:
         h = buf.head
         where = f"demo {h.task}/{h.demo}"
         self._progress(h.task, h.demo, "detecting", 0, h.total)
+        t0 = time.perf_counter()
         f = buf.decode()
+        decode_s = time.perf_counter() - t0
         every = max(1, f.T // 10)
 
         def report(done: int, total: int) -> None:
@@ -97,6 +101,9 @@ class HandposeService:
                          hands={k: NDArray.from_numpy(v) for k, v in res.hands.items()},
                          score={k: NDArray.from_numpy(v) for k, v in res.score.items()})
         self.bus.put(topics.DEMO_HANDS.key(task=f.task, demo=f.demo), msg)
+        if getattr(self.bus, "metrics", None) is not None:     # the stage breakdown in ingest's /metrics
+            for stage, sec in {"decode": decode_s, **res.timings}.items():
+                self.bus.metrics.observe(stage, sec)
         seen = {k: int(np.isfinite(v).all(axis=(1, 2)).sum()) for k, v in res.hands.items()}
         self._progress(f.task, f.demo, "done", f.T, f.T, f"hands seen in frames: {seen}")
         log.info("%s: hands %s", where, seen)

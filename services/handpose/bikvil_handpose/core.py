@@ -8,6 +8,7 @@ which ships inside the wheel and runs offline).
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -28,13 +29,15 @@ class HandResult:
     optical flow, see ``flow_max_frames``, and short gaps interpolated, see ``fill_gap_frames``), ``score``
     (T,) detector confidence (``flow_score`` × the source detection's in tracked rows, 0 where not found and
     in filled rows), ``visible`` (T, 21) joints lifted from their own depth reading, ``tracked`` (T,) rows
-    that came from optical flow."""
+    that came from optical flow; ``timings`` wall-clock seconds per stage: ``detect`` (MediaPipe, every frame),
+    ``lift`` (to 3-D, both hands) and ``hand_flow`` (following the hands through detector misses)."""
 
     hands: dict[str, np.ndarray] = field(default_factory=dict)
     score: dict[str, np.ndarray] = field(default_factory=dict)
     visible: dict[str, np.ndarray] = field(default_factory=dict)
     tracked: dict[str, np.ndarray] = field(default_factory=dict)
     detections: int = 0
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 def check_frame(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray | None, cam: Intrinsics, where: str) -> None:
@@ -80,6 +83,7 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
     masks = masks if masks is not None and len(masks) else None
     own = detector is None
     det = detector or HandDetector(s)
+    t_detect = time.perf_counter()
     try:
         per_frame = []
         for t in range(T):
@@ -96,13 +100,18 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
                                 s.track_label_penalty)
     per_hand = _select_expected(per_hand, hands)
     out = HandResult(detections=sum(len(d) for d in per_frame))
+    t_lift = time.perf_counter()
+    out.timings = {"detect": t_lift - t_detect, "lift": 0.0, "hand_flow": 0.0}
     # flow at the detector's resolution (``detect_max_side_px``): its window and thresholds are in those pixels
     fs = min(1.0, s.detect_max_side_px / max(cam.width, cam.height)) if s.detect_max_side_px else 1.0
     grey_frames = [grey(f, fs) for f in rgb] if s.flow_max_frames > 0 and any(per_hand.values()) else []
 
     def lift(t: int, uv: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m = masks[t] if masks is not None else None
-        return lift_hand(uv, world, np.asarray(depth[t], np.float64), cam.fx, cam.fy, cam.cx, cam.cy, s, m)
+        t0 = time.perf_counter()
+        r = lift_hand(uv, world, np.asarray(depth[t], np.float64), cam.fx, cam.fy, cam.cx, cam.cy, s, m)
+        out.timings["lift"] += time.perf_counter() - t0
+        return r
 
     for name, seen in per_hand.items():
         if not seen:
@@ -131,6 +140,7 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
             fill_gaps(J, s.fill_gap_frames)
             fill_gaps(J, s.fill_still_gap_frames, s.fill_still_max_m)
             out.hands[name], out.score[name], out.visible[name], out.tracked[name] = J, score, vis, tracked
+    out.timings["hand_flow"] = time.perf_counter() - t_lift - out.timings["lift"]   # grey frames, flow, gaps
     return out
 
 

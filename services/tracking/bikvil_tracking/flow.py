@@ -17,6 +17,8 @@ from __future__ import annotations
 from typing import Callable, Protocol
 
 import cv2
+import time
+
 import numpy as np
 
 from .settings import FlowSettings
@@ -62,18 +64,22 @@ def make_backend(s: FlowSettings) -> FlowBackend:
 class PairFlows:
     """Forward and backward flow between frames t-1 and t of ``rgb`` (T, H, W, 3), computed once on first use and
     kept (float16) so the mask propagation and the point tracking share them: ``flows(t) -> (fwd, bwd)``.
-    With ``keep`` False only the last pair is kept (a single pass over the video)."""
+    With ``keep`` False only the last pair is kept (a single pass over the video). ``seconds``: time spent
+    computing flows so far (wall clock, s), for the stage breakdown."""
 
     def __init__(self, rgb: np.ndarray, backend: FlowBackend, keep: bool = True):
         self.rgb, self.backend, self.keep = rgb, backend, keep
         self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.seconds = 0.0
 
     def __call__(self, t: int) -> tuple[np.ndarray, np.ndarray]:
         if t not in self._cache:
             if not self.keep:
                 self._cache.clear()
             a, b = self.rgb[t - 1], self.rgb[t]
+            t0 = time.perf_counter()
             self._cache[t] = (self.backend(a, b).astype(np.float16), self.backend(b, a).astype(np.float16))
+            self.seconds += time.perf_counter() - t0
         fwd, bwd = self._cache[t]
         return fwd.astype(np.float32), bwd.astype(np.float32)
 

@@ -15,7 +15,8 @@ Per object:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -59,6 +60,10 @@ class DemoResult:
     uv: dict[str, np.ndarray]        # (T, P, 2) tracked pixels
     masks: np.ndarray                # (T, H, W) uint8 object ids used
     new_refs: dict[str, CanonicalRef]
+    #: wall-clock seconds per stage: ``masks`` (segmentation and propagation, its flows aside), ``points``
+    #: (candidate points: DON matching / registration), ``flow`` (every optical-flow pair, masks' and points'),
+    #: ``track`` (following the points, its flows aside), ``lift`` (to 3-D)
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 def object_masks(f: DemoFrames, s: TrackingSettings, flows: PairFlows | None = None,
@@ -170,10 +175,14 @@ def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] |
     prog = progress or (lambda stage, done, total: None)
     prog("masks", 0, 1)
     flows = PairFlows(f.rgb, backend or make_backend(s.flow))
+    clock, tm = time.perf_counter, {}
+    t0 = clock()
     decided: dict[str, list[bool]] = {}
     ids, poses = object_masks(f, s, flows, progress=lambda t, n: prog("masks", t, n), hands=hands, decided=decided)
     masks = {o: ids == i + 1 for i, o in enumerate(f.objects)}
     prog("masks", 1, 1)
+    t1, flow0 = clock(), flows.seconds
+    tm["masks"] = t1 - t0 - flow0
     start, canon, hidden, new_refs = {}, {}, {}, {}
     up = frame0_up(f, ids[0], s)
     for o in f.objects:
@@ -182,18 +191,23 @@ def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] |
         start[o], canon[o] = uv, can
         if ref is not None:
             new_refs[o] = ref
+    t2 = clock()
+    tm["points"] = t2 - t1
     uv, valid = track_points(f.rgb, start, masks, s.flow, backend,
                              progress=lambda t, n: prog("flow", t, n), flows=flows)
+    t3 = clock()
+    tm["track"], tm["flow"] = t3 - t2 - (flows.seconds - flow0), flows.seconds
     points, valid3 = {}, {}
     for k, o in enumerate(f.objects):
         points[o], valid3[o] = lift_tracks(uv[o], valid[o], f.depth, f.K, s.lift, masks[o], f.fps, hidden[o],
                                            poses[o] if poses else None, s.masks.prop_depth_tol_m,
                                            decided.get(o) if s.lift.fuse_prior else None)
         prog("lift", k + 1, len(f.objects))
+    tm["lift"] = clock() - t3
     tracks = ObjectTracks(
         task=f.task, demo=f.demo, time=NDArray.from_numpy(np.arange(f.T, dtype=np.float64) / max(f.fps, 1e-9)),
         points={o: NDArray.from_numpy(points[o]) for o in f.objects},
         valid={o: NDArray.from_numpy(valid3[o]) for o in f.objects},
         canonical={o: NDArray.from_numpy(canon[o]) for o in f.objects},
         categories={o: f.categories.get(o, o) for o in f.objects}, header=Header(source=source))
-    return DemoResult(tracks=tracks, uv=uv, masks=ids, new_refs=new_refs)
+    return DemoResult(tracks=tracks, uv=uv, masks=ids, new_refs=new_refs, timings=tm)

@@ -47,7 +47,8 @@ class TrackingService:
         self.frames = FrameAssembler(self.s.max_frames, max_pending=1000, timeout_s=self.s.assembly_timeout_s)
         # a job is (frames, hands or None); a re-send is not queued twice
         self.worker = Worker("tracking", self._track, on_error=self._on_error,
-                             key=lambda job: (job[0].head.task, job[0].head.demo))
+                             key=lambda job: (job[0].head.task, job[0].head.demo), threads=self.s.workers)
+        self._first_demo: dict[str, threading.Lock] = {}   # per task: held while a demo fixes its canonical points
         self._lock = threading.Lock()
         self.pairing = HandsPairing(self.s.hands_wait_s, count=lambda buf: buf.head.total)
         self._stopping = threading.Event()
@@ -173,7 +174,11 @@ class TrackingService:
             self.skipped.append(f"{h.task}/{h.demo}")
             self.count("demos", "skipped")       # counts: demos (decided), demos.skipped, demos.tracked
             return
-        self.run(demo_frames(buf), hands)     # hands: checked against the frame count by the pairing
+        t0 = time.perf_counter()
+        f = demo_frames(buf)
+        if getattr(self.bus, "metrics", None) is not None:
+            self.bus.metrics.observe("decode", time.perf_counter() - t0)
+        self.run(f, hands)     # hands: checked against the frame count by the pairing
 
     def _on_error(self, job: tuple[DemoFrameBuffer, dict | None], e: BaseException) -> None:
         h = job[0].head
@@ -216,12 +221,24 @@ class TrackingService:
                 self.progress(f.task, f.demo, stage, done, total)
 
         refs = self.store.load(f.task, f.objects)
-        res = track_demo(f, self.s, models, refs, prog, source=self.bus.instance, hands=hands)
-        if res.new_refs and self.store.commit(f.task, res.new_refs):
-            log.info("demo %s/%s: another replica fixed the canonical points first; re-matching", f.task, f.demo)
-            res = track_demo(f, self.s, models, self.store.load(f.task, f.objects), prog, source=self.bus.instance,
-                             hands=hands)
+        if set(refs) >= set(f.objects):
+            res = track_demo(f, self.s, models, refs, prog, source=self.bus.instance, hands=hands)
+        else:   # this demo fixes canonical points: the task's demos on the other threads wait for them, not race
+            with self._lock:
+                first = self._first_demo.setdefault(f.task, threading.Lock())
+            with first:
+                res = track_demo(f, self.s, models, self.store.load(f.task, f.objects), prog,
+                                 source=self.bus.instance, hands=hands)
+                lost = self.store.commit(f.task, res.new_refs) if res.new_refs else []
+            if lost:
+                log.info("demo %s/%s: another replica fixed the canonical points first; re-matching", f.task,
+                         f.demo)
+                res = track_demo(f, self.s, models, self.store.load(f.task, f.objects), prog,
+                                 source=self.bus.instance, hands=hands)
         self.bus.put(topics.DEMO_OBJECTS.key(task=f.task, demo=f.demo), res.tracks)
+        if getattr(self.bus, "metrics", None) is not None:     # the stage breakdown in ingest's /metrics
+            for stage, sec in res.timings.items():
+                self.bus.metrics.observe(stage, sec)
         self.processed.append(f"{f.task}/{f.demo}")
         self.count("demos", "tracked")
         self.count("demos.with_hands" if hands is not None else "demos.without_hands")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import os
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +51,7 @@ class CanonicalStore:
             np.savez(buf, canonical=r.canonical, category=np.array(r.category), source=np.array(r.source),
                      descriptors=r.descriptors if r.descriptors is not None else np.zeros((0, 0), np.float32),
                      up=r.up if r.up is not None else np.zeros(0))
-            tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+            tmp = p.with_name(f".{p.name}.{os.getpid()}.{threading.get_ident()}.tmp")
             tmp.write_bytes(buf.getvalue())
             try:
                 os.link(tmp, p)  # atomic and exclusive: fails when another writer was first
