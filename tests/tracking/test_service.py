@@ -162,6 +162,9 @@ def test_settings_from_environment_and_bad_values():
         TrackingSettings.from_env({"BIKVIL_TRACKING_N_POINTS": "many"})
     with pytest.raises(ValueError, match="SHARE_BY must be demo or task"):
         TrackingSettings.from_env({"BIKVIL_TRACKING_SHARE_BY": "random"})
+    assert TrackingSettings.from_env({"BIKVIL_TRACKING_WORKERS": "1"}).workers == 1
+    with pytest.raises(ValueError, match="WORKERS must be at least 1"):
+        TrackingSettings.from_env({"BIKVIL_TRACKING_WORKERS": "0"})
 
 
 def _hands(f, T=None, where=(0.05, 0.0, 0.6)):

@@ -61,6 +61,19 @@ def make_backend(s: FlowSettings) -> FlowBackend:
     raise ValueError(f"unknown flow backend {s.backend!r} (use dis or raft)")
 
 
+def to_half(a: np.ndarray) -> np.ndarray:
+    """``a.astype(float16)``, bit for bit, without numpy's slow path for results below float16's normal range
+    (most of a flow field is near zero: 42 ms instead of 3 ms for a 640x480 pair). Those are
+    round-half-even(|a| · 2²⁴) units of 2⁻²⁴, which are their float16 bit patterns (sign apart)."""
+    a = np.asarray(a, np.float32)
+    tiny = np.abs(a) < np.float32(2.0 ** -14)
+    out = np.where(tiny, np.float32(0.0), a).astype(np.float16)
+    t = a[tiny]
+    out.view(np.uint16)[tiny] = (np.rint(np.abs(t) * np.float32(2.0 ** 24)).astype(np.uint16)
+                                 | (np.signbit(t).astype(np.uint16) << 15))
+    return out
+
+
 class PairFlows:
     """Forward and backward flow between frames t-1 and t of ``rgb`` (T, H, W, 3), computed once on first use and
     kept (float16) so the mask propagation and the point tracking share them: ``flows(t) -> (fwd, bwd)``.
@@ -78,7 +91,7 @@ class PairFlows:
                 self._cache.clear()
             a, b = self.rgb[t - 1], self.rgb[t]
             t0 = time.perf_counter()
-            self._cache[t] = (self.backend(a, b).astype(np.float16), self.backend(b, a).astype(np.float16))
+            self._cache[t] = (to_half(self.backend(a, b)), to_half(self.backend(b, a)))
             self.seconds += time.perf_counter() - t0
         fwd, bwd = self._cache[t]
         return fwd.astype(np.float32), bwd.astype(np.float32)

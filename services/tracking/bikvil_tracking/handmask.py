@@ -15,6 +15,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .morph import dilate_disc
 from .settings import MaskSettings
 
 
@@ -39,7 +40,7 @@ def skin_mask(rgb: np.ndarray, s: MaskSettings, grow: bool = True) -> np.ndarray
     skin = cv2.morphologyEx(skin.astype(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))  # lone pixels
     r = scaled_px(s.skin_dilate_px, rgb.shape[1]) if grow else 0
     if r > 0:
-        skin = cv2.dilate(skin, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
+        skin = dilate_disc(skin, r)
     return skin.astype(bool)
 
 

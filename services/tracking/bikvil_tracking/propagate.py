@@ -51,6 +51,7 @@ from .held import (IDENTITY, Contact, Pose, check_hands, contact, cover_fraction
                    palm_motion, palm_speed, pick, put_down, slips)
 from .lift import backproject, icp_step, masked_cloud, robust_rigid
 from .masks import DepthSegmenter, MaskError, depth_points
+from .morph import dilate_disc
 from .settings import LiftSettings, MaskSettings
 from .silhouette import assign_pixels, predicted_depth, refine_icp
 
@@ -155,10 +156,10 @@ class MaskPropagator:
         n, lab = cv2.connectedComponents(self.skin[t - 1].astype(np.uint8), connectivity=8)
         hand = np.isin(lab, np.unique(lab[touch & (lab > 0)]))
         r = scaled_px(s.prop_hand_reach_px, self.W)
-        near = cv2.dilate(touch.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
+        near = dilate_disc(touch, r)
         a = masked_cloud(self.depth[t - 1], hand & near.astype(bool) & self.skin_core[t - 1], self.K, self.lift,
                          max_points=1500)
-        wide = cv2.dilate(near, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2)).astype(bool)
+        wide = dilate_disc(near, r).astype(bool)
         b = masked_cloud(self.depth[t], wide & self.skin_core[t], self.K, self.lift, max_points=1500)
         if a is None or b is None:
             return None
@@ -178,7 +179,7 @@ class MaskPropagator:
         # around the object's last mask and where its model lies now (a hand may hide all of it)
         m, (R, tr) = self.models[i], self.poses[i]
         where = prev | np.isfinite(predicted_depth(m @ R.T + tr, self.K, prev.shape, 0))
-        ring = cv2.dilate(where.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
+        ring = dilate_disc(where, r)
         touch = ring.astype(bool) & self.skin[t - 1] & ~prev
         hand = self._hand_motion(t, touch, self.last[i])
         hyps = [h for h in (own, hand, self.last[i]) if h is not None]
