@@ -163,7 +163,8 @@ class MaskPropagator:
         b = masked_cloud(self.depth[t], wide & self.skin_core[t], self.K, self.lift, max_points=1500)
         if a is None or b is None:
             return None
-        return icp_step(a, b, self.lift, [guess] if guess is not None else [])
+        lift = dataclasses.replace(self.lift, icp_iterations=s.prop_hand_icp_iterations)
+        return icp_step(a, b, lift, [guess] if guess is not None else [])
 
     def _hypotheses(self, t: int, i: int, fwd: np.ndarray, bwd: np.ndarray, skin_t: np.ndarray
                     ) -> tuple[list[Pose], Pose | None, bool]:

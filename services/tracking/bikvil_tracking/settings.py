@@ -51,6 +51,9 @@ class MaskSettings:
                                          #: (px at 320 width); the object may move with it
     prop_hand_reach_px: int = 30         #: ... and move like the hand's depth within this of the object (px at 320
                                          #: width; about a hand's length at 0.6 m): ICP of that skin's depth
+    prop_hand_icp_iterations: int = 30   #: ... iterations of that ICP from each start; 10 is 20 % faster with
+                                         #: the same bench_perception figures but loses an edge of the 640x480
+                                         #: main job's graph (docs/performance.md)
     prop_fb_px: float = 1.5              #: a flow correspondence must come back within this (px, forward-backward)
     prop_max_speed_m_s: float = 1.5      #: no object point moves faster than this between frames (m/s; hands in
                                          #: tabletop demos stay below 1 m/s)
