@@ -5,7 +5,7 @@ Run: .venv/bin/python bench/bench_pipeline.py [--task place_spoon_1] [--demos 6]
 Renders the demos (``bikvil synth``), starts the embedded default (`bikvil up` processes), uploads the bundles
 over HTTP and times: upload of the first bundle → the last demo's trajectories on the bus (tracking + handpose +
 assembly), and → the task model learned from all of them, and the per-stage breakdown the services report in
-ingest's /metrics (decode, masks, points, flow, track, lift of tracking; decode, detect, lift, hand_flow of
+their status on the bus, as ingest's /metrics shows it (decode, masks, points, flow, track, lift of tracking; decode, detect, lift, hand_flow of
 handpose; ingest's frames / perception / learner_handover; the learner's learn). It is `bikvil main-job` without the video; the
 HMSR graph's check against ground truth is printed too. Prints ``name: value unit`` lines.
 """

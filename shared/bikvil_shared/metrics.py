@@ -70,6 +70,15 @@ class Metrics:
         return prometheus_text([self.status()])
 
 
+def observe_stages(bus: Any, timings: dict[str, float]) -> None:
+    """Each ``stage → seconds`` of one job into the bus's metrics (the service's stage latencies), when the bus
+    has them (``bikvil_shared.service.run`` attaches one)."""
+    m = getattr(bus, "metrics", None)
+    if m is not None:
+        for stage, seconds in timings.items():
+            m.observe(stage, seconds)
+
+
 def _label(v: str) -> str:
     return v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
 

@@ -82,3 +82,19 @@ def test_request_all_gets_every_service_status(make_bus):
     assert wait_for(poll, timeout=15), got
     one = [s for s in asker.request_all(topics.SERVICE_STATUS.all(), timeout=2.0) if isinstance(s, ServiceStatus)]
     assert want <= {s.service for s in one}, [s.service for s in one]   # all of them in a single query
+
+
+def test_main_job_sums_the_stage_seconds_of_every_instance(make_bus):
+    """bench_pipeline's breakdown: the stage latencies of all services' statuses, summed per service and stage."""
+    from bikvil_cli.mainjob import stage_seconds
+    from bikvil_shared.metrics import Metrics, observe_stages
+
+    for inst, sec in (("tracking-1", 1.5), ("tracking-2", 2.0)):
+        b = make_bus("tracking")
+        m = Metrics("tracking", inst, b)
+        m.serve(b)
+        b.metrics = m
+        observe_stages(b, {"masks": sec, "flow": 0.25})
+    asker = make_bus("asker")
+    want = {"tracking_masks_s": 3.5, "tracking_flow_s": 0.5}
+    assert wait_for(lambda: stage_seconds(asker) == want, timeout=15), stage_seconds(asker)

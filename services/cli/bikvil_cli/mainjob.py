@@ -51,22 +51,17 @@ def demo_stage(url: str, demo_id: str, token: str = "") -> str:
         return ""
 
 
-def stage_seconds(url: str, token: str = "") -> dict[str, float]:
-    """``<service>_<stage>_s`` → seconds summed over the pipeline's instances, from ingest's ``GET /metrics``
-    (``bikvil_stage_seconds_sum``); {} when it cannot be read."""
-    import re
+def stage_seconds(bus) -> dict[str, float]:
+    """``<service>_<stage>_s`` → seconds summed over the pipeline's instances: the stage latencies in every
+    service's status (``bikvil/status/**``, what ingest's ``GET /metrics`` shows)."""
+    from bikvil_proto.common import ServiceStatus
 
-    import httpx
-
-    try:
-        text = httpx.get(f"{url}/metrics", headers=_auth(token), timeout=10).text
-    except httpx.HTTPError:
-        return {}
     out: dict[str, float] = {}
-    for m in re.finditer(r'^bikvil_stage_seconds_sum\{service="([^"]+)",instance="[^"]*",stage="([^"]+)"\} (\S+)$',
-                         text, re.M):
-        k = f"{m.group(1)}_{m.group(2)}_s"
-        out[k] = out.get(k, 0.0) + float(m.group(3))
+    for st in bus.request_all(topics.SERVICE_STATUS.all(), timeout=2.0):
+        if isinstance(st, ServiceStatus):
+            for stage, d in st.latency_s.items():
+                k = f"{st.service}_{stage}_s"
+                out[k] = out.get(k, 0.0) + float(d.get("sum", 0.0))
     return out
 
 
@@ -173,7 +168,7 @@ def run_job(task: str, demos: int, seed: int, out: Path, width: int, height: int
         res.timings["upload_to_model_s"] = time.time() - t1
         if traj_at:
             res.timings["upload_to_trajectories_s"] = max(traj_at.values()) - t1
-        res.stages = stage_seconds(url, token)
+        res.stages = stage_seconds(bus)
         model = updates[-1].model
 
         from bikvil_learner.model import model_to_json

@@ -25,7 +25,7 @@ class JobResult:
     recordings: list[Path] = field(default_factory=list)
     success: bool | None = None
     timings: dict[str, float] = field(default_factory=dict)
-    #: ``<service>_<stage>_s`` → seconds, summed over the demos (the services' stage latencies in /metrics)
+    #: ``<service>_<stage>_s`` → seconds, summed over the demos (the services' stage latencies in their status)
     stages: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     graph_check: dict | None = None      # perceived graph against the ground-truth graph (truthcheck.compare)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import logging
 import sys
-
 import time
 
 import numpy as np
@@ -21,6 +20,7 @@ from bikvil_proto.perception import FrameBatch, HandTracks
 from bikvil_shared import topics
 from bikvil_shared.bus import Bus
 from bikvil_shared.frames import DemoFrameBuffer, FrameAssembler, FrameError
+from bikvil_shared.metrics import observe_stages
 from bikvil_shared.service import run
 from bikvil_shared.worker import Worker
 
@@ -101,9 +101,7 @@ class HandposeService:
                          hands={k: NDArray.from_numpy(v) for k, v in res.hands.items()},
                          score={k: NDArray.from_numpy(v) for k, v in res.score.items()})
         self.bus.put(topics.DEMO_HANDS.key(task=f.task, demo=f.demo), msg)
-        if getattr(self.bus, "metrics", None) is not None:     # the stage breakdown in ingest's /metrics
-            for stage, sec in {"decode": decode_s, **res.timings}.items():
-                self.bus.metrics.observe(stage, sec)
+        observe_stages(self.bus, {"decode": decode_s, **res.timings})     # the stage breakdown in /metrics
         seen = {k: int(np.isfinite(v).all(axis=(1, 2)).sum()) for k, v in res.hands.items()}
         self._progress(f.task, f.demo, "done", f.T, f.T, f"hands seen in frames: {seen}")
         log.info("%s: hands %s", where, seen)

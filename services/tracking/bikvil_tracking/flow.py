@@ -14,11 +14,10 @@ once its own flow passes both checks and agrees with the object's motion within 
 """
 from __future__ import annotations
 
+import time
 from typing import Callable, Protocol
 
 import cv2
-import time
-
 import numpy as np
 
 from .settings import FlowSettings

@@ -94,15 +94,15 @@ def icp_step(src: np.ndarray, view: np.ndarray, s: LiftSettings,
     starts = [(np.eye(3), np.zeros(3)), *guesses, (np.eye(3), view.mean(axis=0) - src.mean(axis=0))]
     best = None
     for R, t in starts:
-        pairs = None
+        last = None
         for _ in range(s.icp_iterations):
             d, j = tree.query((view - t) @ R)     # the view in the object's last frame: R^T (x - t)
             sel = np.argsort(d)[:keep]
-            now = (sel, j[sel])
-            if pairs is not None and np.array_equal(now[0], pairs[0]) and np.array_equal(now[1], pairs[1]):
+            pairs = np.stack([sel, j[sel]])
+            if last is not None and np.array_equal(pairs, last):
                 break                             # the same pairs give the same (R, t): converged, exactly
-            pairs = now
-            R, t = kabsch(src[now[1]], view[sel])
+            last = pairs
+            R, t = kabsch(src[pairs[1]], view[sel])
         err = float(np.sort(tree.query((view - t) @ R)[0])[:keep].mean())
         if best is None or err < best[0]:
             best = (err, R, t)

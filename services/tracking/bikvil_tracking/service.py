@@ -24,6 +24,7 @@ from bikvil_shared import topics
 from bikvil_shared.bus import Bus
 from bikvil_shared.config import data_dir
 from bikvil_shared.frames import DemoFrameBuffer, FrameAssembler, FrameError
+from bikvil_shared.metrics import observe_stages
 from bikvil_shared.worker import Worker
 
 from .don.model import DonModelError, ModelCache
@@ -176,8 +177,7 @@ class TrackingService:
             return
         t0 = time.perf_counter()
         f = demo_frames(buf)
-        if getattr(self.bus, "metrics", None) is not None:
-            self.bus.metrics.observe("decode", time.perf_counter() - t0)
+        observe_stages(self.bus, {"decode": time.perf_counter() - t0})
         self.run(f, hands)     # hands: checked against the frame count by the pairing
 
     def _on_error(self, job: tuple[DemoFrameBuffer, dict | None], e: BaseException) -> None:
@@ -220,25 +220,24 @@ class TrackingService:
             if stage != "flow" or int(done) % every == 0 or done == total:
                 self.progress(f.task, f.demo, stage, done, total)
 
-        refs = self.store.load(f.task, f.objects)
-        if set(refs) >= set(f.objects):
-            res = track_demo(f, self.s, models, refs, prog, source=self.bus.instance, hands=hands)
+        def track():
+            return track_demo(f, self.s, models, self.store.load(f.task, f.objects), prog, source=self.bus.instance,
+                              hands=hands)
+
+        if set(self.store.load(f.task, f.objects)) >= set(f.objects):
+            res = track()
         else:   # this demo fixes canonical points: the task's demos on the other threads wait for them, not race
             with self._lock:
                 first = self._first_demo.setdefault(f.task, threading.Lock())
             with first:
-                res = track_demo(f, self.s, models, self.store.load(f.task, f.objects), prog,
-                                 source=self.bus.instance, hands=hands)
+                res = track()
                 lost = self.store.commit(f.task, res.new_refs) if res.new_refs else []
             if lost:
                 log.info("demo %s/%s: another replica fixed the canonical points first; re-matching", f.task,
                          f.demo)
-                res = track_demo(f, self.s, models, self.store.load(f.task, f.objects), prog,
-                                 source=self.bus.instance, hands=hands)
+                res = track()
         self.bus.put(topics.DEMO_OBJECTS.key(task=f.task, demo=f.demo), res.tracks)
-        if getattr(self.bus, "metrics", None) is not None:     # the stage breakdown in ingest's /metrics
-            for stage, sec in res.timings.items():
-                self.bus.metrics.observe(stage, sec)
+        observe_stages(self.bus, res.timings)     # the stage breakdown in ingest's /metrics
         self.processed.append(f"{f.task}/{f.demo}")
         self.count("demos", "tracked")
         self.count("demos.with_hands" if hands is not None else "demos.without_hands")
