@@ -230,3 +230,14 @@ def test_bad_arguments_are_refused(bus_env):
         r = subprocess.run([sys.executable, "-m", "bikvil_controller", *args], env=bus_env, capture_output=True,
                            text=True, timeout=60)
         assert r.returncode == 2 and what in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_loop_timing_settings_out_of_range_are_refused():
+    from bikvil_controller.settings import ControllerSettings
+
+    assert ControllerSettings.load({"BIKVIL_CONTROLLER_SPIN_BEFORE_DEADLINE": "0"}).service.spin_before_deadline == 0
+    for key, bad, what in (("SPIN_BEFORE_DEADLINE", "-0.001", "at least 0 and below the control period"),
+                           ("SPIN_BEFORE_DEADLINE", "0.5", "at least 0 and below the control period"),
+                           ("SWITCH_INTERVAL", "0", "above 0")):
+        with pytest.raises(ValueError, match=f"BIKVIL_CONTROLLER_{key} must be {what}"):
+            ControllerSettings.load({f"BIKVIL_CONTROLLER_{key}": bad})

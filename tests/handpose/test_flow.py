@@ -121,3 +121,41 @@ def test_missed_frames_of_a_rendered_demo_are_tracked_close_to_the_truth(fixture
     finally:
         det.close()
     assert not np.isfinite(off.hands["left_hand"][sorted(hide)]).any()   # without flow the misses stay
+
+
+class _Scripted:
+    """A detector that returns given detections per frame (frame index → list of Detection)."""
+
+    def __init__(self, per_frame):
+        self.per_frame, self.t = per_frame, 0
+
+    def detect(self, rgb, where="frame"):
+        self.t += 1
+        return list(self.per_frame.get(self.t - 1, []))
+
+    def close(self):
+        pass
+
+
+def test_a_hand_is_not_followed_by_flow_where_the_other_hand_is_seen_in_front_of_it():
+    """The right hand, detected in frames 0-1, would be followed by flow through the rest; the left hand is
+    detected in frames 2.. on the very pixels the flow carries it to (it passed in front of the right one, as
+    when the spoon is put on the plate the other hand holds): those frames are the left hand's, the right one
+    is missing there, not lifted onto the left one. Without the left hand the flow keeps the right one."""
+    from bikvil_handpose.core import Intrinsics
+    from bikvil_handpose.detect import Detection
+
+    frames, kp = _sequence(T=8)
+    rgb = [np.repeat(g[:, :, None], 3, axis=2) for g in frames]
+    depth = [np.full(g.shape, 0.6, np.float32) for g in frames]
+    cam = Intrinsics(320, 240, 300.0, 300.0, 160.0, 120.0)
+    world = np.zeros((21, 3))
+    s = HandposeSettings(flow_max_frames=20, fill_gap_frames=0, fill_still_gap_frames=0, side_prior="none")
+    right = {t: [Detection(kp[t], world, "right_hand", 1.0)] for t in (0, 1)}
+    alone = estimate_demo(rgb, depth, cam, s, detector=_Scripted(right))
+    assert alone.tracked["right_hand"][2:].all() and np.isfinite(alone.hands["right_hand"]).all()
+    both = {**right, **{t: [Detection(kp[t], world, "left_hand", 1.0)] for t in range(2, 8)}}
+    res = estimate_demo(rgb, depth, cam, s, detector=_Scripted(both))
+    assert np.isfinite(res.hands["left_hand"][2:]).all() and not res.tracked["left_hand"][2:].any()
+    assert np.isfinite(res.hands["right_hand"][:2]).all() and not np.isfinite(res.hands["right_hand"][2:]).any()
+    assert not res.tracked["right_hand"].any()

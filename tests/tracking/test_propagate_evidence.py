@@ -74,3 +74,41 @@ def test_a_flat_mat_stays_put_while_a_tray_slides_over_it_past_a_hand_that_holds
     assert np.allclose(R, np.eye(3)) and np.allclose(tr, 0.0)              # the mat did not move at all
     assert all(d[1] for d in p.decided[1:])                              # and its pose rules its points
     assert abs(p.poses[0][1][0] - 0.03) < 0.004                          # the tray followed its 3 cm slide
+
+
+def _strip_propagator(recapture_below: float) -> MaskPropagator:
+    T = 2
+    b = Box("spoon", (0.12, 0.03), 0.008, np.tile([0.0, 0.0, 0.3], (T, 1)), texture(5, 32, 1.0))
+    cam = camera(320, 240, f=300.0)
+    rgb, depth, _ = render([b], cam, T)
+    s = TrackingSettings()
+    s.masks.prop_recapture_below = recapture_below
+    K = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]])
+    return MaskPropagator(rgb, depth, K, ["spoon"], PairFlows(rgb, DISFlow()), s.masks, s.lift)
+
+
+@pytest.mark.parametrize("recapture_below", [0.15, 0.0])
+def test_a_lost_object_is_registered_again_onto_the_depth_around_it(recapture_below):
+    """A strip whose pose drifted 4 cm off (as when a hand carried it, unseen, past every candidate motion): at
+    the next frame no candidate fits its depth, so its model is registered onto the unexplained depth within
+    prop_recapture_radius_m and it is back where it lies; with the recapture off it stays lost."""
+    p = _strip_propagator(recapture_below)
+    p.poses[0] = (np.eye(3), np.array([0.0, 0.04, 0.0]))        # lost: 4 cm beside itself
+    p.step(1)
+    off = float(np.linalg.norm(p.poses[0][1]))
+    if recapture_below:
+        assert off < 0.003, off
+        assert (p.ids[1] == 1).sum() > 0.8 * (p.ids[0] == 1).sum()      # its mask is whole again
+    else:
+        assert off > 0.035, off
+
+
+def test_recapture_leaves_an_object_that_is_where_its_depth_says_alone():
+    """Tracked right (its candidates fit its depth), the recapture is not tried: the pose stays exactly."""
+    p = _strip_propagator(0.15)
+    called = []
+    p._recapture = lambda *a: called.append(a)
+    p.step(1)
+    assert not called
+    R, tr = p.poses[0]
+    assert np.allclose(R, np.eye(3)) and np.allclose(tr, 0.0)

@@ -121,3 +121,25 @@ def test_table_normal_of_a_tilted_table():
     n = table_normal(depth, K, bg, MaskSettings())
     assert np.allclose(n, n_true, atol=1e-3)
     assert table_normal(depth, K, np.zeros((H, W), bool), MaskSettings()) is None
+
+
+def test_instance_scale_follows_the_footprint_beyond_the_dead_band_and_within_the_range():
+    """A plate 25 % wider than the first demo's gets its points spread over all of it (S = 1.25 along the table,
+    the height ratio along the normal); 5 % is partial-view noise (identity); 60 % is clipped to the range."""
+    from bikvil_tracking.register import instance_scale
+
+    rng = np.random.default_rng(0)
+    up = np.array([0.0, 0.0, -1.0])                              # a camera looking straight down (z into the table)
+    disc = np.c_[rng.uniform(-1, 1, (4000, 2)), np.zeros(4000)]
+    disc = disc[np.linalg.norm(disc[:, :2], axis=1) <= 1.0]
+    plate = disc * [0.12, 0.12, 0.0] + [0.0, 0.0, 0.6]
+    plate[:, 2] -= rng.uniform(0.0, 0.02, len(plate))           # 2 cm tall
+    for k, want in ((1.25, 1.25), (1.05, 1.0), (1.6, 1.3)):
+        big = (plate - plate.mean(0)) * k + plate.mean(0)
+        S = instance_scale(plate, up, big, up, scale_range=0.3, dead_band=0.1)
+        A = table_frame(up)
+        D = A @ S @ A.T
+        assert np.allclose(D[:2, :2], np.eye(2) * want, atol=0.02), (k, D)
+        assert D[2, 2] == pytest.approx(1.0) if want == 1.0 else 1.0 < D[2, 2] <= want + 0.01   # heights (+5 mm)
+    assert np.allclose(instance_scale(plate, up, plate * 1.25, up, scale_range=0.0), np.eye(3))   # off
+    assert np.allclose(instance_scale(plate, None, plate, up, scale_range=0.3), np.eye(3))        # no table

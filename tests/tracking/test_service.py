@@ -165,6 +165,10 @@ def test_settings_from_environment_and_bad_values():
     assert TrackingSettings.from_env({"BIKVIL_TRACKING_WORKERS": "1"}).workers == 1
     with pytest.raises(ValueError, match="WORKERS must be at least 1"):
         TrackingSettings.from_env({"BIKVIL_TRACKING_WORKERS": "0"})
+    for key, bad, rule in (("PROP_HAND_ICP_ITERATIONS", "0", "at least 1"), ("PROP_ICP_ITERATIONS", "-1", "at least 1"),
+                           ("PROP_RECAPTURE_BELOW", "1.5", "within 0..1"), ("PROP_RECAPTURE_RADIUS_M", "0", "above 0")):
+        with pytest.raises(ValueError, match=f"BIKVIL_TRACKING_{key} must be {rule}"):
+            TrackingSettings.from_env({f"BIKVIL_TRACKING_{key}": bad})
 
 
 def _hands(f, T=None, where=(0.05, 0.0, 0.6)):

@@ -26,4 +26,10 @@ class ControllerSettings:
 
     @classmethod
     def load(cls, env: Mapping[str, str] | None = None) -> "ControllerSettings":
-        return settings.load(cls, "controller", env, aliases=ALIASES)
+        s = settings.load(cls, "controller", env, aliases=ALIASES)
+        if not 0.0 <= s.service.spin_before_deadline < s.runner.dt:
+            raise ValueError(f"BIKVIL_CONTROLLER_SPIN_BEFORE_DEADLINE must be at least 0 and below the control period "
+                             f"{s.runner.dt} s, not {s.service.spin_before_deadline}")
+        if s.service.switch_interval <= 0.0:
+            raise ValueError(f"BIKVIL_CONTROLLER_SWITCH_INTERVAL must be above 0, not {s.service.switch_interval}")
+        return s

@@ -95,19 +95,23 @@ def label_tracks(tracks: list[Track]) -> dict[str, dict[int, Detection]]:
 SIDE_SIGN = {"egocentric": 1.0, "facing": -1.0, "none": 0.0}
 
 
+def same_hand(uv: np.ndarray, other: np.ndarray, fraction: float) -> bool:
+    """Whether keypoints ``uv`` (21, 2) read the same hand as ``other`` (21, 2): landmarks, or the centres (a
+    crop and its mirror image give the same hand with mirrored fingers), within ``fraction`` of ``uv``'s size
+    (its landmark box diagonal), or ``uv``'s centre inside ``other``'s landmark box (a second, distorted reading
+    of the same hand)."""
+    size = float(np.linalg.norm(uv.max(axis=0) - uv.min(axis=0))) or 1.0
+    c = uv.mean(axis=0)
+    return bool(np.linalg.norm(uv - other, axis=1).mean() <= fraction * size
+                or np.linalg.norm(c - other.mean(axis=0)) <= fraction * size
+                or ((c >= other.min(axis=0)).all() and (c <= other.max(axis=0)).all()))
+
+
 def drop_duplicates(dets: list[Detection], fraction: float) -> list[Detection]:
-    """Keep the stronger of two detections of the same hand: landmarks, or the centres (a crop and its mirror
-    image give the same hand with mirrored fingers), within ``fraction`` of its size, or the weaker one's centre
-    inside the stronger one's landmark box (a second, distorted reading of the same hand)."""
+    """Keep the stronger of two detections of the same hand (:func:`same_hand`)."""
     keep: list[Detection] = []
-
-    def inside(c: np.ndarray, k: Detection) -> bool:
-        return bool((c >= k.uv.min(axis=0)).all() and (c <= k.uv.max(axis=0)).all())
-
     for d in sorted(dets, key=lambda d: -d.score):
-        size = float(np.linalg.norm(d.uv.max(axis=0) - d.uv.min(axis=0))) or 1.0
-        if all(np.linalg.norm(d.uv - k.uv, axis=1).mean() > fraction * size
-               and np.linalg.norm(d.centre - k.centre) > fraction * size and not inside(d.centre, k) for k in keep):
+        if not any(same_hand(d.uv, k.uv, fraction) for k in keep):
             keep.append(d)
     return keep
 

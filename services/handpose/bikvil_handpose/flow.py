@@ -8,7 +8,11 @@ dropped). From the points that pass (at least ``flow_min_points``), a 2-D simila
 translation; RANSAC) moving the previous keypoints to the tracked ones is estimated and applied to all 21, so
 the hand keeps the shape the detector last saw. This is repeated frame by frame, forward in time from each
 detection and backward from the next one, for at most ``flow_max_frames`` frames; a frame reached both ways
-takes the nearer source. The tracked keypoints are lifted to 3-D from depth like a detection (by the caller).
+takes the nearer source. The tracked keypoints are lifted to 3-D from depth like a detection (by the caller,
+:func:`.core.estimate_demo`, which also drops a tracked frame, and the rest of that track, where the other hand
+is detected on the same pixels (:func:`.assign.same_hand`): that hand passed in front of this one and the flow
+follows it — place_spoon_1 s3 demo_004, 320x240: the right hand's keypoints carried onto the left one for 18
+frames, 11 cm off, and the spoon handed to the wrong hand).
 
     tracked = track_misses(grey_frames, {t: uv (21, 2) of frames where the hand was found}, settings)
     tracked[t] = (uv (21, 2), source frame, steps from it)

@@ -37,6 +37,16 @@ PALM = (0, 5, 9, 13, 17)                     # wrist, index/middle/ring/pinky ro
 IDENTITY: Pose = (np.eye(3), np.zeros(3))
 
 
+def compose(a: Pose, b: Pose) -> Pose:
+    """The pose a ∘ b (first b, then a)."""
+    return a[0] @ b[0], a[0] @ b[1] + a[1]
+
+
+def inverse(p: Pose) -> Pose:
+    """The pose p⁻¹ = (Rᵀ, −Rᵀ t)."""
+    return p[0].T, -p[0].T @ p[1]
+
+
 def check_hands(hands: dict[str, np.ndarray] | None, T: int, where: str) -> dict[str, np.ndarray]:
     """The hand keypoints as float64 (T, 21, 3) arrays; ValueError naming the hand when the shape is wrong."""
     out = {}

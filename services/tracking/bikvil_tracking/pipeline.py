@@ -32,7 +32,7 @@ from .frames import DemoFrames, check_frames
 from .lift import backproject, lift_tracks, window_depth
 from .masks import MaskError, segment_demo, table_normal
 from .propagate import propagate_demo
-from .register import register
+from .register import instance_scale, register
 from .settings import TrackingSettings
 
 Progress = Callable[[str, float, float], None]
@@ -94,9 +94,10 @@ def frame0_up(f: DemoFrames, ids0: np.ndarray, s: TrackingSettings) -> np.ndarra
 
 def geometric_match(f: DemoFrames, mask0: np.ndarray, ref: CanonicalRef, s: TrackingSettings,
                     up: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Fallback without descriptors: the first demo's canonical points registered onto this demo's masked depth
-    in frame 0 (:func:`.register.register`: turned on the table when the object has an axis, then trimmed
-    ICP; ``up``: this frame's table normal). Returns (P, 2) pixels: each point takes the pixel of its nearest
+    """Fallback without descriptors: the first demo's canonical points, scaled to this demo's instance
+    (:func:`.register.instance_scale`), registered onto this demo's masked depth in frame 0
+    (:func:`.register.register`: turned on the table when the object has an axis, then trimmed ICP; ``up``:
+    this frame's table normal). Returns (P, 2) pixels: each point takes the pixel of its nearest
     surface point, NaN when that is farther than ``fallback_max_m`` (hidden in this view); and (P, 3) the
     registered positions R·x + t of those hidden points (NaN for the others), so that they can follow the
     object's rigid motion instead of being lost."""
@@ -110,8 +111,11 @@ def geometric_match(f: DemoFrames, mask0: np.ndarray, ref: CanonicalRef, s: Trac
     fin = np.isfinite(src).all(axis=1)
     if fin.sum() < 3:
         return uv, hidden
+    c = src[fin].mean(axis=0)
+    S = instance_scale(src[fin], ref.up, cloud, up, s.don.fallback_scale_range, s.don.fallback_scale_dead_band)
+    src = c + (np.where(fin[:, None], src, c) - c) @ S.T                     # scaled to this demo's instance
     R, t = register(src[fin], ref.up, cloud, up, s.lift, s.don)
-    moved = np.where(fin[:, None], src, 0.0) @ R.T + t
+    moved = src @ R.T + t
     d, j = cKDTree(cloud).query(moved)
     ok = fin & (d <= s.don.fallback_max_m)
     uv[ok, 0], uv[ok, 1] = u[j[ok]], v[j[ok]]

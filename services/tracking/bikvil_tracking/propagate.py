@@ -22,7 +22,10 @@ cluster, or the object breaks into pieces under the fingers). Instead:
    With ``prop_refine_icp`` the pose is refined by trimmed ICP of that mask's depth onto the moved model
    (started at the flow's pose) and the mask made again.
 
-Objects wholly hidden in a frame keep moving with the hand's pixels, or hold their pose.
+Objects wholly hidden in a frame keep moving with the hand's pixels, or hold their pose. A lost object (its
+best candidate fits fewer than ``prop_recapture_below`` of its predicted silhouette's pixels) gets one more
+candidate: its points registered by trimmed ICP onto the depth nothing else explains within
+``prop_recapture_radius_m`` of it (:meth:`MaskPropagator._recapture`), scored like the others.
 
 With ``held_prior`` (:mod:`.held`) the motion of step 2 has a prior: an object held by a hand (its keypoints
 touching the object, the hand hiding part of it) moves with the hand's palm from the frame it was last anchored,
@@ -47,18 +50,13 @@ from scipy.spatial import cKDTree
 
 from .flow import PairFlows, sample_bilinear
 from .handmask import scaled_area_px, scaled_px, skin_mask
-from .held import (IDENTITY, Contact, Pose, check_hands, contact, cover_fraction, grip_bound, needed_gain,
-                   palm_motion, palm_speed, pick, put_down, slips)
+from .held import (IDENTITY, Contact, Pose, check_hands, compose, contact, cover_fraction, grip_bound, inverse,
+                   needed_gain, palm_motion, palm_speed, pick, put_down, slips)
 from .lift import backproject, icp_step, masked_cloud, robust_rigid
 from .masks import DepthSegmenter, MaskError, depth_points
 from .morph import dilate_disc
 from .settings import LiftSettings, MaskSettings
 from .silhouette import assign_pixels, predicted_depth, refine_icp
-
-
-def compose(a: Pose, b: Pose) -> Pose:
-    """The pose a ∘ b (first b, then a)."""
-    return a[0] @ b[0], a[0] @ b[1] + a[1]
 
 
 class MaskPropagator:
@@ -292,6 +290,24 @@ class MaskPropagator:
         self.anchor_fit[i] = compose(c, m)
         return self.anchor_fit[i]
 
+    def _recapture(self, t: int, cur: np.ndarray, exclude: np.ndarray, guesses: list[Pose]) -> Pose | None:
+        """The frame motion that registers a lost object's points ``cur`` (N, 3, at t-1) onto the depth of frame t
+        that nothing else explains (above the table, not in ``exclude``: :meth:`_score`'s pixels that are no
+        evidence) within ``prop_recapture_radius_m`` of it: trimmed ICP (:func:`.lift.icp_step`) started from
+        the other candidates ``guesses``. None when too few such points."""
+        s = self.s
+        n, off = self.plane
+        X = self.X(t)
+        P = X[(self.depth[t] > self.lift.min_depth_m) & ~exclude & (X @ n + off > s.min_height_m)]
+        if len(P) < s.prop_min_matches:
+            return None
+        sub = cur[np.linspace(0, len(cur) - 1, min(len(cur), 2000)).astype(int)]
+        P = P[np.isfinite(cKDTree(sub).query(P, distance_upper_bound=s.prop_recapture_radius_m)[0])]
+        if len(P) < s.prop_min_matches:
+            return None
+        P = P[np.linspace(0, len(P) - 1, min(len(P), 1500)).astype(int)]
+        return icp_step(sub, P, dataclasses.replace(self.lift, icp_iterations=s.prop_icp_iterations), guesses)
+
     def _score(self, t: int, points: np.ndarray, exclude: np.ndarray) -> int:
         """Depth agreement of an object's moved model ``points`` with frame t: pixels where the observed depth
         matches the predicted one (not in ``exclude``: the table, the other objects' last masks, a spoon put
@@ -398,6 +414,11 @@ class MaskPropagator:
                 if k == len(hyps) or (prior is IDENTITY and d is IDENTITY and k_prior is None):
                     k_prior = len(scored)
                 scored.append((self._score(t, moved, others), d))
+            d = self._recapture(t, cur, others, [d for _, d in scored]) \
+                if scored and max(sc for sc, _ in scored) < s.prop_recapture_below * npix else None
+            if d is not None and np.linalg.norm((moved := cur @ d[0].T + d[1]) - cur, axis=1).max() <= \
+                    s.prop_max_speed_m_s / self.fps and not slips(moved, held_at, s.held_max_slip_m):
+                scored.append((self._score(t, moved, others), d))    # a lost object found again
             margin = s.held_prior_margin * npix
             chosen = pick(scored, k_prior, margin, min_gain) if scored else None
             poses.append(compose(chosen, pose) if chosen is not None else pose)
@@ -454,10 +475,6 @@ class MaskPropagator:
         self.history.append(poses)
         self.ids.append(ids)
         return ids
-
-
-def inverse(p: Pose) -> Pose:
-    return p[0].T, -p[0].T @ p[1]
 
 
 def propagate_demo(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, objects: list[str], s: MaskSettings,

@@ -58,6 +58,39 @@ def footprint_axis(xy: np.ndarray, ratio: float, n_dirs: int = 180, q: float = 1
     return float(th[k])
 
 
+def footprint_features(pts: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """(largest, smallest footprint width, height extent) of points in a table frame (rows x, y, n), 2–98 %."""
+    q = (pts - pts.mean(axis=0)) @ frame.T
+    xy = q[:, :2] - q[:, :2].mean(axis=0)
+    _, _, Vt = np.linalg.svd(xy, full_matrices=False)
+    p = xy @ Vt.T
+    lo, hi = np.percentile(p, [2, 98], axis=0)
+    zl, zh = np.percentile(q[:, 2], [2, 98])
+    w = np.sort(hi - lo)[::-1]
+    return np.array([w[0], w[1], zh - zl])
+
+
+def instance_scale(src: np.ndarray, src_up: np.ndarray | None, dst: np.ndarray, dst_up: np.ndarray | None,
+                   scale_range: float, dead_band: float = 0.0) -> np.ndarray:
+    """S (3×3, about the centroid of ``src``): the first demo's points scaled to the instance seen in ``dst`` —
+    along the table by the geometric mean ratio r = √((w₁ᵈ + ε)(w₂ᵈ + ε) / ((w₁ˢ + ε)(w₂ˢ + ε))) of the
+    footprint widths (:func:`footprint_features`, ε = 1 cm), along the table normal by the ratio of the height
+    extents; each clipped to 1 ± ``scale_range`` (0 or no table normal: the identity), and 1 while the
+    footprint ratio is within 1 ± ``dead_band`` (partial views: another object hiding part of a rim changes the
+    footprint by a few per cent). A larger plate of the same category then carries the points over all of it,
+    as descriptors would."""
+    if scale_range <= 0 or src_up is None or dst_up is None:
+        return np.eye(3)
+    A = table_frame(src_up)
+    fs, fd = footprint_features(src, A), footprint_features(dst, table_frame(dst_up))
+    lo, hi = 1 - scale_range, 1 + scale_range
+    sxy = float(np.clip(np.exp(np.log((fd[:2] + 0.01) / (fs[:2] + 0.01)).mean()), lo, hi))
+    if abs(np.log(sxy)) <= np.log1p(dead_band):
+        return np.eye(3)
+    sz = float(np.clip((fd[2] + 0.005) / (fs[2] + 0.005), lo, hi))
+    return A.T @ np.diag([sxy, sxy, sz]) @ A
+
+
 def _icp_translation(src: np.ndarray, dst: np.ndarray, R: np.ndarray, s: LiftSettings
                      ) -> tuple[np.ndarray, float]:
     """Translation t of trimmed ICP with the rotation R held; returns t and the trimmed mean residual (m)."""

@@ -46,7 +46,7 @@ from bikvil_shared.geometry import align_rotation
 from .lift import masked_cloud
 from .masks import DepthSegmenter, MaskError, depth_points, split_flat
 from .pipeline import CanonicalRef
-from .register import register, table_frame
+from .register import footprint_features, register, table_frame
 from .settings import TrackingSettings
 
 IDENTITY = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
@@ -119,18 +119,6 @@ class ScenePerception:
 
     def scene(self) -> Scene:
         return to_scene(self)
-
-
-def _features(pts: np.ndarray, frame: np.ndarray) -> np.ndarray:
-    """(largest, smallest footprint width, height extent) of points in a table frame (rows x, y, n), 2–98 %."""
-    q = (pts - pts.mean(axis=0)) @ frame.T
-    xy = q[:, :2] - q[:, :2].mean(axis=0)
-    _, _, Vt = np.linalg.svd(xy, full_matrices=False)
-    p = xy @ Vt.T
-    lo, hi = np.percentile(p, [2, 98], axis=0)
-    zl, zh = np.percentile(q[:, 2], [2, 98])
-    w = np.sort(hi - lo)[::-1]
-    return np.array([w[0], w[1], zh - zl])
 
 
 def segment_snapshot(depth: np.ndarray, K: np.ndarray, s: TrackingSettings, ss: SceneSettings
@@ -282,7 +270,7 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, base_from_camera
     snap_frame = table_frame(up)
     table_px = (d > 0) & (np.abs(depth_points(d, K) @ plane[0] + plane[1]) < ss.min_height_m)
     clouds = [masked_cloud(d, c, K, s.lift, ss.max_points) for c in clusters]
-    feats = [None if c is None else _features(c, snap_frame) for c in clouds]
+    feats = [None if c is None else footprint_features(c, snap_frame) for c in clouds]
     names = [n for n, _ in objects]
     costs = {n: [np.inf] * len(clusters) for n in names}
     reg: dict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = {}
@@ -290,7 +278,7 @@ def perceive(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, base_from_camera
         ref = refs[n]
         src = ref.canonical.astype(np.float64)
         src = src[np.isfinite(src).all(axis=1)]
-        rf = _features(src, table_frame(ref.up) if ref.up is not None else np.eye(3))
+        rf = footprint_features(src, table_frame(ref.up) if ref.up is not None else np.eye(3))
         for k, cloud in enumerate(clouds):
             if cloud is None:
                 continue

@@ -65,6 +65,12 @@ class MaskSettings:
                                          #: slides of 1.4-11.7 mm (place_serving_tray s0 demo_001/005, 320x240)
     prop_refine_icp: bool = True         #: refine each frame's pose by trimmed ICP of the mask's depth to the object
     prop_icp_iterations: int = 10        #: ... iterations
+    prop_recapture_below: float = 0.15   #: an object whose best candidate fits fewer than this share of its
+                                         #: predicted silhouette's pixels is lost: its model is registered (trimmed
+                                         #: ICP) onto the unexplained depth around it as one more candidate (0 = off;
+                                         #: place_spoon_1 s3 demo_002: a visible spoon carried 12 cm off while every
+                                         #: candidate scored below 0.1, then left with the hand)
+    prop_recapture_radius_m: float = 0.06  #: ... that depth: points within this of the object's last place (m)
     prop_max_model_points: int = 20000   #: object model points kept from frame 0 (subsampled beyond)
     held_prior: bool = True              #: motion priors (held.py): a held object moves with its hand, an untouched
                                          #: one stays put unless a motion beats that by held_prior_margin
@@ -163,6 +169,12 @@ class DonSettings:
     max_match_distance: float = 1.0      #: a descriptor match farther than this (descriptor units) is invalid
     geometric_fallback: bool = True      #: no DON model: later demos find the first demo's points by ICP on depth
     fallback_max_m: float = 0.01         #: ... a point farther than this from the seen surface is not found (m)
+    fallback_scale_range: float = 0.3    #: ... scaled to this demo's instance first (footprint widths, height;
+                                         #: clipped to 1 ± this; 0 = rigid): the synthetic plates of one seed differ
+                                         #: by up to 31 % in size, rigidly moved points covered a larger one's core
+    fallback_scale_dead_band: float = 0.1  #: ... but not while the footprint ratio is within 1 ± this (partial
+                                         #: views: a cup hiding part of a plate's rim changed it by 8.7 % in the
+                                         #: two-box test of tests/tracking/test_pipeline.py)
     fallback_axis_ratio: float = 1.3     #: ... an object whose footprint's largest width is this many times its
                                          #: median width (a kettle's spout–handle line) is turned on the table to
                                          #: align that axis before ICP; 0 = never (see register.py)
@@ -203,4 +215,11 @@ class TrackingSettings:
                              f"not {s.masks.mask_source!r}")
         if s.flow.backend not in ("dis", "raft"):
             raise ValueError(f"BIKVIL_TRACKING_BACKEND must be dis or raft, not {s.flow.backend!r}")
+        m = s.masks
+        for name, ok, rule in (("prop_icp_iterations", m.prop_icp_iterations >= 1, "at least 1"),
+                               ("prop_hand_icp_iterations", m.prop_hand_icp_iterations >= 1, "at least 1"),
+                               ("prop_recapture_below", 0.0 <= m.prop_recapture_below <= 1.0, "within 0..1"),
+                               ("prop_recapture_radius_m", m.prop_recapture_radius_m > 0.0, "above 0")):
+            if not ok:
+                raise ValueError(f"BIKVIL_TRACKING_{name.upper()} must be {rule}, not {getattr(m, name)}")
         return s
