@@ -138,10 +138,11 @@ class _Scripted:
 
 
 def test_a_hand_is_not_followed_by_flow_where_the_other_hand_is_seen_in_front_of_it():
-    """The right hand, detected in frames 0-1, would be followed by flow through the rest; the left hand is
-    detected in frames 2.. on the very pixels the flow carries it to (it passed in front of the right one, as
-    when the spoon is put on the plate the other hand holds): those frames are the left hand's, the right one
-    is missing there, not lifted onto the left one. Without the left hand the flow keeps the right one."""
+    """With ``flow_yields_to_other_hand``: the right hand, detected in frames 0-1, would be followed by flow
+    through the rest; the left hand is detected in frames 2.. on the very pixels the flow carries it to (it
+    passed in front of the right one, as when the spoon is put on the plate the other hand holds): those frames
+    are the left hand's, the right one is missing there, not lifted onto the left one. Without the left hand
+    the flow keeps the right one; with the setting off (the default) too."""
     from bikvil_handpose.core import Intrinsics
     from bikvil_handpose.detect import Detection
 
@@ -150,7 +151,8 @@ def test_a_hand_is_not_followed_by_flow_where_the_other_hand_is_seen_in_front_of
     depth = [np.full(g.shape, 0.6, np.float32) for g in frames]
     cam = Intrinsics(320, 240, 300.0, 300.0, 160.0, 120.0)
     world = np.zeros((21, 3))
-    s = HandposeSettings(flow_max_frames=20, fill_gap_frames=0, fill_still_gap_frames=0, side_prior="none")
+    s = HandposeSettings(flow_max_frames=20, fill_gap_frames=0, fill_still_gap_frames=0, side_prior="none",
+                         flow_yields_to_other_hand=True)
     right = {t: [Detection(kp[t], world, "right_hand", 1.0)] for t in (0, 1)}
     alone = estimate_demo(rgb, depth, cam, s, detector=_Scripted(right))
     assert alone.tracked["right_hand"][2:].all() and np.isfinite(alone.hands["right_hand"]).all()
@@ -159,3 +161,6 @@ def test_a_hand_is_not_followed_by_flow_where_the_other_hand_is_seen_in_front_of
     assert np.isfinite(res.hands["left_hand"][2:]).all() and not res.tracked["left_hand"][2:].any()
     assert np.isfinite(res.hands["right_hand"][:2]).all() and not np.isfinite(res.hands["right_hand"][2:]).any()
     assert not res.tracked["right_hand"].any()
+    s.flow_yields_to_other_hand = False                  # the default: the flow keeps it (onto the left hand)
+    off = estimate_demo(rgb, depth, cam, s, detector=_Scripted(both))
+    assert off.tracked["right_hand"][2:].all()

@@ -129,8 +129,9 @@ def estimate_demo(rgb: Sequence[np.ndarray], depth: Sequence[np.ndarray], cam: I
             flow = track_misses(grey_frames, found, s, f"{where} {name}")
             for t, (uv, src, k) in sorted(flow.items(), key=lambda kv: kv[1][2]):   # nearest to a source first
                 uv = (uv + 0.5) / fs - 0.5
-                if any(t in per_hand[o] and same_hand(uv, per_hand[o][t].uv, s.duplicate_fraction)
-                       for o in per_hand if o != name):
+                if s.flow_yields_to_other_hand and any(
+                        t in per_hand[o] and same_hand(uv, per_hand[o][t].uv, s.duplicate_fraction)
+                        for o in per_hand if o != name):
                     continue                             # the other hand is seen there: it is in front of this one
                 prev = t - 1 if src < t else t + 1       # the row before along the track, lifted already
                 if not np.isfinite(J[prev]).all():

@@ -9,8 +9,8 @@ translation; RANSAC) moving the previous keypoints to the tracked ones is estima
 the hand keeps the shape the detector last saw. This is repeated frame by frame, forward in time from each
 detection and backward from the next one, for at most ``flow_max_frames`` frames; a frame reached both ways
 takes the nearer source. The tracked keypoints are lifted to 3-D from depth like a detection (by the caller,
-:func:`.core.estimate_demo`, which also drops a tracked frame, and the rest of that track, where the other hand
-is detected on the same pixels (:func:`.assign.same_hand`): that hand passed in front of this one and the flow
+:func:`.core.estimate_demo`, which with ``flow_yields_to_other_hand`` also drops a tracked frame, and the rest of
+that track, where the other hand is detected on the same pixels (:func:`.assign.same_hand`): that hand passed in front of this one and the flow
 follows it — place_spoon_1 s3 demo_004, 320x240: the right hand's keypoints carried onto the left one for 18
 frames, 11 cm off, and the spoon handed to the wrong hand).
 

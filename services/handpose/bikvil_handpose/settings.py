@@ -113,6 +113,13 @@ class HandposeSettings:
     flow_max_step_m: float = 0.05
     """Largest move of a tracked hand's palm centre (mean of the palm joints, metres) from the row before it
     along the track: a row beyond ends the track (the flow slid onto the table or the depth reads an occluder)."""
+    flow_yields_to_other_hand: bool = False
+    """Drop a flow-tracked row (and the rest of that track) where the other hand is detected on the same pixels
+    (``assign.same_hand``): that hand is in front of this one and the flow follows it. Off by default: on
+    bench_perception (4 tasks × 5 seeds, 320×240) it fixed place_spoon_1 s3 demo_004 (the spoon carried off by the
+    right hand's keypoints lying on the left hand: 337 → 7 mm at the end) with every graph count unchanged and
+    hands found 97.7 → 95.8 % on place_spoon_1, but the 640×480 main job (seed 0) then missed spoon→virtual_plate
+    as well (2026-12-25)."""
     flow_score: float = 0.5
     """A tracked row's score is this times its source detection's (lower than a detection; see ``tracked``)."""
     min_visible_joints: int = 1

@@ -169,9 +169,11 @@ class DonSettings:
     max_match_distance: float = 1.0      #: a descriptor match farther than this (descriptor units) is invalid
     geometric_fallback: bool = True      #: no DON model: later demos find the first demo's points by ICP on depth
     fallback_max_m: float = 0.01         #: ... a point farther than this from the seen surface is not found (m)
-    fallback_scale_range: float = 0.3    #: ... scaled to this demo's instance first (footprint widths, height;
-                                         #: clipped to 1 ± this; 0 = rigid): the synthetic plates of one seed differ
-                                         #: by up to 31 % in size, rigidly moved points covered a larger one's core
+    fallback_scale_range: float = 0.0    #: ... scaled to this demo's instance first (footprint widths, height;
+                                         #: clipped to 1 ± this; 0 = rigid, the default): the synthetic plates of
+                                         #: one seed differ by up to 31 % in size, rigidly moved points cover a
+                                         #: larger one's core. 0.3 measured: bench_perception graph counts the same,
+                                         #: the 640x480 main job lost spoon->plate as well (docs/tracking.md)
     fallback_scale_dead_band: float = 0.1  #: ... but not while the footprint ratio is within 1 ± this (partial
                                          #: views: a cup hiding part of a plate's rim changed it by 8.7 % in the
                                          #: two-box test of tests/tracking/test_pipeline.py)
