@@ -292,13 +292,11 @@ class MaskPropagator:
 
     def _recapture(self, t: int, cur: np.ndarray, exclude: np.ndarray, guesses: list[Pose]) -> Pose | None:
         """The frame motion that registers a lost object's points ``cur`` (N, 3, at t-1) onto the depth of frame t
-        that nothing else explains (above the table, not in ``exclude``: :meth:`_score`'s pixels that are no
-        evidence) within ``prop_recapture_radius_m`` of it: trimmed ICP (:func:`.lift.icp_step`) started from
+        that nothing else explains (not in ``exclude``: :meth:`_score`'s pixels that are no evidence, the table
+        among them) within ``prop_recapture_radius_m`` of it: trimmed ICP (:func:`.lift.icp_step`) started from
         the other candidates ``guesses``. None when too few such points."""
         s = self.s
-        n, off = self.plane
-        X = self.X(t)
-        P = X[(self.depth[t] > self.lift.min_depth_m) & ~exclude & (X @ n + off > s.min_height_m)]
+        P = self.X(t)[(self.depth[t] > self.lift.min_depth_m) & ~exclude]
         if len(P) < s.prop_min_matches:
             return None
         sub = cur[np.linspace(0, len(cur) - 1, min(len(cur), 2000)).astype(int)]

@@ -70,11 +70,17 @@ def footprint_features(pts: np.ndarray, frame: np.ndarray) -> np.ndarray:
     return np.array([w[0], w[1], zh - zl])
 
 
+def footprint_ratio(f_view: np.ndarray, f_ref: np.ndarray, scale_range: float) -> float:
+    """Geometric mean ratio √((w₁ᵛ + ε)(w₂ᵛ + ε) / ((w₁ʳ + ε)(w₂ʳ + ε))) of two footprints' widths
+    (:func:`footprint_features`, ε = 1 cm), clipped to 1 ± ``scale_range``."""
+    r = np.exp(np.log((f_view[:2] + 0.01) / (f_ref[:2] + 0.01)).mean())
+    return float(np.clip(r, 1 - scale_range, 1 + scale_range))
+
+
 def instance_scale(src: np.ndarray, src_up: np.ndarray | None, dst: np.ndarray, dst_up: np.ndarray | None,
                    scale_range: float, dead_band: float = 0.0) -> np.ndarray:
     """S (3×3, about the centroid of ``src``): the first demo's points scaled to the instance seen in ``dst`` —
-    along the table by the geometric mean ratio r = √((w₁ᵈ + ε)(w₂ᵈ + ε) / ((w₁ˢ + ε)(w₂ˢ + ε))) of the
-    footprint widths (:func:`footprint_features`, ε = 1 cm), along the table normal by the ratio of the height
+    along the table by the ratio of the footprint widths (:func:`footprint_ratio`), along the table normal by the ratio of the height
     extents; each clipped to 1 ± ``scale_range`` (0 or no table normal: the identity), and 1 while the
     footprint ratio is within 1 ± ``dead_band`` (partial views: another object hiding part of a rim changes the
     footprint by a few per cent). A larger plate of the same category then carries the points over all of it,
@@ -83,11 +89,10 @@ def instance_scale(src: np.ndarray, src_up: np.ndarray | None, dst: np.ndarray, 
         return np.eye(3)
     A = table_frame(src_up)
     fs, fd = footprint_features(src, A), footprint_features(dst, table_frame(dst_up))
-    lo, hi = 1 - scale_range, 1 + scale_range
-    sxy = float(np.clip(np.exp(np.log((fd[:2] + 0.01) / (fs[:2] + 0.01)).mean()), lo, hi))
+    sxy = footprint_ratio(fd, fs, scale_range)
     if abs(np.log(sxy)) <= np.log1p(dead_band):
         return np.eye(3)
-    sz = float(np.clip((fd[2] + 0.005) / (fs[2] + 0.005), lo, hi))
+    sz = float(np.clip((fd[2] + 0.005) / (fs[2] + 0.005), 1 - scale_range, 1 + scale_range))
     return A.T @ np.diag([sxy, sxy, sz]) @ A
 
 

@@ -46,7 +46,7 @@ from bikvil_shared.geometry import align_rotation
 from .lift import masked_cloud
 from .masks import DepthSegmenter, MaskError, depth_points, split_flat
 from .pipeline import CanonicalRef
-from .register import footprint_features, register, table_frame
+from .register import footprint_features, footprint_ratio, register, table_frame
 from .settings import TrackingSettings
 
 IDENTITY = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
@@ -165,7 +165,7 @@ def _scale(src: np.ndarray, ref: CanonicalRef, cloud: np.ndarray, plane: tuple[n
     footprint widths, along the table normal by the ratio of the heights (the seen top above the snapshot's
     table, against the reference's extent along its normal); each clipped to 1 ± ``scale_range``."""
     lo, hi = 1 - ss.scale_range, 1 + ss.scale_range
-    sxy = float(np.clip(np.exp(np.log((f_view[:2] + 0.01) / (f_ref[:2] + 0.01)).mean()), lo, hi))
+    sxy = footprint_ratio(f_view, f_ref, ss.scale_range)
     if ref.up is None:
         return np.eye(3) * sxy
     n, d = plane
