@@ -3,7 +3,7 @@
 Run: .venv/bin/python bench/bench_perception.py [--tasks T1,T2] [--seeds 0,1,2,3,4] [--demos 6] [--size 320x240]
                                                [--cache DIR] [--mask-source propagate|cluster|bundle] [--no-hands]
                                                [--no-graph] [--no-hand-prior] [--set FIELD=VALUE ...]
-                                               [--save-demos DIR]
+                                               [--save-demos DIR] [--reproduce]
 
 Per task and seed it renders ``--demos`` demos (``bikvil_synth``; cached under ``--cache``, default
 /tmp/bikvil-bench-perception), removes the bundle's masks (the renderer's ground truth) and tracks every demo with
@@ -20,7 +20,11 @@ the tracking core's defaults (:func:`bikvil_tracking.pipeline.track_demo`), then
 - graph: the learner's pure ``learn`` on the assembled trajectories (ingest's ``assemble``: tracked objects +
   detected hands) against the model learned from the ground truth of the same demos
   (``bikvil_cli.truthcheck``) — goal equal in ≥ 4 of 5 seeds per task; before it, the learner's grasp-step
-  fraction per hand, object and demo (:func:`grasp_fractions`: where a missing grasp comes from).
+  fraction per hand, object and demo (:func:`grasp_fractions`: where a missing grasp comes from);
+- with ``--reproduce``, the reproduction from videos: that model reproduced in the seed's new scene perceived
+  from ARMAR-6's head camera with the first tracked demo's references (:func:`reproduce_from_videos`), judged
+  as in bench/bench_scene.py — goal ≥ 4 of 5 seeds per task (pour_water's tilt needs 8 demos or more: its p2c
+  constraint; give it ``--demos 10`` as the main job's pour test does).
 
 Prints ``name: value`` lines and a summary per task. ``--mask-source`` picks the masks for comparison: ``cluster``
 (depth re-clustered every frame, the path before mask propagation) or ``bundle`` (the bundle's own masks).
@@ -151,6 +155,30 @@ def grasp_fractions(demos: list) -> list[str]:
     return out
 
 
+def reproduce_from_videos(task: str, seed: int, model, refs: dict, W: int, H: int) -> tuple[bool, dict]:
+    """The reproduction from videos: the new scene (synthetic demo NEW_SCENE_INDEX of the seed) rendered from
+    ARMAR-6's head camera, perceived with the canonical references the task's first tracked demo fixed (as the
+    tracking service's scene queryable does), and Bi-KAC run on the model learned from the tracked demos;
+    judged by ground truth as in bench/bench_scene.py (its ``reproduce``)."""
+    from bench_scene import reproduce
+    from bikvil_cli.newscene import NEW_SCENE_INDEX
+    from bikvil_synth.snapshot import render_snapshot
+    from bikvil_synth.world import generate_one
+    from bikvil_tracking.scene import SceneError, perceive
+
+    sdn = generate_one(task, NEW_SCENE_INDEX, seed)
+    snap = render_snapshot(sdn, width=W, height=H)
+    try:
+        p = perceive(snap.rgb, snap.depth, snap.K, snap.base_from_camera,
+                     sorted((n, r.category) for n, r in refs.items()), refs)
+    except SceneError as e:
+        return False, {"scene_refused": str(e)}
+    try:
+        return reproduce(task, model, p.scene(), sdn)
+    except ValueError as e:                  # the controller refuses the model (e.g. no grasp edge)
+        return False, {"controller_refused": str(e)}
+
+
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "--hands-worker":
         return hands_worker(sys.argv[2:])
@@ -166,6 +194,8 @@ def main() -> int:
     ap.add_argument("--no-hand-prior", action="store_true", help="track without the detected hands' keypoints")
     ap.add_argument("--set", action="append", default=[], metavar="GROUP.FIELD=VALUE")
     ap.add_argument("--save-demos", type=Path, default=None, metavar="DIR")
+    ap.add_argument("--reproduce", action="store_true",
+                    help="also reproduce each seed's model from videos in its perceived new scene")
     a = ap.parse_args()
     W, H = (int(x) for x in a.size.lower().split("x"))
     from bikvil_cli.truthcheck import compare, describe, truth_model
@@ -235,10 +265,14 @@ def main() -> int:
             if not a.no_graph and have_hands and demos:
                 for line in grasp_fractions(demos):
                     print(f"{task} seed {seed} {line}")
-                cmp = compare(learn(demos), truth_model(task, seed, a.demos, keep=[d.demo for d in demos]))
+                model = learn(demos)
+                cmp = compare(model, truth_model(task, seed, a.demos, keep=[d.demo for d in demos]))
                 row["graph_equal"] = bool(cmp["equal"])
                 row["demos_learned"] = len(demos)
                 print(f"{task} seed {seed} graph: {describe(cmp)}")
+                if a.reproduce:
+                    row["reproduced"], detail = reproduce_from_videos(task, seed, model, refs, W, H)
+                    print(f"{task} seed {seed} reproduction: {json.dumps(detail, default=str)}")
             print(f"{task} seed {seed}: " + json.dumps(row), flush=True)
             summary.setdefault(task, []).append(row)
     print(f"== summary (masks: {a.mask_source}, {W}x{H}, {a.demos} demos per seed)")
@@ -255,6 +289,9 @@ def main() -> int:
         g = [r["graph_equal"] for r in rows if "graph_equal" in r]
         if g:
             line += f"; graph equal {sum(g)} of {len(g)} seeds"
+        rep = [r["reproduced"] for r in rows if "reproduced" in r]
+        if rep:
+            line += f"; reproduced from videos {sum(rep)} of {len(rep)} seeds"
         print(line)
     return 0
 

@@ -12,6 +12,7 @@ Every problem raises :class:`BundleError` naming the bundle, the file inside it 
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import math
 import os
@@ -291,39 +292,48 @@ class Bundle:
             img = img[:, :, :3]
         return img
 
-    def _png_rgb(self, seq):
-        for name, img in seq:
-            if img.ndim == 3:
-                img = img[:, :, 2::-1] if img.shape[2] >= 3 else img
-            yield name, np.ascontiguousarray(img)
+    def _coded(self, seq, kind: str, idx: range):
+        """(checked image, the file's bytes when they hold exactly that image as the bus carries it — a PNG of
+        8-bit RGB colour (3 channels), of depth in millimetres (depth_scale 0.001), or a mask — else None)."""
+        if not isinstance(seq, PngFrames):
+            for name, img in seq.iter(idx.start, idx.stop, idx.step):
+                yield self._check_image(name, img, kind), None
+            return
+        for i in idx:
+            name, data, img = seq.read_png(i)
+            same = {"rgb": img.ndim == 3 and img.shape[2] == 3, "depth": self.camera.depth_scale == 0.001}
+            if kind == "rgb" and img.ndim == 3:
+                img = np.ascontiguousarray(img[:, :, 2::-1] if img.shape[2] >= 3 else img)
+            yield self._check_image(name, img, kind), (data if same.get(kind, True) else None)
 
-    def _stream(self, seq, kind: str, start: int, stop: int, step: int):
-        it = seq.iter(start, stop, step)
-        if kind == "rgb" and isinstance(seq, PngFrames):
-            it = self._png_rgb(it)
-        for name, img in it:
-            yield self._check_image(name, img, kind)
-
-    def frames(self, start: int | None = None, stop: int | None = None, step: int = 1
-               ) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]]:
-        """Yield ``(index, rgb HxWx3 uint8, depth HxW float32 metres (NaN unknown), mask HxW uint8 or None)``."""
+    def png_frames(self, start: int | None = None, stop: int | None = None, step: int = 1
+                   ) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray | None, tuple | None]]:
+        """As :meth:`frames`, each with the frame's files ``(rgb, depth, mask or None)`` as stored when they hold
+        the very images yielded (PNG folders, 8-bit RGB colour, depth in mm), else None: a frame decoded and
+        checked need not be encoded again to travel (ingest)."""
         start = 0 if start is None else start
         stop = self.n_frames if stop is None else stop
         if not (isinstance(step, int) and step > 0 and 0 <= start <= stop <= self.n_frames):
             raise BundleError(f"{self.label}: frames({start}, {stop}, {step}) outside 0..{self.n_frames} "
                               "(step must be a positive integer)")
         idx = range(start, stop, step)
-        masks = self._stream(self.masks, "mask", start, stop, step) if self.masks else iter(lambda: None, 0)
+        masks = self._coded(self.masks, "mask", idx) if self.masks else itertools.repeat((None, None))
         if self.stereo is not None:
-            left = self._stream(self._left, "rgb", start, stop, step)
-            right = self._stream(self._right, "rgb", start, stop, step)
-            for i, l_img, r_img, m in zip(idx, left, right, masks):
+            left, right = self._coded(self._left, "rgb", idx), self._coded(self._right, "rgb", idx)
+            for i, (l_img, _), (r_img, _), (m, _) in zip(idx, left, right, masks):
                 rgb, depth = self.stereo.compute(l_img, r_img)
-                yield i, rgb, depth, m
+                yield i, rgb, depth, m, None
             return
-        rgb = self._stream(self.rgb, "rgb", start, stop, step)
-        depth = self._stream(self.depth, "depth", start, stop, step)
-        yield from zip(idx, rgb, depth, masks)
+        rgb, depth = self._coded(self.rgb, "rgb", idx), self._coded(self.depth, "depth", idx)
+        for i, (c, cb), (d, db), (m, mb) in zip(idx, rgb, depth, masks):
+            stored = cb is not None and db is not None and (m is None or mb is not None)
+            yield i, c, d, m, ((cb, db, mb) if stored else None)
+
+    def frames(self, start: int | None = None, stop: int | None = None, step: int = 1
+               ) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]]:
+        """Yield ``(index, rgb HxWx3 uint8, depth HxW float32 metres (NaN unknown), mask HxW uint8 or None)``."""
+        for i, rgb, depth, mask, _stored in self.png_frames(start, stop, step):
+            yield i, rgb, depth, mask
 
     def close(self) -> None:
         self.store.close()

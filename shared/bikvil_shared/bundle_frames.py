@@ -39,12 +39,17 @@ class PngFrames:
         self.count = len(self.names)
 
     def read(self, i: int) -> tuple[str, np.ndarray]:
+        name, _data, img = self.read_png(i)
+        return name, img
+
+    def read_png(self, i: int) -> tuple[str, bytes, np.ndarray]:
+        """(file name, the file's bytes, the decoded image as OpenCV gives it: BGR colour)."""
         name = self.names[i]
         data = self.store.read(name)
         img = _cv2().imdecode(np.frombuffer(data, np.uint8), _cv2().IMREAD_UNCHANGED)
         if img is None:
             raise BundleError(f"{self.store.label}: {name}: not a readable PNG image")
-        return name, img
+        return name, data, img
 
     def iter(self, start: int, stop: int, step: int) -> Iterator[tuple[str, np.ndarray]]:
         for i in range(start, stop, step):

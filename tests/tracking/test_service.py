@@ -166,7 +166,8 @@ def test_settings_from_environment_and_bad_values():
     with pytest.raises(ValueError, match="WORKERS must be at least 1"):
         TrackingSettings.from_env({"BIKVIL_TRACKING_WORKERS": "0"})
     for key, bad, rule in (("PROP_HAND_ICP_ITERATIONS", "0", "at least 1"), ("PROP_ICP_ITERATIONS", "-1", "at least 1"),
-                           ("PROP_RECAPTURE_BELOW", "1.5", "within 0..1"), ("PROP_RECAPTURE_RADIUS_M", "0", "above 0")):
+                           ("PROP_RECAPTURE_BELOW", "1.5", "within 0..1"), ("PROP_RECAPTURE_RADIUS_M", "0", "above 0"),
+                           ("PROP_HAND_MAX_POINTS", "2", "at least 3"), ("WORK_WIDTH", "-320", "at least 0")):
         with pytest.raises(ValueError, match=f"BIKVIL_TRACKING_{key} must be {rule}"):
             TrackingSettings.from_env({f"BIKVIL_TRACKING_{key}": bad})
 

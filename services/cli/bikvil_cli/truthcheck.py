@@ -50,12 +50,16 @@ def compare(perceived: TaskModel, truth: TaskModel) -> dict:
 
 
 def describe(c: dict) -> str:
-    """One line: ``equal`` or what differs."""
+    """One line: ``equal`` or what differs (edges, coordination), and the edges whose constraint types differ."""
+    types = "; ".join(f"{k} {', '.join(v['perceived']) or 'none'} against {', '.join(v['truth']) or 'none'}"
+                      for k, v in c.get("constraint_types", {}).items())
     if c["equal"]:
-        return "equal to the ground-truth graph"
+        return "equal to the ground-truth graph" + (f" (constraint types differ: {types})" if types else "")
     parts = [f"missing {', '.join(c['missing_edges'])}"] if c["missing_edges"] else []
     parts += [f"extra {', '.join(c['extra_edges'])}"] if c["extra_edges"] else []
     for k in ("strategy", "dominant"):
         if c[k]["perceived"] != c[k]["truth"]:
             parts.append(f"{k} {c[k]['perceived']} (truth {c[k]['truth']})")
+    if types:
+        parts.append(f"constraint types differ: {types}")
     return "differs from the ground-truth graph: " + "; ".join(parts)

@@ -73,11 +73,13 @@ def hand_keypoints(b: Bundle, label: str) -> dict[str, np.ndarray]:
     return {k: np.asarray(v)[s:e] for k, v in b.hands.items()}
 
 
-def iter_frames(b: Bundle, n: int, step: int, label: str) -> Iterator[tuple[int, np.ndarray, np.ndarray, object]]:
-    """Frames of the segment, every ``step``-th, indices relative to the segment start; BundleError → 400."""
+def iter_frames(b: Bundle, n: int, step: int, label: str) -> Iterator[tuple[int, np.ndarray, np.ndarray, object,
+                                                                          tuple | None]]:
+    """Frames of the segment, every ``step``-th, indices relative to the segment start, each with its PNG files
+    when they can travel as stored (``Bundle.png_frames``); BundleError → 400."""
     s, _e = segment(b)
     try:
-        for i, rgb, depth, mask in b.frames(s, s + n, step):
-            yield i - s, rgb, depth, mask
+        for i, rgb, depth, mask, png in b.png_frames(s, s + n, step):
+            yield i - s, rgb, depth, mask, png
     except BundleError as e:
         raise IngestError(400, "bad_bundle", str(e).replace("<uploaded zip>", label), label) from None

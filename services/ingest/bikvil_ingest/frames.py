@@ -81,10 +81,13 @@ def encode_frame(rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray | None, 
                                              else None)
 
 
-def batches(task: str, demo: str, p: Plan, frames: Iterable[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]],
-            objects: list[str], categories: dict[str, str], hands: list[str], batch_frames: int,
-            hands_given: bool = False, rgb_encoding: str = "png", jpeg_quality: int = 95) -> Iterator[FrameBatch]:
-    """FrameBatch messages of ``batch_frames`` frames each, in order, from ``(index, rgb, depth, mask)``."""
+def batches(task: str, demo: str, p: Plan, frames: Iterable[tuple], objects: list[str], categories: dict[str, str],
+            hands: list[str], batch_frames: int, hands_given: bool = False, rgb_encoding: str = "png",
+            jpeg_quality: int = 95) -> Iterator[FrameBatch]:
+    """FrameBatch messages of ``batch_frames`` frames each, in order, from ``(index, rgb, depth, mask)`` or
+    ``(index, rgb, depth, mask, png)``: ``png`` = the frame's stored (rgb, depth, mask) PNG bytes holding exactly
+    those images (depth in mm) are sent as they are when the plan keeps the size and the encoding is PNG (no
+    decode-encode round trip: the same pixels); otherwise the arrays are encoded."""
     total = len(p.indices)
     rgb, depth, masks, first, sent = [], [], [], 0, 0
 
@@ -94,8 +97,13 @@ def batches(task: str, demo: str, p: Plan, frames: Iterable[tuple[int, np.ndarra
                           masks=list(masks) if len(masks) == len(rgb) else [], categories=dict(categories),
                           hands=list(hands), hands_given=hands_given, rgb_encoding=rgb_encoding)
 
-    for _index, c, d, m in frames:
-        r, dd, mm = encode_frame(c, d, m, p.camera, rgb_encoding, jpeg_quality)
+    for item in frames:
+        _index, c, d, m = item[:4]
+        png = item[4] if len(item) > 4 else None
+        if png is not None and p.scale == 1.0 and rgb_encoding == "png":
+            r, dd, mm = png                  # decoded and checked already: the stored PNGs travel as they are
+        else:
+            r, dd, mm = encode_frame(c, d, m, p.camera, rgb_encoding, jpeg_quality)
         rgb.append(r)
         depth.append(dd)
         if mm is not None:

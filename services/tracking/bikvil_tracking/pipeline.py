@@ -34,6 +34,7 @@ from .masks import MaskError, segment_demo, table_normal
 from .propagate import propagate_demo
 from .register import instance_scale, register
 from .settings import TrackingSettings
+from .workres import ReducedFlows, expand_ids, reduce_K, reduce_depth, reduce_rgb, scale_factor
 
 Progress = Callable[[str, float, float], None]
 
@@ -72,7 +73,8 @@ def object_masks(f: DemoFrames, s: TrackingSettings, flows: PairFlows | None = N
     """(T, H, W) uint8 object ids from RGB-D alone: found in frame 0 and propagated by each object's rigid
     motion (``mask_source`` "propagate", :mod:`.propagate`), or re-clustered every frame ("cluster"); the
     bundle's own masks only with "bundle" (for comparison; no default path uses them). Also per object the
-    propagation's poses (frame 0 → t; None for the other sources). ``hands``: handpose keypoints of the same
+    propagation's poses (frame 0 → t; None for the other sources). The propagation runs at ``work_width``
+    (:mod:`.workres`) when the frames are at least twice as wide. ``hands``: handpose keypoints of the same
     frames (name → (T, 21, 3) camera frame, m), the propagation's held-object prior (:mod:`.held`); ``decided``
     filled as by :func:`.propagate.propagate_demo`."""
     src = s.masks.mask_source
@@ -81,7 +83,15 @@ def object_masks(f: DemoFrames, s: TrackingSettings, flows: PairFlows | None = N
     if src == "cluster":
         return segment_demo(f.depth, f.K, f.objects, s.masks, f.rgb), None
     flows = flows or PairFlows(f.rgb, make_backend(s.flow))
-    return propagate_demo(f.rgb, f.depth, f.K, f.objects, s.masks, s.lift, flows, progress, f.fps, hands, decided)
+    k = scale_factor(f.camera.width, s.masks.work_width)
+    if k == 1:
+        return propagate_demo(f.rgb, f.depth, f.K, f.objects, s.masks, s.lift, flows, progress, f.fps, hands,
+                              decided)
+    depth = reduce_depth(f.depth, k)
+    small = ReducedFlows(flows, k, *depth.shape[1:])
+    ids, poses = propagate_demo(reduce_rgb(f.rgb, k), depth, reduce_K(f.K, k), f.objects, s.masks, s.lift, small,
+                                progress, f.fps, hands, decided)
+    return expand_ids(ids, k, *f.depth.shape[1:]), poses
 
 
 def frame0_up(f: DemoFrames, ids0: np.ndarray, s: TrackingSettings) -> np.ndarray | None:

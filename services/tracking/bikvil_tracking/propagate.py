@@ -156,9 +156,10 @@ class MaskPropagator:
         r = scaled_px(s.prop_hand_reach_px, self.W)
         near = dilate_disc(touch, r)
         a = masked_cloud(self.depth[t - 1], hand & near.astype(bool) & self.skin_core[t - 1], self.K, self.lift,
-                         max_points=1500)
+                         max_points=s.prop_hand_max_points)
         wide = dilate_disc(near, r).astype(bool)
-        b = masked_cloud(self.depth[t], wide & self.skin_core[t], self.K, self.lift, max_points=1500)
+        b = masked_cloud(self.depth[t], wide & self.skin_core[t], self.K, self.lift,
+                         max_points=s.prop_hand_max_points)
         if a is None or b is None:
             return None
         lift = dataclasses.replace(self.lift, icp_iterations=s.prop_hand_icp_iterations)

@@ -54,6 +54,10 @@ class MaskSettings:
     prop_hand_icp_iterations: int = 30   #: ... iterations of that ICP from each start; 10 is 20 % faster with
                                          #: the same bench_perception figures but loses an edge of the 640x480
                                          #: main job's graph (docs/performance.md)
+    prop_hand_max_points: int = 1500     #: ... on at most this many skin points per frame (evenly subsampled
+                                         #: beyond; the ICP's cost grows with them): 500 cut the masks stage by
+                                         #: 30 % with the same bench_perception figures but the 640x480 job lost
+                                         #: an edge (docs/performance.md)
     prop_fb_px: float = 1.5              #: a flow correspondence must come back within this (px, forward-backward)
     prop_max_speed_m_s: float = 1.5      #: no object point moves faster than this between frames (m/s; hands in
                                          #: tabletop demos stay below 1 m/s)
@@ -71,6 +75,12 @@ class MaskSettings:
                                          #: place_spoon_1 s3 demo_002: a visible spoon carried 12 cm off while every
                                          #: candidate scored below 0.1, then left with the hand)
     prop_recapture_radius_m: float = 0.06  #: ... that depth: points within this of the object's last place (m)
+    work_width: int = 320                #: propagate the masks at about this image width (an integer reduction of
+                                         #: the frames, workres.py; the masks come back at full size; 0 = full
+                                         #: resolution): its pixel settings are at 320 px width, where
+                                         #: bench_perception measures them. 640x480 place_spoon_1 s0-s2: the same
+                                         #: graph counts and lost ends as full resolution, upload -> model 117 s
+                                         #: against 162-179 s (docs/performance.md)
     prop_max_model_points: int = 20000   #: object model points kept from frame 0 (subsampled beyond)
     held_prior: bool = True              #: motion priors (held.py): a held object moves with its hand, an untouched
                                          #: one stays put unless a motion beats that by held_prior_margin
@@ -218,8 +228,10 @@ class TrackingSettings:
         if s.flow.backend not in ("dis", "raft"):
             raise ValueError(f"BIKVIL_TRACKING_BACKEND must be dis or raft, not {s.flow.backend!r}")
         m = s.masks
-        for name, ok, rule in (("prop_icp_iterations", m.prop_icp_iterations >= 1, "at least 1"),
+        for name, ok, rule in (("work_width", m.work_width >= 0, "at least 0 (0 = full resolution)"),
+                               ("prop_icp_iterations", m.prop_icp_iterations >= 1, "at least 1"),
                                ("prop_hand_icp_iterations", m.prop_hand_icp_iterations >= 1, "at least 1"),
+                               ("prop_hand_max_points", m.prop_hand_max_points >= 3, "at least 3"),
                                ("prop_recapture_below", 0.0 <= m.prop_recapture_below <= 1.0, "within 0..1"),
                                ("prop_recapture_radius_m", m.prop_recapture_radius_m > 0.0, "above 0")):
             if not ok:
