@@ -2,7 +2,7 @@
 import numpy as np
 
 from bikvil_shared.geometry import rotation_about
-from bikvil_tracking.lift import (backproject, fill_rigid, lift_tracks, lof_inliers, rigid_tracks, smooth,
+from bikvil_tracking.lift import (Nearest, backproject, fill_rigid, lift_tracks, lof_inliers, rigid_tracks, smooth,
                                   window_depth)
 from bikvil_tracking.settings import LiftSettings
 
@@ -137,3 +137,12 @@ def test_lift_tracks_marks_missing_depth_invalid_and_fills_it():
     assert not ok[3].any() and ok[[0, 1, 2, 4]].all()
     assert np.isfinite(xyz).all()
     np.testing.assert_allclose(xyz[3, :, 2], 0.8, atol=1e-5)
+
+
+def test_nearest_gives_the_closest_point_and_its_distance():
+    rng = np.random.default_rng(3)
+    pts, q = rng.uniform(-0.1, 0.1, (300, 3)), rng.uniform(-0.12, 0.12, (200, 3)).astype(np.float32)
+    d, j = Nearest(pts).query(q)
+    brute = np.linalg.norm(q[:, None, :].astype(float) - pts[None], axis=2)
+    np.testing.assert_array_equal(j, brute.argmin(axis=1))
+    np.testing.assert_allclose(d, brute.min(axis=1), rtol=1e-12)

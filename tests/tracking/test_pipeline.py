@@ -113,3 +113,29 @@ def test_the_first_demo_tracked_again_gives_the_same_tracks():
     blank = Header(stamp=0.0)
     assert encode(msgspec.structs.replace(again.tracks, header=blank)) == \
         encode(msgspec.structs.replace(first.tracks, header=blank))
+
+
+def test_the_first_demo_hands_its_references_over_after_frame_0_and_tracks_the_same():
+    """``on_refs`` comes before the masks of frame 1 are propagated (the task's other demos may start), with
+    exactly the references of the result; the tracks are those of a run without it."""
+    import msgspec
+
+    from bikvil_proto import encode
+    from bikvil_proto.common import Header
+
+    f, _ = two_box_demo(T=4, with_masks=False)
+    events = []
+    res = track_demo(f, TrackingSettings(), progress=lambda stage, done, total: events.append((stage, done)),
+                     on_refs=lambda refs: events.append(("refs", refs)))
+    handed = [e[1] for e in events if e[0] == "refs"]
+    assert len(handed) == 1 and set(handed[0]) == set(f.objects) == set(res.new_refs)
+    assert all(handed[0][o] is res.new_refs[o] for o in f.objects)
+    masks_after = [d for s, d in events[events.index(("refs", handed[0])):] if s == "masks"]
+    assert masks_after[:1] == [1]                          # frame 1 of the masks still to come
+    plain = track_demo(f, TrackingSettings())
+    blank = Header(stamp=0.0)
+    assert encode(msgspec.structs.replace(res.tracks, header=blank)) == \
+        encode(msgspec.structs.replace(plain.tracks, header=blank))
+    again = []
+    track_demo(f, TrackingSettings(), refs=res.new_refs, on_refs=again.append)
+    assert again == [{}]                                   # a demo that fixes nothing says so at once

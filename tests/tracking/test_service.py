@@ -215,3 +215,29 @@ def test_a_demo_waits_for_its_hands_a_bad_one_is_ignored_and_without_them_it_goe
         assert not got.failed, got.failed                          # no hands is not an error
     finally:
         svc.stop()
+
+
+def test_a_new_tasks_second_demo_starts_once_the_first_has_fixed_its_points(make_bus, tmp_path):
+    """The first demo of a task holds the others only until its frame 0 gave the canonical points: the second
+    demo's masks are propagated while the first is still being tracked, on the first one's references."""
+    svc = TrackingService(make_bus("tracking"), TrackingSettings(hands_wait_s=0), root=tmp_path)
+    events, lock = [], threading.Lock()
+
+    def note(task, demo, stage, done, total, message=""):
+        with lock:
+            events.append((demo, stage, done))
+    svc.progress = note
+    d0, _ = two_box_demo(T=12, W=96, H=72, demo="d0", with_masks=False)
+    d1, _ = two_box_demo(T=12, W=96, H=72, demo="d1", with_masks=False)
+    first = threading.Thread(target=svc.run, args=(d0,))
+    first.start()
+    assert wait_for(lambda: ("d0", "masks", 0) in events, 30)
+    second = threading.Thread(target=svc.run, args=(d1,))
+    second.start()
+    first.join(120)
+    second.join(120)
+    assert ("d0", "done", 1) in events and ("d1", "done", 1) in events
+    d1_moving = events.index(next(e for e in events if e[:2] == ("d1", "masks") and e[2] >= 1))
+    d0_lifting = events.index(next(e for e in events if e[:2] == ("d0", "lift")))
+    assert d1_moving < d0_lifting, "the second demo waited for the whole first one"
+    assert sorted(svc.store.load("t", d0.objects)) == sorted(d0.objects)

@@ -44,6 +44,16 @@ def test_ids_come_back_at_full_size_and_flows_are_scaled():
     assert fwd.shape == (4, 4, 2) and np.all(fwd == 2.0) and np.all(bwd == 2.0)
 
 
+def test_reduced_flows_are_the_full_flows_strided_bit_for_bit():
+    rng = np.random.default_rng(1)
+    fields = iter(rng.normal(0, 3, (2, 8, 10, 2)).astype(np.float32))
+    full = PairFlows(np.zeros((2, 8, 10, 3), np.uint8), lambda a, b: next(fields))
+    fwd, bwd = ReducedFlows(full, 2, 4, 5)(1)
+    big_f, big_b = full(1)
+    assert np.array_equal(fwd, big_f[::2, ::2] / 2) and np.array_equal(bwd, big_b[::2, ::2] / 2)
+    assert fwd.dtype == np.float32 and full.half(1)[0].dtype == np.float16
+
+
 @pytest.fixture(scope="module")
 def big_demo():
     return grasp_demo(W=640, H=480)

@@ -85,6 +85,11 @@ class PairFlows:
         self.seconds = 0.0
 
     def __call__(self, t: int) -> tuple[np.ndarray, np.ndarray]:
+        fwd, bwd = self.half(t)
+        return fwd.astype(np.float32), bwd.astype(np.float32)
+
+    def half(self, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """The kept float16 (fwd, bwd) of pair t (a view is cheaper to convert once strided)."""
         if t not in self._cache:
             if not self.keep:
                 self._cache.clear()
@@ -92,8 +97,7 @@ class PairFlows:
             t0 = time.perf_counter()
             self._cache[t] = (to_half(self.backend(a, b)), to_half(self.backend(b, a)))
             self.seconds += time.perf_counter() - t0
-        fwd, bwd = self._cache[t]
-        return fwd.astype(np.float32), bwd.astype(np.float32)
+        return self._cache[t]
 
 
 def sample_bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:

@@ -7,8 +7,8 @@ z is the median of the valid depths (> ``min_depth_m``, inside the object's mask
 from __future__ import annotations
 
 import numpy as np
+from pykdtree.kdtree import KDTree
 from scipy.signal import savgol_filter
-from scipy.spatial import cKDTree
 from sklearn.neighbors import LocalOutlierFactor
 
 from bikvil_shared import camera
@@ -68,10 +68,22 @@ def lof_inliers(pts: np.ndarray, s: LiftSettings) -> np.ndarray:
     return -lof.negative_outlier_factor_ <= s.lof_threshold
 
 
+class Nearest:
+    """Nearest neighbour of query points among ``points`` (N, 3) m: ``query(q) -> (distance m, index)``.
+    pykdtree (about twice as fast as scipy's cKDTree on the ICP's 1,500-point clouds; ICP is most of the mask
+    propagation's time). Equidistant neighbours may come in another order than cKDTree's."""
+
+    def __init__(self, points: np.ndarray):
+        self._tree = KDTree(np.ascontiguousarray(points, np.float64))
+
+    def query(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self._tree.query(np.ascontiguousarray(q, np.float64), k=1)
+
+
 def icp(src: np.ndarray, dst: np.ndarray, s: LiftSettings) -> tuple[np.ndarray, np.ndarray]:
     """Rigid (R, t) moving points ``src`` onto the cloud ``dst``: trimmed point-to-point ICP, started by matching
     the centroids (objects may have moved far while unseen)."""
-    tree = cKDTree(dst)
+    tree = Nearest(dst)
     R, t = np.eye(3), dst.mean(axis=0) - src.mean(axis=0)
     keep = max(3, int(s.icp_trim * len(src)))
     for _ in range(s.icp_iterations):
@@ -89,7 +101,7 @@ def icp_step(src: np.ndarray, view: np.ndarray, s: LiftSettings,
     lies on the object, not the reverse) and the closest ``icp_trim`` of the pairs kept. Started from no
     motion, from each of ``guesses`` (e.g. the last frame's motion) and from matching the centroids; the start
     with the smallest trimmed residual wins."""
-    tree = cKDTree(src)
+    tree = Nearest(src)
     keep = max(3, int(s.icp_trim * len(view)))
     starts = [(np.eye(3), np.zeros(3)), *guesses, (np.eye(3), view.mean(axis=0) - src.mean(axis=0))]
     best = None

@@ -69,28 +69,33 @@ class DemoResult:
 
 def object_masks(f: DemoFrames, s: TrackingSettings, flows: PairFlows | None = None,
                  progress: Callable[[int, int], None] | None = None, hands: dict[str, np.ndarray] | None = None,
-                 decided: dict[str, list[bool]] | None = None) -> tuple[np.ndarray, dict[str, list] | None]:
+                 decided: dict[str, list[bool]] | None = None,
+                 on_frame0: Callable[[np.ndarray], None] | None = None) -> tuple[np.ndarray, dict[str, list] | None]:
     """(T, H, W) uint8 object ids from RGB-D alone: found in frame 0 and propagated by each object's rigid
     motion (``mask_source`` "propagate", :mod:`.propagate`), or re-clustered every frame ("cluster"); the
     bundle's own masks only with "bundle" (for comparison; no default path uses them). Also per object the
     propagation's poses (frame 0 → t; None for the other sources). The propagation runs at ``work_width``
     (:mod:`.workres`) when the frames are at least twice as wide. ``hands``: handpose keypoints of the same
     frames (name → (T, 21, 3) camera frame, m), the propagation's held-object prior (:mod:`.held`); ``decided``
-    filled as by :func:`.propagate.propagate_demo`."""
+    filled as by :func:`.propagate.propagate_demo`; ``on_frame0`` gets frame 0's (H, W) ids as soon as they are
+    final (before the other frames with "propagate", after them otherwise)."""
     src = s.masks.mask_source
-    if src == "bundle" and f.masks is not None:
-        return f.masks, None
-    if src == "cluster":
-        return segment_demo(f.depth, f.K, f.objects, s.masks, f.rgb), None
+    if (src == "bundle" and f.masks is not None) or src == "cluster":
+        ids = f.masks if src == "bundle" else segment_demo(f.depth, f.K, f.objects, s.masks, f.rgb)
+        if on_frame0 is not None:
+            on_frame0(ids[0])
+        return ids, None
     flows = flows or PairFlows(f.rgb, make_backend(s.flow))
     k = scale_factor(f.camera.width, s.masks.work_width)
     if k == 1:
         return propagate_demo(f.rgb, f.depth, f.K, f.objects, s.masks, s.lift, flows, progress, f.fps, hands,
-                              decided)
+                              decided, on_frame0)
     depth = reduce_depth(f.depth, k)
     small = ReducedFlows(flows, k, *depth.shape[1:])
+    full0 = None if on_frame0 is None else \
+        (lambda ids0: on_frame0(expand_ids(ids0[None], k, *f.depth.shape[1:])[0]))
     ids, poses = propagate_demo(reduce_rgb(f.rgb, k), depth, reduce_K(f.K, k), f.objects, s.masks, s.lift, small,
-                                progress, f.fps, hands, decided)
+                                progress, f.fps, hands, decided, full0)
     return expand_ids(ids, k, *f.depth.shape[1:]), poses
 
 
@@ -178,35 +183,44 @@ def start_points(f: DemoFrames, obj: str, mask0: np.ndarray, model: DonModel | N
 
 def track_demo(f: DemoFrames, s: TrackingSettings, models: dict[str, DonModel] | None = None,
                refs: dict[str, CanonicalRef] | None = None, progress: Progress | None = None,
-               backend: FlowBackend | None = None, source: str = "", hands: dict[str, np.ndarray] | None = None
-               ) -> DemoResult:
+               backend: FlowBackend | None = None, source: str = "", hands: dict[str, np.ndarray] | None = None,
+               on_refs: Callable[[dict[str, CanonicalRef]], None] | None = None) -> DemoResult:
     """Track every object of a demo. ``models``: category → DON model; ``refs``: object → canonical reference
     from the task's first demo; ``hands``: handpose keypoints of the demo's frames (name → (T, 21, 3) camera
-    frame, m, NaN where not found; optional, see :mod:`.held`). Raises FrameError / MaskError / TrackingError
-    with a clear message."""
+    frame, m, NaN where not found; optional, see :mod:`.held`); ``on_refs``, when given, gets the references
+    this demo fixes (empty when it fixes none) as soon as frame 0 is segmented, so that the task's other demos
+    need not wait for the whole of this one. Raises FrameError / MaskError / TrackingError with a clear
+    message."""
     check_frames(f)
     models, refs = models or {}, refs or {}
     prog = progress or (lambda stage, done, total: None)
     prog("masks", 0, 1)
     flows = PairFlows(f.rgb, backend or make_backend(s.flow))
-    clock, tm = time.perf_counter, {}
+    clock, tm = time.perf_counter, {"points": 0.0}
+    start, canon, hidden, new_refs = {}, {}, {}, {}
+
+    def frame0(ids0: np.ndarray) -> None:              # the candidate points: frame 0's masks are final
+        t = clock()
+        up = frame0_up(f, ids0, s)
+        for i, o in enumerate(f.objects):
+            cat = f.categories.get(o, o)
+            uv, can, ref, hidden[o] = start_points(f, o, ids0 == i + 1, models.get(cat), refs.get(o), s, up)
+            start[o], canon[o] = uv, can
+            if ref is not None:
+                new_refs[o] = ref
+        tm["points"] = clock() - t
+        if on_refs is not None:
+            on_refs(dict(new_refs))
+
     t0 = clock()
     decided: dict[str, list[bool]] = {}
-    ids, poses = object_masks(f, s, flows, progress=lambda t, n: prog("masks", t, n), hands=hands, decided=decided)
+    ids, poses = object_masks(f, s, flows, progress=lambda t, n: prog("masks", t, n), hands=hands, decided=decided,
+                              on_frame0=frame0)
     masks = {o: ids == i + 1 for i, o in enumerate(f.objects)}
     prog("masks", 1, 1)
-    t1, flow0 = clock(), flows.seconds
-    tm["masks"] = t1 - t0 - flow0
-    start, canon, hidden, new_refs = {}, {}, {}, {}
-    up = frame0_up(f, ids[0], s)
-    for o in f.objects:
-        cat = f.categories.get(o, o)
-        uv, can, ref, hidden[o] = start_points(f, o, masks[o][0], models.get(cat), refs.get(o), s, up)
-        start[o], canon[o] = uv, can
-        if ref is not None:
-            new_refs[o] = ref
     t2 = clock()
-    tm["points"] = t2 - t1
+    tm["masks"] = t2 - t0 - flows.seconds - tm["points"]
+    flow0 = flows.seconds
     uv, valid = track_points(f.rgb, start, masks, s.flow, backend,
                              progress=lambda t, n: prog("flow", t, n), flows=flows)
     t3 = clock()

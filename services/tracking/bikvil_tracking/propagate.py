@@ -479,18 +479,23 @@ class MaskPropagator:
 def propagate_demo(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, objects: list[str], s: MaskSettings,
                    lift: LiftSettings, flows: PairFlows, progress: Callable[[int, int], None] | None = None,
                    fps: float = 15.0, hands: dict[str, np.ndarray] | None = None,
-                   decided: dict[str, list[bool]] | None = None) -> tuple[np.ndarray, dict[str, list[Pose]]]:
+                   decided: dict[str, list[bool]] | None = None,
+                   on_frame0: Callable[[np.ndarray], None] | None = None
+                   ) -> tuple[np.ndarray, dict[str, list[Pose]]]:
     """(T, H, W) uint8 object ids of a whole demo by rigid propagation from frame 0, and per object its poses
     (frame-0 camera coordinates → frame t). ``hands``: the handpose keypoints of the same frames (name → (T, 21,
     3) camera frame, m, NaN where not found), optional; ``decided``, when given, is filled per object with
-    per frame whether a prior (held by a hand's keypoints, or free: still) ruled its pose. MaskError when frame
-    0 does not show the bundle's objects."""
+    per frame whether a prior (held by a hand's keypoints, or free: still) ruled its pose; ``on_frame0``, when
+    given, gets frame 0's ids (final: propagation never changes them) before the other frames are propagated.
+    MaskError when frame 0 does not show the bundle's objects."""
     try:
         p = MaskPropagator(rgb, depth, K, objects, flows, s, lift, fps, hands)
     except MaskError as e:
         raise MaskError(f"{e} (frame 0)") from None
     out = np.zeros(depth.shape, np.uint8)
     out[0] = p.ids[0]
+    if on_frame0 is not None:
+        on_frame0(out[0].copy())
     for t in range(1, depth.shape[0]):
         out[t] = p.step(t)
         if progress:

@@ -220,18 +220,31 @@ class TrackingService:
             if stage != "flow" or int(done) % every == 0 or done == total:
                 self.progress(f.task, f.demo, stage, done, total)
 
-        def track():
+        def track(on_refs=None):
             return track_demo(f, self.s, models, self.store.load(f.task, f.objects), prog, source=self.bus.instance,
-                              hands=hands)
+                              hands=hands, on_refs=on_refs)
 
         if set(self.store.load(f.task, f.objects)) >= set(f.objects):
             res = track()
-        else:   # this demo fixes canonical points: the task's demos on the other threads wait for them, not race
-            with self._lock:
+        else:   # this demo fixes canonical points: the task's demos on the other threads wait for them (frame 0
+            with self._lock:                      # of this one), not race
                 first = self._first_demo.setdefault(f.task, threading.Lock())
-            with first:
-                res = track()
-                lost = self.store.commit(f.task, res.new_refs) if res.new_refs else []
+            lost: list[str] = []
+            held = [True]
+
+            def commit(new_refs: dict) -> None:
+                try:
+                    lost.extend(self.store.commit(f.task, new_refs) if new_refs else [])
+                finally:
+                    held[0] = False
+                    first.release()
+
+            first.acquire()
+            try:
+                res = track(commit)
+            finally:
+                if held[0]:                       # failed before its frame 0 was done
+                    first.release()
             if lost:
                 log.info("demo %s/%s: another replica fixed the canonical points first; re-matching", f.task,
                          f.demo)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from bikvil_shared.geometry import kabsch
 
 from .held import Pose
+from .lift import Nearest
 
 
 def predicted_depth(points: np.ndarray, K: np.ndarray, shape: tuple[int, int], grow_px: int) -> np.ndarray:
@@ -51,7 +51,7 @@ def assign_pixels(depth: np.ndarray, zpred: list[np.ndarray], candidate: list[np
 def refine_icp(model: np.ndarray, view: np.ndarray, iterations: int, trim: float) -> Pose:
     """Small correction (R, t) with view ≈ R · model + t: trimmed point-to-point ICP from no motion, every seen
     point ``view`` matched to its nearest ``model`` point (a partial view lies on the object)."""
-    tree = cKDTree(model)
+    tree = Nearest(model)
     R, t = np.eye(3), np.zeros(3)
     keep = max(3, int(trim * len(view)))
     for _ in range(iterations):

@@ -68,5 +68,6 @@ class ReducedFlows:
 
     def __call__(self, t: int) -> tuple[np.ndarray, np.ndarray]:
         k, h, w = self.k, self.h, self.w
-        fwd, bwd = self.full(t)
-        return fwd[:h * k:k, :w * k:k] / k, bwd[:h * k:k, :w * k:k] / k
+        fwd, bwd = self.full.half(t)           # strided first: a 1/k² of the conversion to float32
+        return (fwd[:h * k:k, :w * k:k].astype(np.float32) / k,
+                bwd[:h * k:k, :w * k:k].astype(np.float32) / k)
