@@ -226,8 +226,10 @@ class TrackingService:
 
         if set(self.store.load(f.task, f.objects)) >= set(f.objects):
             res = track()
-        else:   # this demo fixes canonical points: the task's demos on the other threads wait for them (frame 0
-            with self._lock:                      # of this one), not race
+        else:
+            # this demo fixes canonical points: the task's demos on the other threads wait for them (for its
+            # frame 0, where they are fixed, not for all of it) instead of racing to fix their own
+            with self._lock:
                 first = self._first_demo.setdefault(f.task, threading.Lock())
             lost: list[str] = []
             held = [True]
