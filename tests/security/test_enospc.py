@@ -9,6 +9,7 @@ import subprocess
 import httpx
 import numpy as np
 import pytest
+from helpers import wait_for
 from sec_helpers import start_ingest
 
 from bikvil_shared import trajectory
@@ -45,7 +46,13 @@ def _demo_ids(store):
 
 
 def _listing(root):
-    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+    """The store's files once no index rewrite is in flight: the state machine rewrites the index atomically
+    (``.index.json.*.tmp``, then a rename) in the background while it retries the hand-over, so a listing may
+    catch one for a moment; one still there after 5 s is listed (left behind, which the test forbids)."""
+    def files():
+        return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+    wait_for(lambda: not any(f.startswith(".index.json.") and f.endswith(".tmp") for f in files()), 5.0)
+    return files()
 
 
 def _upload(url: str, data: bytes, name: str) -> httpx.Response:
