@@ -339,9 +339,11 @@ def _finals(seen: list, ids: list[str]) -> dict[str, list[str]]:
     return out
 
 
-def learned_once(job: Job, files, tmp_path, seen: list | None = None):
+def learned_once(job: Job, files, tmp_path, seen: list | None = None, ingest_latencies: bool = True):
     """Every demo learned exactly once: ingest's stages, the final model's demo list, the learner's store and the
-    pipeline's counters in /metrics; returns that model."""
+    pipeline's counters in /metrics; returns that model. ``ingest_latencies`` False: ingest was restarted and may
+    have had nothing to hand over since (a kill after the last hand-over), so its own stage latencies, which a
+    process keeps from its start, are not asked for."""
     import httpx
 
     assert sorted(job.ids) == sorted(demo_ids(files))
@@ -357,7 +359,8 @@ def learned_once(job: Job, files, tmp_path, seen: list | None = None):
     assert stored == sorted(job.ids), f"the learner's store: {stored}"
     text = httpx.get(f"{job.url}/metrics", timeout=10).text      # the pipeline's counters (Prometheus)
     assert f'bikvil_demos{{stage="learned"}} {len(files)}' in text, text
-    assert 'bikvil_stage_seconds_count{service="ingest"' in text, text
+    if ingest_latencies:
+        assert 'bikvil_stage_seconds_count{service="ingest"' in text, text
     assert wait_for(lambda: 'stage="learn"' in httpx.get(f"{job.url}/metrics", timeout=10).text, timeout=60,
                     interval=0.5), "the learner's latencies never appeared in /metrics"
     return model

@@ -140,7 +140,7 @@ def run_matrix(tmp_path, victim: str, n_kills: int, seed: int) -> None:
         up.join(300)
         assert up.error is None and len(up.ids) == len(files), f"uploads: {up.error} {up.ids}"
         job.ids = up.ids
-        model = learned_once(job, files, tmp_path)
+        model = learned_once(job, files, tmp_path, ingest_latencies=victim != "ingest")
         from bikvil_learner.service import same_model
         assert same_model(model, _reference_model(files, demo_ids(files))), \
             f"the model after {victim} kills differs from the fault-free model"
