@@ -232,20 +232,21 @@ class TrackingService:
             with self._lock:
                 first = self._first_demo.setdefault(f.task, threading.Lock())
             lost: list[str] = []
-            held = [True]
+            held = True
 
             def commit(new_refs: dict) -> None:
+                nonlocal held
                 try:
                     lost.extend(self.store.commit(f.task, new_refs) if new_refs else [])
                 finally:
-                    held[0] = False
+                    held = False
                     first.release()
 
             first.acquire()
             try:
                 res = track(commit)
             finally:
-                if held[0]:                       # failed before its frame 0 was done
+                if held:                          # failed before its frame 0 was done
                     first.release()
             if lost:
                 log.info("demo %s/%s: another replica fixed the canonical points first; re-matching", f.task,
