@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from bikvil_tracking.flow import DISFlow, PairFlows
-from bikvil_tracking.held import (IDENTITY, contact, cover_fraction, grip_bound, needed_gain, palm_motion, pick,
-                                 put_down, slips)
+from bikvil_tracking.held import (IDENTITY, Contact, contact, cover_fraction, grip_bound, joint_distance,
+                                 needed_gain, palm_motion, pick, put_down, slips)
 from bikvil_tracking.propagate import MaskPropagator, propagate_demo
 from bikvil_tracking.settings import MaskSettings, TrackingSettings
 
@@ -86,6 +86,22 @@ def test_a_hand_takes_an_object_keeps_it_until_the_release_distance_and_then_lea
     assert contact(None, pts, lost, False, 0.0, s).untouched            # nothing near it at all
 
 
+def test_a_held_object_whose_holder_is_lost_stays_held_by_the_skin_next_to_it_hidden_or_not():
+    """The holder's keypoints vanish mid-transport: while skin touches the object it stays held by the skin (whose
+    motion carries it) however little of its silhouette is hidden; once no skin touches it, it is free of that
+    grip; with ``held_keep_lost`` off it needs the cover of a new take."""
+    s = MaskSettings()
+    pts = np.stack(np.meshgrid(np.linspace(0, 0.05, 6), np.linspace(0, 0.03, 4), [0.5]), -1).reshape(-1, 3)
+    other = np.zeros((21, 3)) + [0.025, 0.015, 0.5 - 0.12]
+    lost = {"left_hand": np.full((21, 3), np.nan), "right_hand": other}
+    assert contact("left_hand", pts, lost, True, 0.0, s).holder == "skin"
+    assert contact("skin", pts, lost, True, 0.0, s).holder == "skin"             # and the frames after
+    assert contact("skin", pts, lost, False, 0.0, s).holder is None               # no skin next to it: let go
+    assert contact(None, pts, lost, True, 0.0, s).holder is None                  # not held: a take needs cover
+    off = dataclasses.replace(s, held_keep_lost=False)
+    assert contact("left_hand", pts, lost, True, 0.0, off).holder is None
+
+
 def test_the_prior_wins_unless_another_motion_beats_it_by_the_margin_and_the_palm_moves_rigidly():
     move = (np.eye(3), np.array([0.01, 0.0, 0.0]))
     assert pick([(100, move), (95, IDENT)], prior=1, margin=10) is IDENT
@@ -158,6 +174,29 @@ def test_an_object_the_hand_hides_wholly_moves_with_the_hands_keypoints(covered)
     print(f"without keypoints: cup error after transport {1000 * pose_error(obj, poses['cup'][12], 12):.1f} mm")
 
 
+def test_a_hand_letting_go_gives_no_motion_prior(covered):
+    """While the holder's nearest joint is beyond ``held_contact_m`` (but within ``held_release_m``: still the
+    holder) and it hides less than ``held_cover_fraction`` of the object, the hand lets go: its palm motion is no
+    prior and the anchor is dropped, so the palm's motion then never reaches the object; hiding more (a fist
+    around a thin spoon) or with ``held_prior_in_contact`` off it stays the prior."""
+    f, hands, _ = covered
+    s = TrackingSettings()
+    p = MaskPropagator(f.rgb, f.depth, f.K, f.objects, PairFlows(f.rgb, DISFlow()), s.masks, s.lift, f.fps, hands)
+    for t in range(1, 9):
+        p.step(t)
+    assert p.holder[0] == "right_hand"
+    mid = 0.5 * (s.masks.held_contact_m + s.masks.held_release_m)
+    little = 0.5 * s.masks.held_cover_fraction
+    near = Contact("right_hand", 0.5 * s.masks.held_contact_m, False, little)
+    hiding = Contact("right_hand", mid, False, 2 * s.masks.held_cover_fraction)   # a thin object in a fist
+    band = Contact("right_hand", mid, False, little)
+    assert p._prior(8, 0, near, p.poses[0], None) is not None and p.anchor[0] is not None
+    assert p._prior(8, 0, hiding, p.poses[0], None) is not None and p.anchor[0] is not None
+    assert p._prior(8, 0, band, p.poses[0], None) is None and p.anchor[0] is None
+    p.s = dataclasses.replace(s.masks, held_prior_in_contact=False)
+    assert p._prior(8, 0, band, p.poses[0], None) is not None
+
+
 def test_a_released_object_stays_put_while_the_hand_leaves():
     f, _, obj = grasp_demo()
     s = TrackingSettings()
@@ -200,6 +239,37 @@ def test_an_object_put_down_keeps_its_pose_while_the_hand_that_put_it_there_leav
     errs = [pose_error(obj, h[0], t) for t, h in enumerate(p.history)]
     print("object pose error per frame (mm):", " ".join(f"{1000 * e:.1f}" for e in errs))
     assert max(errs[first:]) - errs[first - 1] < 0.001                     # left where it was put down
+
+
+def test_the_hand_that_put_an_object_down_has_left_it_only_once_seen_beyond_the_leave_distance():
+    """After the put-down the object keeps its pose until the hand that put it there is seen with every joint
+    farther than ``held_put_leave_m``; frames where its keypoints are lost (15-16, the hand 2-4 cm up) do not
+    count as left."""
+    from scipy.spatial import cKDTree
+
+    T = 30
+    f, hands, obj = covered_grasp(T, obj_height=0.006, hand_height=0.018,
+                                  onto=((0, 3, 5, 13, 19), (0.11, 0.02, 0.0, 0.0, 0.2)), turn=0.0)
+    J = hands["right_hand"]
+    J[13:, :, 2] -= 0.01 * np.arange(1, T - 12)[:, None]                  # the palm rises 1 cm a frame
+    J[15:17] = np.nan
+    s = TrackingSettings()
+    p = MaskPropagator(f.rgb, f.depth, f.K, f.objects, PairFlows(f.rgb, DISFlow()), s.masks, s.lift, f.fps, hands)
+    put, dist = [None], [np.inf]
+    for t in range(1, T):
+        pose = p.poses[0]
+        dist.append(joint_distance(J[t - 1], cKDTree(p.models[0] @ pose[0].T + pose[1])))   # as seen at t-1
+        p.step(t)
+        put.append(p.put_by[0])
+    print("put down by:", put)
+    print("hand distance (cm):", " ".join(f"{100 * d:.1f}" for d in dist))
+    down = [t for t, h in enumerate(put) if h == "right_hand"]
+    assert down and down[0] <= 15
+    left = next(t for t in range(down[0] + 1, T) if np.isfinite(dist[t]) and dist[t] > s.masks.held_put_leave_m)
+    assert all(put[t] == "right_hand" for t in range(down[0], left))       # lost keypoints (15-16) included
+    assert all(put[t] is None for t in range(left, T))
+    assert any(s.masks.held_release_m < dist[t] <= s.masks.held_put_leave_m for t in range(down[0], left))
+    assert np.array_equal(p.history[-1][0][1], p.history[down[0]][0][1])   # it kept its pose
 
 
 def test_the_holding_hands_depth_corrects_keypoints_that_drift_while_it_carries_the_object(covered):

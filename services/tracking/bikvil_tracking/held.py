@@ -10,7 +10,8 @@ Per object and frame t (before its motion from t-1 to t is chosen, :class:`.prop
   its palm moves slower than ``held_take_speed_m_s`` (a grip closes as the hand slows down; a hand sliding over
   the object has not grasped it yet); it *keeps* it until every joint is farther than ``held_release_m``
   (hysteresis: fingers opening for the release do not flicker the state). A hand not found in the frame: the
-  skin alone tells contact (``prop_min_matches`` skin pixels next to the silhouette, and the cover).
+  skin alone tells contact (``prop_min_matches`` skin pixels next to the silhouette, and the cover); a holder
+  lost from view keeps the object, held by the skin, while skin touches it (``held_keep_lost``).
 - **Prior**: held → the holding hand's rigid motion since the frame it was anchored (Kabsch of its palm
   joints: wrist and the four finger roots, which a grip does not bend, :func:`palm_motion`; the skin's motion
   without keypoints); free (every hand seen and none within ``held_contact_m``, or no joint within
@@ -97,11 +98,13 @@ def cover_fraction(depth: np.ndarray, zpred: np.ndarray, skin: np.ndarray, tol: 
 @dataclass
 class Contact:
     """An object's contact state at one frame: its holder (hand name, "skin" without keypoints, or None), the
-    nearest joint's distance (m) and whether it is free (no hand holds it: the stillness prior applies)."""
+    nearest joint's distance (m), whether it is free (no hand holds it: the stillness prior applies) and the share
+    of its predicted silhouette hidden (:func:`cover_fraction`)."""
 
     holder: str | None
     distance: float
     untouched: bool
+    cover: float = 0.0
 
 
 def contact(prev_holder: str | None, points: np.ndarray, hands_t: dict[str, np.ndarray], touching_skin: bool,
@@ -114,18 +117,20 @@ def contact(prev_holder: str | None, points: np.ndarray, hands_t: dict[str, np.n
     near = min(dist.values()) if dist else np.inf
     seen = {h for h, d in dist.items() if np.isfinite(d)}
     if prev_holder in seen and dist[prev_holder] <= s.held_release_m:
-        return Contact(prev_holder, near, False)
+        return Contact(prev_holder, near, False, cover)
     speed = speed or {}
     take = [h for h in seen if dist[h] <= s.held_contact_m and speed.get(h, 0.0) <= s.held_take_speed_m_s]
     if take and cover >= s.held_cover_fraction:
-        return Contact(min(take, key=dist.get), near, False)
+        return Contact(min(take, key=dist.get), near, False, cover)
     all_seen = bool(hands_t) and len(seen) == len(hands_t)
+    if s.held_keep_lost and prev_holder is not None and prev_holder not in seen and touching_skin and not all_seen:
+        return Contact("skin", near, False, cover)      # its holder lost from view: the skin next to it holds it
     if not all_seen and touching_skin and cover >= s.held_cover_fraction:
-        return Contact("skin", near, False)             # a hand not found: the skin's own motion is the hand's
+        return Contact("skin", near, False, cover)      # a hand not found: the skin's own motion is the hand's
     # free: every hand seen and none within the contact distance, or nothing near it (no joint, no skin); a
     # hand touching it without hiding enough of it (a plate held at its rim) gives no prior either way
     untouched = (all_seen and near > s.held_contact_m) or (not touching_skin and near > s.held_release_m)
-    return Contact(None, near, untouched)
+    return Contact(None, near, untouched, cover)
 
 
 def put_down(points: np.ndarray, supports: list[np.ndarray], plane: tuple[np.ndarray, float], palm_prev: np.ndarray,

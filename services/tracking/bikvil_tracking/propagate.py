@@ -51,7 +51,7 @@ from scipy.spatial import cKDTree
 from .flow import PairFlows, sample_bilinear
 from .handmask import scaled_area_px, scaled_px, skin_mask
 from .held import (IDENTITY, Contact, Pose, check_hands, compose, contact, cover_fraction, grip_bound, inverse,
-                   needed_gain, palm_motion, palm_speed, pick, put_down, slips)
+                   joint_distance, needed_gain, palm_motion, palm_speed, pick, put_down, slips)
 from .lift import backproject, icp_step, masked_cloud, robust_rigid
 from .masks import DepthSegmenter, MaskError, depth_points
 from .morph import dilate_disc
@@ -201,10 +201,10 @@ class MaskPropagator:
         """Object i's contact after the put-down rule (:func:`.held.put_down`): a hand that has carried it onto a
         support and rises lets it go; nothing takes it again before the nearest joint was beyond the release
         distance (the other hand holding the plate under it, the skin of the leaving hand)."""
-        if c.distance > self.s.held_release_m:
+        if self.put_by[i] is not None and self._has_left(t, self.put_by[i], cur):
             self.put_by[i] = None
         if c.holder is not None and self.put_by[i] is not None:
-            return Contact(None, c.distance, True)         # just put down: nothing takes it while that hand is near
+            return Contact(None, c.distance, True, c.cover)  # just put down: nothing takes it while that hand is near
         J = self.hands.get(c.holder) if c.holder else None
         if J is None:
             if c.holder is None:
@@ -218,18 +218,32 @@ class MaskPropagator:
         if put_down(cur, supports, self.plane, J[t - 1], J[t], self.fps,
                                float(np.linalg.norm(cur.mean(axis=0) - self.taken[i])), self.s):
             self.put_by[i], self.taken[i] = c.holder, None
-            return Contact(None, c.distance, True)
+            return Contact(None, c.distance, True, c.cover)
         return c
+
+    def _has_left(self, t: int, hand: str, cur: np.ndarray) -> bool:
+        """Whether the hand that put an object down has left it at frame t-1: its nearest joint seen farther than
+        ``held_put_leave_m`` from the object's points ``cur`` (a hand not found has not left)."""
+        J = self.hands.get(hand)
+        if J is None:
+            return True
+        d = joint_distance(J[t - 1], cKDTree(cur[np.linspace(0, len(cur) - 1, min(len(cur), 2000)).astype(int)]))
+        return bool(np.isfinite(d) and d > self.s.held_put_leave_m)
 
     def _prior(self, t: int, i: int, c, pose: Pose, hand: Pose | None) -> Pose | None:
         """The prior motion of object i from t-1 to t: its holder's palm motion since the anchor (the skin's
-        motion without keypoints), no motion when untouched, None otherwise."""
+        motion without keypoints) unless it is letting go — no joint within ``held_contact_m`` and less than
+        ``held_cover_fraction`` of the object hidden —, no motion when untouched, None otherwise."""
         if c.holder is None:
             self.anchor[i] = None
             return IDENTITY if c.untouched else None
         J = self.hands.get(c.holder)
         if J is None:
             return hand
+        s = self.s
+        if s.held_prior_in_contact and c.distance > s.held_contact_m and c.cover < s.held_cover_fraction:
+            self.anchor[i] = None                 # letting go: its palm moves without the object
+            return None
         if self.anchor[i] is None or c.holder != self.holder[i]:
             self.anchor[i] = (J[t - 1], pose) if palm_motion(J[t - 1], J[t - 1]) is not None else None
             self._anchor_hand(i, t - 1, J[t - 1], c.holder)

@@ -91,6 +91,17 @@ class MaskSettings:
                                          #: hand slows down, a hand sliding over the object has not grasped it)
     held_release_m: float = 0.05         #: ... and keeps it until all its keypoints are farther than this (m;
                                          #: 2 cm beyond the contact distance: fingers opening do not flicker it)
+    held_prior_in_contact: bool = True   #: the holder's palm motion is no prior while the hand lets go: no joint
+                                         #: within held_contact_m (but within held_release_m, still the holder)
+                                         #: and less than held_cover_fraction of the object hidden (place_spoon_1
+                                         #: s0 demo_001: the still plate, hidden 0.11, turned 7° with the leaving
+                                         #: hand, the prior 12 % below staying put in the depth score, within the
+                                         #: margin; a held spoon, 0.31-0.41 hidden, has joints 2.5-3.5 cm away)
+    held_keep_lost: bool = True          #: a held object whose holder's keypoints are lost stays held by the skin
+                                         #: next to it (its motion the skin's) while skin touches it, hidden or not
+                                         #: (place_spoon_1 s1 demo_002: the left hand not found for 27 frames of the
+                                         #: transport, the spoon under it left behind once it hid less than
+                                         #: held_cover_fraction of its stale silhouette)
     held_cover_fraction: float = 0.3     #: ... and hides at least this share of its predicted silhouette (skin or a
                                          #: nearer surface: a grip covers part of what it holds). place_spoon_1 s0
                                          #: demo_000 (mask pixels while held / before): the held spoon 0.35-0.5
@@ -111,9 +122,12 @@ class MaskSettings:
     held_support_gap_m: float = 0.01     #: ... its lowest points rest within this of the table or another object
                                          #: (m) ...
     held_leave_speed_m_s: float = 0.05   #: ... and its hand's palm rises faster than this (m/s along the table
-                                         #: normal); the hand that put it down cannot take it again before all its
-                                         #: joints were farther than held_release_m (place_spoon_1 s0: the spoon
-                                         #: was carried off the plate by the hand that let it go)
+                                         #: normal); nothing takes it then (place_spoon_1 s0: the spoon was carried
+                                         #: off the plate by the hand that let it go) ...
+    held_put_leave_m: float = 0.10       #: ... and it keeps its pose until that hand is seen with all its joints
+                                         #: farther than this (m; a hand not found has not left). At 5 cm (the
+                                         #: release distance, before) place_spoon_1 s0 demo_002's spoon, let go on
+                                         #: the plate, was turned 12° by the skin of the leaving hand 4.5-7 cm away
     held_hand_icp: bool = True           #: a held object's palm motion is refined by ICP of the holding hand's skin
                                          #: surface at the anchor frame onto the skin at t (keypoints drift by 2-3 cm
                                          #: in a transport; the dense hand depth does not)
