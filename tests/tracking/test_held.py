@@ -178,7 +178,7 @@ def test_a_hand_letting_go_gives_no_motion_prior(covered):
     """While the holder's nearest joint is beyond ``held_contact_m`` (but within ``held_release_m``: still the
     holder) and it hides less than ``held_cover_fraction`` of the object, the hand lets go: its palm motion is no
     prior and the anchor is dropped, so the palm's motion then never reaches the object; hiding more (a fist
-    around a thin spoon) or with ``held_prior_in_contact`` off it stays the prior."""
+    around a thin spoon) or with ``held_letting_go_no_prior`` off it stays the prior."""
     f, hands, _ = covered
     s = TrackingSettings()
     p = MaskPropagator(f.rgb, f.depth, f.K, f.objects, PairFlows(f.rgb, DISFlow()), s.masks, s.lift, f.fps, hands)
@@ -193,7 +193,7 @@ def test_a_hand_letting_go_gives_no_motion_prior(covered):
     assert p._prior(8, 0, near, p.poses[0], None) is not None and p.anchor[0] is not None
     assert p._prior(8, 0, hiding, p.poses[0], None) is not None and p.anchor[0] is not None
     assert p._prior(8, 0, band, p.poses[0], None) is None and p.anchor[0] is None
-    p.s = dataclasses.replace(s.masks, held_prior_in_contact=False)
+    p.s = dataclasses.replace(s.masks, held_letting_go_no_prior=False)
     assert p._prior(8, 0, band, p.poses[0], None) is not None
 
 

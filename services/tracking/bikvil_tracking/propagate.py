@@ -199,8 +199,8 @@ class MaskPropagator:
 
     def _placing(self, t: int, i: int, c: Contact, cur: np.ndarray) -> Contact:
         """Object i's contact after the put-down rule (:func:`.held.put_down`): a hand that has carried it onto a
-        support and rises lets it go; nothing takes it again before the nearest joint was beyond the release
-        distance (the other hand holding the plate under it, the skin of the leaving hand)."""
+        support and rises lets it go; nothing takes it again before that hand has left (:meth:`_has_left`; not the
+        other hand holding the plate under it, nor the skin of the leaving hand)."""
         if self.put_by[i] is not None and self._has_left(t, self.put_by[i], cur):
             self.put_by[i] = None
         if c.holder is not None and self.put_by[i] is not None:
@@ -241,7 +241,7 @@ class MaskPropagator:
         if J is None:
             return hand
         s = self.s
-        if s.held_prior_in_contact and c.distance > s.held_contact_m and c.cover < s.held_cover_fraction:
+        if s.held_letting_go_no_prior and c.distance > s.held_contact_m and c.cover < s.held_cover_fraction:
             self.anchor[i] = None                 # letting go: its palm moves without the object
             return None
         if self.anchor[i] is None or c.holder != self.holder[i]:

@@ -91,7 +91,7 @@ class MaskSettings:
                                          #: hand slows down, a hand sliding over the object has not grasped it)
     held_release_m: float = 0.05         #: ... and keeps it until all its keypoints are farther than this (m;
                                          #: 2 cm beyond the contact distance: fingers opening do not flicker it)
-    held_prior_in_contact: bool = True   #: the holder's palm motion is no prior while the hand lets go: no joint
+    held_letting_go_no_prior: bool = True  #: the holder's palm motion is no prior while the hand lets go: no joint
                                          #: within held_contact_m (but within held_release_m, still the holder)
                                          #: and less than held_cover_fraction of the object hidden (place_spoon_1
                                          #: s0 demo_001: the still plate, hidden 0.11, turned 7° with the leaving
