@@ -74,6 +74,11 @@ def palm_speed(a: np.ndarray, b: np.ndarray, fps: float) -> float:
     return float(d.max() * fps) if np.isfinite(d).all() and a.any() and b.any() else 0.0
 
 
+def object_tree(points: np.ndarray, n: int = 2000) -> cKDTree:
+    """KD-tree of an object's points (N, 3), evenly subsampled to at most ``n``, for :func:`joint_distance`."""
+    return cKDTree(points[np.linspace(0, len(points) - 1, min(len(points), n)).astype(int)])
+
+
 def joint_distance(J: np.ndarray, tree: cKDTree) -> float:
     """Distance (m) of the nearest finite joint of ``J`` (21, 3) to the object's points in ``tree`` (inf: none)."""
     ok = np.isfinite(J).all(axis=1) & J.any(axis=1)
@@ -112,7 +117,7 @@ def contact(prev_holder: str | None, points: np.ndarray, hands_t: dict[str, np.n
     """The object's :class:`Contact` at a frame from its current ``points`` (N, 3), the hands' joints of that
     frame ``hands_t`` (name → (21, 3), NaN when not found), whether skin lies next to its silhouette, the
     hand's ``cover`` of it (:func:`cover_fraction`) and each hand's palm speed (m/s; missing: still)."""
-    tree = cKDTree(points[np.linspace(0, len(points) - 1, min(len(points), 2000)).astype(int)])
+    tree = object_tree(points)
     dist = {h: joint_distance(J, tree) for h, J in hands_t.items()}
     near = min(dist.values()) if dist else np.inf
     seen = {h for h, d in dist.items() if np.isfinite(d)}

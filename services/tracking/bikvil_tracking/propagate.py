@@ -51,7 +51,7 @@ from scipy.spatial import cKDTree
 from .flow import PairFlows, sample_bilinear
 from .handmask import scaled_area_px, scaled_px, skin_mask
 from .held import (IDENTITY, Contact, Pose, check_hands, compose, contact, cover_fraction, grip_bound, inverse,
-                   joint_distance, needed_gain, palm_motion, palm_speed, pick, put_down, slips)
+                   joint_distance, needed_gain, object_tree, palm_motion, palm_speed, pick, put_down, slips)
 from .lift import backproject, icp_step, masked_cloud, robust_rigid
 from .masks import DepthSegmenter, MaskError, depth_points
 from .morph import dilate_disc
@@ -227,7 +227,7 @@ class MaskPropagator:
         J = self.hands.get(hand)
         if J is None:
             return True
-        d = joint_distance(J[t - 1], cKDTree(cur[np.linspace(0, len(cur) - 1, min(len(cur), 2000)).astype(int)]))
+        d = joint_distance(J[t - 1], object_tree(cur))
         return bool(np.isfinite(d) and d > self.s.held_put_leave_m)
 
     def _prior(self, t: int, i: int, c, pose: Pose, hand: Pose | None) -> Pose | None:
